@@ -36,10 +36,11 @@ import protocol  # noqa: E402
 from harness.mcap import Recorder, read_messages  # noqa: E402
 from harness.net.observer import observer_config  # noqa: E402
 from harness.view import cli, trajectory  # noqa: E402
+from harness.view.cell import ARM_FRAME_PREFIX  # noqa: E402
 from harness.view.live import DRAIN_S, LiveView  # noqa: E402
 from harness.view.offline import log_recording, main_offline  # noqa: E402
 from harness.view.output import ANALYTICS_OFF, close_recording, open_recording, stop_web_viewer  # noqa: E402
-from harness.view.scene import ARM_FRAME_PREFIX, Scene  # noqa: E402
+from harness.view.scene import Scene  # noqa: E402
 from harness.view.settings import Display, ViewOutput, ViewSettings, web_viewer_url  # noqa: E402
 from protocol import keys, transport  # noqa: E402
 from world_server import robot  # noqa: E402

@@ -7,7 +7,8 @@ import rerun.blueprint as rrb
 
 from protocol.conventions import CAMERA_IDS
 
-from .scene import TIMELINE_RUN, arm_entity
+from .cell import arm_entity
+from .scene import TIMELINE_RUN
 
 __all__ = ["blueprint"]
 

@@ -13,24 +13,17 @@ Timelines (every temporal log call sets all three):
 - ``frame``: the camera frame index k of the throw.
 
 Entity tree (world frame, metres, z up): ``world/`` holds the cell (ground, catch plane, the arm
-from its URDF: shapes under ``arm_entity()``, transforms under ``world/arm``; one pinhole camera
-per ``world/<cam>`` with its image at ``world/<cam>/image``) and the current throw under
+from its URDF: shapes under ``cell.arm_entity()``, transforms under ``world/arm``; one pinhole
+camera per ``world/<cam>`` with its image at ``world/<cam>/image``) and the current throw under
 ``world/throw`` (cleared at each release); ``plots/`` the time series and ``log/`` the text logs.
 docs/view.md lists every entity.
 
-The arm is drawn from the URDF the world itself uses (``world_server.robot``), once the first
-``RobotState`` shows which gripper it has: the real cell's, with moving fingers, when the state
-reports ``gripper_closed``; the thesis's rigid one otherwise.
-
-Pixel convention: protocol pixel coordinates put integer values at pixel centres (OpenCV); Rerun
-puts the top-left corner of the image at (0, 0), so pixel centres sit at +0.5. The one conversion
-is ``_RERUN_PIXEL_OFFSET``, applied to the intrinsics and to every point drawn on an image.
+The static cell (ground, catch plane, the arm's URDF, the camera pinholes) and the pixel
+convention are ``cell``'s; this module logs what each message adds over time.
 """
 
 from __future__ import annotations
 
-import tempfile
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,31 +32,17 @@ import rerun as rr
 import protocol
 from protocol.conventions import STAGES, DecisionStatus, project, projection
 from world_server import robot
-from world_server.layout import BALL_RADIUS_M, CATCH_PLANE_X_M, T_WORLD_BASE
-from world_server.throws import STANDARD_WINDOW
+from world_server.layout import BALL_RADIUS_M
 
+from .cell import RERUN_PIXEL_OFFSET, finger_joint_value, log_arm, log_camera, log_cell
 from .trajectory import path_ahead
 
-__all__ = [
-    "ARM_FRAME_PREFIX",
-    "THROW_GAP_S",
-    "TIMELINE_FRAME",
-    "TIMELINE_RUN",
-    "TIMELINE_SIM",
-    "Scene",
-    "arm_entity",
-    "finger_joint_value",
-]
+__all__ = ["THROW_GAP_S", "TIMELINE_FRAME", "TIMELINE_RUN", "TIMELINE_SIM", "Scene"]
 
 TIMELINE_RUN = "run_time"
 TIMELINE_SIM = "sim_time"
 TIMELINE_FRAME = "frame"
 THROW_GAP_S = 0.5
-ARM_FRAME_PREFIX = "arm/"  # the URDF's link frames in Rerun: "arm/base_link", "arm/tcp", ...
-
-_RERUN_PIXEL_OFFSET = 0.5
-_IMAGE_PLANE_M = 0.6  # depth at which each camera's image is drawn inside its frustum
-_WORLD_FRAME = "tf#/world"  # Rerun's implicit frame of the entity "world"
 
 # Colours (RGB). The ball is green in the simulation too; the rest only has to be told apart.
 _BALL = (40, 200, 60)
@@ -74,24 +53,7 @@ _GRASP = (230, 60, 200)
 _TCP = (255, 220, 0)
 _CAUGHT = (40, 220, 60)
 _MISSED = (235, 50, 50)
-_PLANE = (120, 160, 255)
 _LIMIT = (235, 50, 50)
-
-
-def _pose(T: np.ndarray, **frames) -> rr.Transform3D:
-    return rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3], **frames)
-
-
-def arm_entity() -> str:
-    """The entity of the arm's URDF geometry: ``world/<robot name>`` (its links' shapes below it)."""
-    return f"world/{ET.fromstring(robot.urdf_text()).get('name')}"
-
-
-def finger_joint_value(joint: rr.urdf.UrdfJoint, closed: float) -> float:
-    """The position of a finger joint for a gripper ``closed`` fraction (0 open .. 1 closed):
-    the URDF's finger slides run from open at ``limit_lower`` to closed at ``limit_upper``."""
-    closed = min(max(closed, 0.0), 1.0)
-    return joint.limit_lower + closed * (joint.limit_upper - joint.limit_lower)
 
 
 @dataclass
@@ -132,59 +94,9 @@ class Scene:
     # -- the static cell ---------------------------------------------------------------------------
 
     def log_cell(self) -> None:
-        """The parts of the cell no message carries: axes, ground, catch plane (the arm follows
-        with the first robot state)."""
-        rec = self.rec
-        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        rec.log(
-            "world/ground",
-            rr.Boxes3D(centers=[[-2.0, 0.0, -0.005]], half_sizes=[[3.5, 2.0, 0.005]], colors=[(70, 70, 75)]),
-            static=True,
-        )
-        self._log_catch_plane()
+        """The parts of the cell no message carries (``cell.log_cell``), and the plots' styles."""
+        log_cell(self.rec)
         self._log_plot_styles()
-
-    def _log_catch_plane(self) -> None:
-        def rectangle(y, z):
-            (y0, y1), (z0, z1) = y, z
-            x = CATCH_PLANE_X_M
-            return [[x, y0, z0], [x, y1, z0], [x, y1, z1], [x, y0, z1], [x, y0, z0]]
-
-        self.rec.log(
-            "world/catch_plane",
-            rr.LineStrips3D(
-                [rectangle((-1.0, 0.5), (0.0, 1.6)), rectangle(STANDARD_WINDOW.y_m, STANDARD_WINDOW.z_m)],
-                radii=[0.004, 0.008],
-                colors=[_PLANE, _PLANE],
-                labels=[f"catch plane X = {CATCH_PLANE_X_M:g} m", "catch window"],
-                show_labels=False,
-            ),
-            static=True,
-        )
-
-    def _log_arm(self, real_gripper: bool) -> None:
-        with tempfile.TemporaryDirectory(prefix="catchlab-view-") as folder:
-            tree = rr.urdf.UrdfTree.from_file_path(
-                robot.write_urdf(folder, real_gripper=real_gripper),
-                entity_path_prefix="world",  # one path part: Rerun escapes a "/" in it
-                frame_prefix=ARM_FRAME_PREFIX,
-                static_transform_entity_path="world/arm/tf_static",
-            )
-            tree.log_urdf_to_recording(self.rec)
-        joints = {joint.name: joint for joint in tree.joints()}
-        self._arm_joints = [joints[name] for name in robot.JOINT_NAMES]
-        self._finger_joints = [joints[name] for name in robot.FINGER_JOINTS] if real_gripper else []
-        self.rec.log(
-            "world/arm/mount",
-            _pose(T_WORLD_BASE, parent_frame=_WORLD_FRAME, child_frame=ARM_FRAME_PREFIX + robot.BASE_LINK),
-            static=True,
-        )
-        self.rec.log(
-            "world/arm/tcp_axes",
-            rr.CoordinateFrame(ARM_FRAME_PREFIX + robot.TCP_LINK),
-            rr.TransformAxes3D(0.12),
-            static=True,
-        )
 
     def _log_plot_styles(self) -> None:
         rec = self.rec
@@ -235,20 +147,8 @@ class Scene:
         return throw
 
     def _camera_info(self, info: protocol.CameraInfo) -> None:
-        K = np.array(info.K)
-        K[:2, 2] += _RERUN_PIXEL_OFFSET
         self._projections[info.camera_id] = projection(info.K, info.T_world_camera)
-        self.rec.log(
-            f"world/{info.camera_id}",
-            _pose(np.asarray(info.T_world_camera)),
-            rr.Pinhole(
-                image_from_camera=K,
-                resolution=[info.width, info.height],
-                camera_xyz=rr.ViewCoordinates.RDF,  # OpenCV's camera axes, as CameraInfo states
-                image_plane_distance=_IMAGE_PLANE_M,
-            ),
-            static=True,
-        )
+        log_camera(self.rec, info)
 
     def _image(self, image: protocol.Image) -> None:
         self._at(image.throw_id, image.t_s, image.frame)
@@ -260,7 +160,7 @@ class Scene:
         self.rec.log("world/throw/ball", rr.Points3D([truth.ball_world], radii=BALL_RADIUS_M, colors=_BALL))
         self.rec.log("world/throw/truth_track", rr.LineStrips3D([throw.truth], radii=0.004, colors=_TRUTH))
         for cam, P in self._projections.items():
-            uv = project(P, truth.ball_world) + _RERUN_PIXEL_OFFSET
+            uv = project(P, truth.ball_world) + RERUN_PIXEL_OFFSET
             self.rec.log(
                 f"world/{cam}/image/true_ball",
                 rr.Boxes2D(centers=[uv], half_sizes=[[6.0, 6.0]], colors=_TRUTH, labels="true ball", show_labels=False),
@@ -270,7 +170,7 @@ class Scene:
         throw = self._at(state.throw_id, state.t_s, state.frame)
         rec = self.rec
         if not self._arm_joints:
-            self._log_arm(real_gripper=state.gripper_closed is not None)
+            self._arm_joints, self._finger_joints = log_arm(rec, real_gripper=state.gripper_closed is not None)
         q_rad = np.deg2rad(state.q_deg)
         for joint, value in zip(self._arm_joints, q_rad):
             rec.log("world/arm/joints", joint.compute_transform(float(value), clamp=False))
@@ -313,7 +213,7 @@ class Scene:
                 rec.log(
                     entity,
                     rr.Points2D(
-                        [uv + _RERUN_PIXEL_OFFSET],
+                        [uv + RERUN_PIXEL_OFFSET],
                         radii=2.5,
                         colors=_TRIANGULATED,
                         labels="detected",
