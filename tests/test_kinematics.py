@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vision_controller.arm import IRB2000, T_WORLD_BASE, ArmGeometry, grasp_pose_world
-from vision_controller.kinematics import (
+from vision_controller.ik_selection import (
     ANY_BRANCH,
     FRONT_NOFLIP,
     NO_SOLUTION_IN_BRANCH,
@@ -18,13 +18,12 @@ from vision_controller.kinematics import (
     UNREACHABLE,
     IKBranch,
     branch_of,
-    forward,
-    inverse,
     select,
     solve,
     solve_many,
     within_limits,
 )
+from vision_controller.kinematics import forward, inverse
 from world_server.robot import READY_Q_RAD
 
 G = IRB2000

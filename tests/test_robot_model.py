@@ -10,14 +10,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vision_controller import arm
-from vision_controller.kinematics import (
-    FRONT_NOFLIP,
-    branch_of,
-    forward,
-    inverse,
-    solve,
-    within_limits,
-)
+from vision_controller.ik_selection import FRONT_NOFLIP, branch_of, solve, within_limits
+from vision_controller.kinematics import forward, inverse
 from world_server import layout, robot
 
 G = arm.IRB2000

@@ -40,7 +40,8 @@ from .arm_motion import CommandedMotion
 from .drag_identification import DragEstimate
 from .flight import FlightSolution, crossing_times
 from .grasp import approach_pose_world
-from .kinematics import FRONT_NOFLIP, IKBranch, forward, solve_many
+from .ik_selection import FRONT_NOFLIP, IKBranch, solve_many
+from .kinematics import forward
 
 __all__ = ["CatchCandidate", "InterceptConfig", "candidates", "choose", "meeting", "still_meets"]
 

@@ -31,8 +31,8 @@ from .features import GreenThreshold
 from .flight import crossing_times
 from .grasp import close_time
 from .identification import ThrowEstimate, identify, identify_from_rays
+from .ik_selection import FRONT_NOFLIP, IKBranch, solve
 from .interception import CatchCandidate, InterceptConfig, candidates, choose, still_meets
-from .kinematics import FRONT_NOFLIP, IKBranch, solve
 from .prediction import CATCH_PLANE_X_M, Crossing, predict_crossing
 from .tracking import BallTracker, TrackerConfig
 from .triangulation import triangulate
