@@ -3,9 +3,12 @@
 The harness only starts, watches and stops them; it judges nothing itself. The world's throw
 events carry the verdicts, the controller's commands the predictions.
 
-Everything the run hears arrives through one subscription on ``catch/<world>/**`` whose callback
-only queues the sample: one queue, unbounded, so nothing is lost however long the main thread
-takes, and Zenoh delivers one subscription's samples in the order they came over the link.
+Everything the run hears arrives through subscriptions whose callbacks only queue the sample: one
+queue, unbounded, so nothing is lost however long the main thread takes, and Zenoh delivers the
+samples of one link in the order they came over it. The harness follows every key but the camera
+images (``keys.everything_but_images``): the images are the world's largest puts, and with no
+subscriber of the harness matching them Zenoh does not send them here at all. It hears the images
+only until it holds the frame it keeps for the figures (``rundata.KEEP_IMAGE_FRAME``).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import protocol
 from protocol import keys, transport
 
 from .processes import loopback_endpoint, start_module, stop, tail
-from .rundata import RunData, ThrowRecord
+from .rundata import KEEP_IMAGE_FRAME, RunData, ThrowRecord
 from .settings import CONTROLLER, WORLD, RunSettings
 
 __all__ = ["RunFailed", "run_loopback"]
@@ -84,10 +87,14 @@ def run_loopback(
 
                 stack.enter_context(LiveView(session, world_id, settings.view))
             arrived: queue.SimpleQueue = queue.SimpleQueue()
-            subscriber = session.declare_subscriber(
-                keys.everything(world_id), lambda sample: arrived.put(sample.payload.to_bytes())
-            )
-            stack.callback(subscriber.undeclare)
+
+            def on_sample(sample: zenoh.Sample) -> None:
+                arrived.put(sample.payload.to_bytes())
+
+            for key in keys.everything_but_images(world_id):
+                stack.callback(session.declare_subscriber(key, on_sample).undeclare)
+            images = _KeptImages(session.declare_subscriber(keys.camera_images(world_id), on_sample))
+            stack.callback(images.release)
             _await_world(session, world_id, processes, settings.stall_timeout_s)
             for reply in session.get(keys.camera_infos(world_id), timeout=5.0):
                 if reply.ok is not None:
@@ -98,7 +105,7 @@ def run_loopback(
                 log_path=log_dir / "controller.log",
             )
             processes["vision controller"] = (controller, log_dir / "controller.log")
-            _follow(arrived, data, expected, processes, settings.stall_timeout_s, on_throw, cancel)
+            _follow(arrived, data, expected, processes, settings.stall_timeout_s, on_throw, cancel, images)
         if world.wait(settings.stall_timeout_s) != 0:
             raise RunFailed(f"world server exited with code {world.returncode}:\n{tail(log_dir / 'world.log')}")
         data.world_stats = _read_stats(stats_path)
@@ -120,6 +127,28 @@ def _read_stats(path: Path) -> dict | None:
         return None
 
 
+class _KeptImages:
+    """The run's image subscription, held until the frames kept for the figures are in."""
+
+    def __init__(self, subscriber: zenoh.Subscriber) -> None:
+        self._subscriber: zenoh.Subscriber | None = subscriber
+
+    def update(self, data: RunData) -> None:
+        """Undeclare once the first throw's kept frame has every camera, or that throw has ended."""
+        if self._subscriber is None or data.first_throw is None or not data.cameras:
+            return
+        record = data.throws.get(data.first_throw)
+        if record is not None and (
+            record.end is not None or len(record.images.get(KEEP_IMAGE_FRAME, {})) >= len(data.cameras)
+        ):
+            self.release()
+
+    def release(self) -> None:
+        if self._subscriber is not None:
+            self._subscriber.undeclare()
+            self._subscriber = None
+
+
 def _follow(
     arrived: queue.SimpleQueue,
     data: RunData,
@@ -128,6 +157,7 @@ def _follow(
     stall_timeout_s: float,
     on_throw: Callable[[ThrowRecord], None] | None,
     cancel: threading.Event | None,
+    images: _KeptImages,
 ) -> None:
     """File what arrives until all ``expected`` throws ended, the world exited and the drain passed."""
     world, _ = processes["world server"]
@@ -149,6 +179,7 @@ def _follow(
                 log.warning("passed over a message that does not decode: %s", exc)
                 continue
             ended = data.add(message)
+            images.update(data)
             if ended is not None and on_throw is not None:
                 on_throw(ended)
         if drain_until is None and len(data.finished) >= expected and world.poll() is not None:

@@ -21,6 +21,7 @@ __all__ = [
     "check_chunk",
     "controller_trace",
     "everything",
+    "everything_but_images",
     "liveliness",
     "parse_camera",
     "robot_command",
@@ -105,6 +106,19 @@ def truth(world: str) -> str:
 def everything(world: str) -> str:
     """``catch/<world>/**``: every key of the world, e.g. for a recorder."""
     return f"{_world(world)}/**"
+
+
+def everything_but_images(world: str) -> tuple[str, ...]:
+    """Every key of the world but the camera images: what a follower that needs no pixels subscribes
+    to, so the world's largest puts are not sent to it at all."""
+    return (
+        camera_infos(world),
+        robot_command(world),
+        robot_state(world),
+        throw_event(world),
+        controller_trace(world),
+        truth(world),
+    )
 
 
 def liveliness(world: str, role: str) -> str:

@@ -19,6 +19,28 @@ def test_keys_are_exact():
     assert keys.liveliness("lab1", keys.ROLE_CONTROLLER) == "catch/lab1/alive/controller"
 
 
+def test_everything_but_images_covers_every_data_key_but_the_images():
+    import inspect
+
+    import zenoh
+
+    followed = [zenoh.KeyExpr(k) for k in keys.everything_but_images("lab1")]
+    data_keys = {
+        name: fn("lab1")
+        for name, fn in vars(keys).items()
+        if name in keys.__all__
+        and inspect.isfunction(fn)
+        and list(inspect.signature(fn).parameters) == ["world"]
+        and name not in ("everything", "everything_but_images")
+    }
+    data_keys["camera_image"] = keys.camera_image("lab1", "cam2")
+    data_keys["camera_info"] = keys.camera_info("lab1", "cam2")
+    assert len(data_keys) == 9
+    for name, key in data_keys.items():
+        heard = any(f.intersects(zenoh.KeyExpr(key)) for f in followed)
+        assert heard == (name not in ("camera_image", "camera_images")), name
+
+
 def test_parse_camera_inverts_both_camera_keys():
     for world in ("lab1", "w-2_x.y", "ünï"):
         for cam in ("cam2", "cam3", "left"):

@@ -180,3 +180,25 @@ def test_single_rejects_bad_arguments(args, match):
 def test_many_rejects_bad_arguments(uv_a, uv_b, match):
     with pytest.raises(ValueError, match=match):
         triangulate_many(P_A, P_B, uv_a, uv_b)
+
+
+def test_kept_camera_pairs_change_no_result_and_skip_no_check():
+    import vision_controller.triangulation as triangulation
+
+    p_world = visible_points(seed=5, n=50)
+    uv_a, _ = project(P_A, p_world)
+    uv_b, _ = project(P_B, p_world)
+    triangulation._PAIRS.clear()
+    first = [triangulate(P_A, P_B, a, b) for a, b in zip(uv_a, uv_b)]
+    assert len(triangulation._PAIRS) == 1
+    for p, a, b in zip(first, uv_a, uv_b):
+        triangulation._PAIRS.clear()
+        assert np.array_equal(triangulate(P_A.copy(), P_B.copy(), a, b), p)
+    # The same bytes in another shape, or a broken matrix, still fail their checks after a hit.
+    with pytest.raises(ValueError, match=r"P_a: expected a 3x4 .* got shape \(4, 3\)"):
+        triangulate(P_A.reshape(4, 3), P_B, uv_a[0], uv_b[0])
+    with pytest.raises(ValueError, match="P_b: contains non-finite"):
+        triangulate(P_A, np.full((3, 4), np.nan), uv_a[0], uv_b[0])
+    for i in range(3 * triangulation._PAIRS_KEPT):
+        triangulate(P_A, P_B * (1.0 + i), uv_a[0], uv_b[0])
+    assert len(triangulation._PAIRS) == triangulation._PAIRS_KEPT

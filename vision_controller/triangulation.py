@@ -49,23 +49,56 @@ def _check_pixels(name: str, uv: np.ndarray, ndim: int) -> np.ndarray:
     return uv
 
 
-def _metric_system(
-    P_a: np.ndarray, P_b: np.ndarray, uv_a: np.ndarray, uv_b: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. 12 for N detection pairs, rows scaled by inv(P[:, :3]): A (N, 6, 5) and B (6,)."""
-    n = uv_a.shape[0]
-    A = np.zeros((n, 6, 5))
-    A[:, 0:3, 0:3] = -P_a[:, :3]
-    A[:, 3:6, 0:3] = -P_b[:, :3]
-    A[:, 0:2, 3] = uv_a
-    A[:, 2, 3] = 1.0
-    A[:, 3:5, 4] = uv_b
-    A[:, 5, 4] = 1.0
-    B = np.concatenate([P_a[:, 3], P_b[:, 3]])
-    W = np.zeros((6, 6))
-    W[0:3, 0:3] = np.linalg.inv(P_a[:, :3])
-    W[3:6, 3:6] = np.linalg.inv(P_b[:, :3])
-    return W @ A, W @ B
+class _Pair:
+    """What eq. 12 takes from a pair of cameras alone, checked and derived once per pair."""
+
+    def __init__(self, P_a: np.ndarray, P_b: np.ndarray) -> None:
+        self.P_a = _check_projection("P_a", P_a)
+        self.P_b = _check_projection("P_b", P_b)
+        W = np.zeros((6, 6))
+        W[0:3, 0:3] = np.linalg.inv(self.P_a[:, :3])
+        W[3:6, 3:6] = np.linalg.inv(self.P_b[:, :3])
+        self.W = W
+        self.B = W @ np.concatenate([self.P_a[:, 3], self.P_b[:, 3]])
+        # lambda is the point's depth up to the scale of P; the sign of det(P[:, :3]) fixes the
+        # sign of that scale (Hartley & Zisserman 6.2.3), so this holds for any P, not only K [R | t].
+        self.depth_signs = np.array([np.sign(np.linalg.det(self.P_a[:, :3])), np.sign(np.linalg.det(self.P_b[:, :3]))])
+        self.same_centre = _same_centre(self.B)
+
+    def system(self, uv_a: np.ndarray, uv_b: np.ndarray) -> np.ndarray:
+        """Eq. 12's A for N detection pairs, rows scaled by inv(P[:, :3]): shape (N, 6, 5)."""
+        n = uv_a.shape[0]
+        A = np.zeros((n, 6, 5))
+        A[:, 0:3, 0:3] = -self.P_a[:, :3]
+        A[:, 3:6, 0:3] = -self.P_b[:, :3]
+        A[:, 0:2, 3] = uv_a
+        A[:, 2, 3] = 1.0
+        A[:, 3:5, 4] = uv_b
+        A[:, 5, 4] = 1.0
+        return self.W @ A
+
+    def in_front(self, lambdas: np.ndarray) -> np.ndarray:
+        """Whether the solved point lies in front of both cameras, for ``lambdas`` of shape (N, 2)."""
+        return np.all(lambdas * self.depth_signs > 0.0, axis=-1)
+
+
+# The controller triangulates every frame pair with the same two cameras: their checks (an SVD
+# each) and inverses are kept for the last few pairs seen, keyed by the matrices' bytes.
+_PAIRS: dict[bytes, _Pair] = {}
+_PAIRS_KEPT = 8
+
+
+def _pair(P_a: np.ndarray, P_b: np.ndarray) -> _Pair:
+    P_a, P_b = np.asarray(P_a), np.asarray(P_b)
+    # dtype and shape in the key too: the same bytes as another shape must not pass its checks.
+    key = repr((P_a.dtype.str, P_a.shape, P_b.dtype.str, P_b.shape)).encode() + P_a.tobytes() + P_b.tobytes()
+    pair = _PAIRS.get(key)
+    if pair is None:
+        pair = _Pair(P_a, P_b)  # raises on a bad matrix: nothing is kept then
+        if len(_PAIRS) >= _PAIRS_KEPT:
+            _PAIRS.pop(next(iter(_PAIRS)))
+        _PAIRS[key] = pair
+    return pair
 
 
 def _same_centre(B: np.ndarray) -> bool:
@@ -73,16 +106,6 @@ def _same_centre(B: np.ndarray) -> bool:
     c_a, c_b = B[:3], B[3:]
     scale = max(np.linalg.norm(c_a), np.linalg.norm(c_b))
     return bool(np.linalg.norm(c_a - c_b) <= 8.0 * np.finfo(float).eps * scale)
-
-
-def _in_front(P_a: np.ndarray, P_b: np.ndarray, lambdas: np.ndarray) -> np.ndarray:
-    """Whether the solved point lies in front of both cameras, for ``lambdas`` of shape (N, 2).
-
-    lambda is the point's depth up to the scale of P; the sign of det(P[:, :3]) fixes the sign of
-    that scale (Hartley & Zisserman 6.2.3), so this holds for any P, not only K [R | t].
-    """
-    signs = np.array([np.sign(np.linalg.det(P_a[:, :3])), np.sign(np.linalg.det(P_b[:, :3]))])
-    return np.all(lambdas * signs > 0.0, axis=-1)
 
 
 def triangulate(P_a: np.ndarray, P_b: np.ndarray, uv_a: np.ndarray, uv_b: np.ndarray) -> np.ndarray | None:
@@ -108,13 +131,12 @@ def triangulate(P_a: np.ndarray, P_b: np.ndarray, uv_a: np.ndarray, uv_b: np.nda
         If an argument has the wrong shape, holds non-finite values, or a ``P`` is not a finite
         camera.
     """
-    P_a = _check_projection("P_a", P_a)
-    P_b = _check_projection("P_b", P_b)
+    pair = _pair(P_a, P_b)
     uv_a = _check_pixels("uv_a", uv_a, 1)
     uv_b = _check_pixels("uv_b", uv_b, 1)
-    A, B = _metric_system(P_a, P_b, uv_a[None], uv_b[None])
-    C, _, rank, _ = np.linalg.lstsq(A[0], B, rcond=None)
-    if rank < 5 or _same_centre(B) or not _in_front(P_a, P_b, C[None, 3:])[0]:
+    A = pair.system(uv_a[None], uv_b[None])
+    C, _, rank, _ = np.linalg.lstsq(A[0], pair.B, rcond=None)
+    if rank < 5 or pair.same_centre or not pair.in_front(C[None, 3:])[0]:
         return None
     return C[:3]
 
@@ -144,19 +166,18 @@ def triangulate_many(
         If an argument has the wrong shape, the pair counts differ, an argument holds non-finite
         values, or a ``P`` is not a finite camera.
     """
-    P_a = _check_projection("P_a", P_a)
-    P_b = _check_projection("P_b", P_b)
+    pair = _pair(P_a, P_b)
     uv_a = _check_pixels("uv_a", uv_a, 2)
     uv_b = _check_pixels("uv_b", uv_b, 2)
     if uv_a.shape != uv_b.shape:
         raise ValueError(f"uv_a and uv_b: expected the same number of pairs, got {uv_a.shape} and {uv_b.shape}")
-    A, B = _metric_system(P_a, P_b, uv_a, uv_b)
+    A, B = pair.system(uv_a, uv_b), pair.B
     U, s, Vt = np.linalg.svd(A, full_matrices=False)
     # The rank threshold np.linalg.lstsq uses with rcond=None, so both functions agree.
     tol = s[:, :1] * np.finfo(float).eps * max(A.shape[1:])
     full = np.count_nonzero(s > tol, axis=1) == 5
     s_inv = np.divide(1.0, s, out=np.zeros_like(s), where=full[:, None])
     C = np.einsum("nji,nj,nkj,k->ni", Vt, s_inv, U, B)
-    valid = full & _in_front(P_a, P_b, C[:, 3:]) & (not _same_centre(B))
+    valid = full & pair.in_front(C[:, 3:]) & (not pair.same_centre)
     p_world = np.where(valid[:, None], C[:, :3], np.nan)
     return p_world, valid
