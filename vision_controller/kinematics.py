@@ -182,6 +182,11 @@ def inverse(geometry: ArmGeometry, T_base_tool) -> np.ndarray:
             M = (_rz(q1) @ _ry(q2 + q3)).T @ R @ _R_HOME.T
             for q4, q5, q6 in _wrist_branches(M):
                 q = _wrap(np.array([q1, q2, q3, q4, q5, q6]))
-                if not any(np.max(np.abs(_wrap(q - s))) < _SAME_SOLUTION_RAD for s in solutions):
+                # A duplicate of one already found (e.g. the two elbows at full stretch): all of
+                # them compared in one go, the same arithmetic per element as one at a time.
+                if (
+                    not solutions
+                    or np.min(np.max(np.abs(_wrap(q - np.array(solutions))), axis=1)) >= _SAME_SOLUTION_RAD
+                ):
                     solutions.append(q)
     return np.array(solutions).reshape(-1, 6)
