@@ -31,7 +31,8 @@ import numpy as np
 
 import protocol
 from protocol.conventions import CAMERA_IDS, STAGES, projection
-from vision_controller.pipeline import CatchPlanner, Estimator, Planner, PlannerConfig, StereoRig
+from vision_controller.config import Estimator, Planner, PlannerConfig
+from vision_controller.pipeline import CatchPlanner, StereoRig
 
 Frames = list[list[tuple[float, dict[str, bytes]]]]  # per throw, per frame pair: (t_s, camera id -> encoded Image)
 

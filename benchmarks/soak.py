@@ -27,7 +27,7 @@ from harness.evaluation import evaluate
 from harness.settings import RunSettings
 from harness.shards import merge_world_stats
 from protocol.conventions import Clock
-from vision_controller.pipeline import Estimator, Planner
+from vision_controller.config import Estimator, Planner
 from world_server.profile import Profile
 
 _CONTROLLERS = {

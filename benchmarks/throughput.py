@@ -36,7 +36,7 @@ import numpy as np
 from harness.evaluation import evaluate
 from harness.rundata import RunData
 from harness.settings import RunSettings
-from vision_controller.pipeline import Estimator, Planner
+from vision_controller.config import Estimator, Planner
 from world_server.episode import Episode, ThrowResult
 from world_server.latency import Command
 from world_server.layout import CAMERA_IDS

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from protocol import keys
 from protocol.conventions import Clock
-from vision_controller.pipeline import Estimator, Planner
+from vision_controller.config import Estimator, Planner
 from world_server.profile import CellConfig, Profile
 from world_server.throws import Window
 

@@ -3,8 +3,7 @@
 import pytest
 
 from vision_controller.__main__ import cli
-from vision_controller.config import ControllerConfig
-from vision_controller.pipeline import Estimator, Planner
+from vision_controller.config import ControllerConfig, Estimator, Planner
 
 
 @pytest.mark.parametrize(

@@ -5,8 +5,8 @@ import pytest
 
 from vision_controller.arm import IRB2000, IRB2000_LIMITS
 from vision_controller.arm_motion import CommandedMotion
+from vision_controller.config import READY_Q_DEG
 from vision_controller.latency import LatencyEstimator
-from vision_controller.pipeline import READY_Q_DEG
 from world_server.interpolator import JointInterpolator, JointLimits
 
 Q_READY = np.deg2rad(READY_Q_DEG)

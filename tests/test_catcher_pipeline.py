@@ -9,9 +9,10 @@ from scipy.integrate import solve_ivp
 from protocol.conventions import DecisionStatus, project, projection
 from vision_controller.arm import GRIPPER, IRB2000, T_WORLD_BASE
 from vision_controller.arm_motion import CommandedMotion
+from vision_controller.config import READY_Q_DEG, Estimator, Planner, PlannerConfig
 from vision_controller.identification import GRAVITY_M_S2
 from vision_controller.kinematics import forward
-from vision_controller.pipeline import READY_Q_DEG, CatchPlanner, Estimator, Planner, PlannerConfig, StereoRig
+from vision_controller.pipeline import CatchPlanner, StereoRig
 from world_server.layout import CAMERA_K, T_WORLD_CAMERA
 from world_server.sim import Lab
 from world_server.throws import generate_throws, position, velocity

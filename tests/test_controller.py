@@ -8,7 +8,7 @@ from conftest import endpoint, free_port, start_module, stop_process, wait_until
 
 import protocol
 from protocol import keys
-from vision_controller.pipeline import READY_Q_DEG
+from vision_controller.config import READY_Q_DEG
 from world_server.sim import Lab
 
 WORLD = "ctest"

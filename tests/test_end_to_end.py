@@ -3,7 +3,7 @@
 import numpy as np
 
 from harness import RunSettings, run_loopback
-from vision_controller.pipeline import Estimator
+from vision_controller.config import Estimator
 
 
 def test_catches_at_least_19_of_20_seeded_throws(tmp_path):

@@ -27,7 +27,7 @@ from harness.figures.gripper import (
 )
 from harness.figures.joints import joint_motion, joint_motion_figure
 from harness.report import build_report
-from vision_controller.pipeline import Estimator, Planner
+from vision_controller.config import Estimator, Planner
 from world_server import robot
 from world_server.layout import BALL_RADIUS_M
 from world_server.profile import Profile

@@ -5,8 +5,9 @@ import pytest
 
 from protocol.conventions import STAGES, DecisionStatus, projection
 from vision_controller.arm import IRB2000, T_WORLD_BASE, grasp_pose_world
+from vision_controller.config import READY_Q_DEG, PlannerConfig
 from vision_controller.kinematics import forward
-from vision_controller.pipeline import READY_Q_DEG, CatchPlanner, PlannerConfig, StereoRig
+from vision_controller.pipeline import CatchPlanner, StereoRig
 from world_server import robot
 from world_server.sim import Lab
 from world_server.throws import crossing, generate_throws, position

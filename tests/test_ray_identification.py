@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from protocol.conventions import projection
+from vision_controller.config import PlannerConfig
 from vision_controller.identification import MIN_OBSERVATIONS, identify, identify_from_rays
-from vision_controller.pipeline import PlannerConfig
 from vision_controller.prediction import predict_crossing
 from vision_controller.triangulation import triangulate
 from world_server.layout import CAMERA_K, T_WORLD_CAMERA

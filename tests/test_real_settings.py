@@ -9,7 +9,7 @@ from harness import RunData
 from harness.report import build_report
 from harness.report_schema import validate_report
 from harness.settings import CONTROLLER, WORLD, RunSettings
-from vision_controller.pipeline import Estimator, Planner
+from vision_controller.config import Estimator, Planner
 from world_server.profile import Profile
 from world_server.throws import Window
 

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from protocol.conventions import projection
+from vision_controller.config import PlannerConfig
 from vision_controller.features import GreenThreshold, PixelBox, detect_ball
-from vision_controller.pipeline import CatchPlanner, PlannerConfig, StereoRig
+from vision_controller.pipeline import CatchPlanner, StereoRig
 from vision_controller.tracking import BallTracker, TrackerConfig, detect_ball_in_window, search_window
 from world_server.sim import Lab, make_cameras
 from world_server.throws import generate_throws, position

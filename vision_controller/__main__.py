@@ -10,9 +10,8 @@ import zenoh
 
 from protocol import transport
 
-from .config import ControllerConfig
+from .config import ControllerConfig, Estimator, Planner
 from .controller import run
-from .pipeline import Estimator, Planner
 
 
 def _parser() -> argparse.ArgumentParser:

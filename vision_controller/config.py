@@ -1,17 +1,94 @@
-"""The vision controller's settings: which world, how long to wait for its calibration, which
-estimator and planner, and the loop latency it assumes."""
+"""The vision controller's settings: the process's (which world, how long to wait for its
+calibration, which estimator and planner, the loop latency it assumes) and the per-frame
+pipeline's (``PlannerConfig``, with the ``Estimator`` and ``Planner`` choices and the ready pose)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import enum
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from protocol import keys
 
-from .pipeline import Estimator, Planner, PlannerConfig
+from .arm import IRB2000, IRB2000_LIMITS, T_WORLD_BASE, ArmGeometry, ArmLimits
+from .drag_identification import DragFitConfig
+from .features import GreenThreshold
+from .ik_selection import FRONT_NOFLIP, IKBranch
+from .interception import InterceptConfig
+from .prediction import CATCH_PLANE_X_M
+from .tracking import TrackerConfig
 
-__all__ = ["ControllerConfig"]
+__all__ = ["READY_Q_DEG", "ControllerConfig", "Estimator", "Planner", "PlannerConfig"]
+
+# The ready pose the controller commands before its first prediction: the front/no-flip IK
+# solution for the window centre (-3, -0.1, 0.8), as the world documents it.
+READY_Q_DEG = np.array([14.70, 3.65, 57.98, -11.67, -62.13, 5.52])
+READY_Q_DEG.setflags(write=False)
+
+
+class Estimator(enum.Enum):
+    """How the throw is identified from the observations."""
+
+    THESIS = "thesis"  # regression on triangulated samples (eq. 16)
+    RAYS = "rays"  # the throw fitted straight to every image observation (identify_from_rays)
+    DRAG = "drag"  # the throw in air fitted robustly to every observation (identify_with_drag)
+
+
+class Planner(enum.Enum):
+    """How the catch is planned from the identified throw."""
+
+    PLANE = "plane"  # thesis 6.2-6.3: the crossing of X = X_P, gripper along world +x
+    INTERCEPT = "intercept"  # a catch along the flight reachable in time, timed grasp (interception)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    geometry: ArmGeometry = IRB2000
+    T_world_base: np.ndarray = field(default_factory=lambda: T_WORLD_BASE.copy())
+    ready_q_deg: np.ndarray = field(default_factory=lambda: READY_Q_DEG.copy())
+    X_P: float = CATCH_PLANE_X_M
+    first_prediction_sample: int = 6  # thesis 6.2: samples 1..6 give the first prediction
+    ik_branch: IKBranch = FRONT_NOFLIP
+    threshold: GreenThreshold = GreenThreshold()
+    # Where to look for the ball in each image; None searches every image whole (same centroids).
+    tracking: TrackerConfig | None = TrackerConfig()
+    # RAYS starts predicting from as many observations as ``first_prediction_sample`` two-camera
+    # samples would give.
+    estimator: Estimator = Estimator.THESIS
+    planner: Planner = Planner.PLANE
+    # DRAG starts on a rough estimate from two frame pairs, so the arm is moving early.
+    drag_first_observations: int = 4
+    drag: DragFitConfig = DragFitConfig()
+    # Learn the cell's k over the throws (DragPrior), the throw-to-throw spread of k (1/m) assumed.
+    learn_drag: bool = True
+    drag_spread_per_m: float = 0.0015
+    intercept: InterceptConfig = InterceptConfig()
+    limits: ArmLimits = IRB2000_LIMITS
+    latency_s: float = 0.0  # the loop latency assumed until measured (the step's latency_s)
+    # The fingers are shut this long after the ball reaches the palm. The real cell's gripper, at
+    # rest, holds a ball whose fingers shut 0 to 100 ms after it lands on the palm; an arm still
+    # moving lets the ball roll off the palm sooner, so early in that range.
+    shut_after_s: float = 0.02
+    horizon_s: float = 1.0  # how far ahead of a command's effect the flight is predicted
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.estimator, Estimator):
+            raise ValueError(f"estimator must be an Estimator, got {self.estimator!r}")
+        if not isinstance(self.planner, Planner):
+            raise ValueError(f"planner must be a Planner, got {self.planner!r}")
+        if self.planner is Planner.INTERCEPT and self.estimator is not Estimator.DRAG:
+            raise ValueError(
+                f"planner {self.planner.value} needs estimator {Estimator.DRAG.value} (it plans with the"
+                f" estimate's covariance), got estimator {self.estimator.value}"
+            )
+        if not (np.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 1.0):
+            raise ValueError(f"latency_s must be in [0, 1] s, got {self.latency_s}")
+        if self.drag_first_observations < self.drag.min_observations:
+            raise ValueError(
+                f"drag_first_observations must be >= drag.min_observations ({self.drag.min_observations}),"
+                f" got {self.drag_first_observations}"
+            )
 
 
 @dataclass(frozen=True)

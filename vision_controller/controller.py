@@ -1,15 +1,16 @@
 """The vision controller's Zenoh shell: calibration in, frame pairs in, joint commands out.
 
-All perception and control happens in ``pipeline.CatchPlanner``; this module decodes, pairs the
-two cameras' frames by (throw id, frame index), and publishes one command per pair.
+All perception and control happens in ``pipeline.CatchPlanner``; this module takes the decoded
+messages from its ``intake.Intake``, pairs the two cameras' frames by (throw id, frame index), and
+publishes one command per pair through its ``outbox.Outbox``.
 
-With the intercept planner it also follows the robot's state, for the loop latency
-(``latency.LatencyEstimator``). Zenoh runs each subscription's callback on its own thread, so the
-states and the images arrive in no guaranteed order; to keep a lockstep run reproducible, a frame
-pair is answered only once the robot's state of that frame (or a later one) is in, and only the
-states up to it are used. The world publishes a frame's state before its images, so this costs no
-waiting in lockstep; a state that never comes (a realtime world dropping it) holds a pair at most
-``state_wait_s``.
+With the intercept planner it also follows the robot's state, for the loop latency and the
+commands the robot passed over (``robot_feedback.RobotFeedback``). Zenoh runs each subscription's
+callback on its own thread, so the states and the images arrive in no guaranteed order; to keep a
+lockstep run reproducible, a frame pair is answered only once the robot's state of that frame (or
+a later one) is in, and only the states up to it are used. The world publishes a frame's state
+before its images, so this costs no waiting in lockstep; a state that never comes (a realtime world
+dropping it) holds a pair at most ``state_wait_s``.
 """
 
 from __future__ import annotations
@@ -19,47 +20,34 @@ import queue
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
 
 import zenoh
 
 import protocol
 from protocol import keys
-from protocol.checks import (
-    check_frame_elapsed,
-    check_frame_time,
-    check_image_size,
-    check_key_ids,
-    check_throw_id,
-)
-from protocol.conventions import CAMERA_IDS, CAMERA_RATE_HZ, DecisionStatus, unpack_send_time
+from protocol.checks import check_frame_elapsed, check_frame_time, check_image_size, check_throw_id
+from protocol.conventions import CAMERA_IDS, CAMERA_RATE_HZ
 from protocol.fields import Rejection
-from protocol.guard import Inbox, RateLimitedLog, Rejections
+from protocol.guard import RateLimitedLog, Rejections
 
 from .calibration import fetch_calibration, rig_from
-from .config import ControllerConfig
-from .latency import LatencyEstimator
-from .pipeline import CatchPlanner, Planner, PlannerConfig, StereoRig
-from .trace import StageTimes, log_timing, trace_message
+from .config import ControllerConfig, Planner, PlannerConfig
+from .intake import Intake, WorldPresence
+from .outbox import Outbox
+from .pipeline import CatchPlanner, StereoRig
+from .robot_feedback import RobotFeedback
+from .trace import StageTimes, log_timing
 
 __all__ = ["VisionController", "run"]
 
 log = logging.getLogger("vision_controller")
 
-# Inbox lanes: a flood of one kind pushes out only older messages of that kind. Lockstep never has
-# more than a frame pair in flight; realtime wants the newest frames anyway.
-_INBOX = {protocol.Image: 8, protocol.RobotState: 16, protocol.ThrowEvent: 16, "presence": 4}
 # A throw whose images stopped this long ago is over even if its end event was lost (realtime drops).
 _IDLE_S = 1.0
 # Images of the next throw that came before its start (or the current throw's end) are held this
 # long, at most _EARLY_IMAGES of them.
 _EARLY_S = 1.0
 _EARLY_IMAGES = 4
-
-
-@dataclass(frozen=True)
-class _WorldPresence:
-    alive: bool
 
 
 class VisionController:
@@ -79,11 +67,8 @@ class VisionController:
         self.stop = stop
         self.planner = CatchPlanner(rig, planner_config)
         self.times = StageTimes()
-        # World put -> here, per accepted image, from the send-time attachment (the newest 10^5).
-        self.latency_s: deque[float] = deque(maxlen=100_000)
         self.rejections = rejections
         self._infos = infos  # the calibration the rig was built from: images must match its sizes
-        self._inbox: Inbox = Inbox(_INBOX)
         self._pending: dict[tuple[int, int], dict[str, protocol.Image]] = {}
         self._throw_id: int | None = None
         self._last_frame = -1
@@ -92,67 +77,17 @@ class VisionController:
         self._ended: int | None = None  # the id of the throw whose end event came last
         self._early: deque[tuple[float, protocol.Image]] = deque()  # next throw's images, held
         self._uses_state = planner_config.planner is Planner.INTERCEPT
-        self.latency = LatencyEstimator(planner_config.latency_s)
-        self._frame_t_s: dict[int, float] = {}  # capture time of each frame of this throw answered
-        self._followed_frame = -1  # the latest frame whose command the robot's state showed it following
-        self._states: list[protocol.RobotState] = []  # this throw's, not yet folded into the latency
-        self._state_seen: tuple[int, int] = (-1, -1)  # (throw id, frame) of the latest robot state
+        self.feedback = RobotFeedback(planner_config.latency_s)
         self._ready: list[tuple[int, int, dict, float]] = []  # pairs waiting for their robot state
         w = config.world_id
-        self._publisher = session.declare_publisher(
-            keys.robot_command(w), congestion_control=zenoh.CongestionControl.BLOCK
-        )
-        self._trace_publisher = session.declare_publisher(
-            keys.controller_trace(w), congestion_control=zenoh.CongestionControl.BLOCK
-        )
-        self._subscribers = [
-            session.declare_subscriber(keys.camera_images(w), self._on_message(protocol.Image)),
-            session.declare_subscriber(keys.throw_event(w), self._on_message(protocol.ThrowEvent)),
-        ]
-        if self._uses_state:
-            self._subscribers.append(
-                session.declare_subscriber(keys.robot_state(w), self._on_message(protocol.RobotState))
-            )
-        self._world_watch = session.liveliness().declare_subscriber(
-            keys.liveliness(w, keys.ROLE_WORLD), self._on_world_token, history=True
-        )
+        self._outbox = Outbox(session, w, rejections)
+        self.intake = Intake(session, w, rejections, self._check_image, robot_states=self._uses_state)
         self._world_lost = False
         # Whether the world's liveliness token is here: only then do throws start. It was when the
         # calibration came; the subscriber below says when it goes (and comes back).
         self._world_present = True
         # Declared last: a world that sees the token may rely on the subscriptions above.
         self._token = session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_CONTROLLER))
-
-    # -- Zenoh callbacks -------------------------------------------------------------------------
-
-    def _decode(self, sample: zenoh.Sample, cls):
-        try:
-            message = protocol.decode(sample.payload.to_bytes(), expected=cls)
-            if cls is protocol.Image:
-                check_key_ids(sample.key_expr, message)
-                # Checked here too, against the loop's state as it is now, so that a flood of
-                # implausible images never takes the inbox's places from the world's.
-                self._check_image(message)
-            return message
-        except protocol.ProtocolError as exc:
-            self.rejections.reject(exc.kind, "rejected %s on %s: %s", cls.__name__, sample.key_expr, exc)
-            return None
-
-    def _on_message(self, cls):
-        def callback(sample: zenoh.Sample) -> None:
-            message = self._decode(sample, cls)
-            if message is None:
-                return
-            attachment = sample.attachment
-            sent_ns = None if attachment is None else unpack_send_time(attachment.to_bytes())
-            if sent_ns is not None:
-                self.latency_s.append((time.time_ns() - sent_ns) * 1e-9)
-            self._inbox.put(message, cls)
-
-        return callback
-
-    def _on_world_token(self, sample: zenoh.Sample) -> None:
-        self._inbox.put(_WorldPresence(alive=sample.kind == zenoh.SampleKind.PUT), "presence")
 
     def _reject(self, exc: protocol.ProtocolError, what: str) -> None:
         self.rejections.reject(exc.kind, "rejected %s: %s", what, exc)
@@ -162,11 +97,11 @@ class VisionController:
     def run(self) -> None:
         while not self.stop.is_set():
             try:
-                message = self._inbox.get(timeout=0.02 if self._ready else 0.1)
+                message = self.intake.get(timeout=0.02 if self._ready else 0.1)
             except queue.Empty:
                 self._answer_ready()
                 continue
-            if isinstance(message, _WorldPresence):
+            if isinstance(message, WorldPresence):
                 self._on_world_presence(message.alive)
             elif isinstance(message, protocol.ThrowEvent):
                 self._on_throw_event(message)
@@ -184,30 +119,7 @@ class VisionController:
             if exc.kind is not Rejection.STALE:  # the last throw's states trail into the next one
                 self._reject(exc, f"robot state of throw {state.throw_id} frame {state.frame}")
             return
-        if (state.throw_id, state.frame) > self._state_seen:
-            self._state_seen = (state.throw_id, state.frame)
-        if self._throw_id is None or state.throw_id >= self._throw_id:
-            self._states.append(state)
-
-    def _fold_states(self, up_to_frame: int) -> None:
-        """Learn from this throw's robot states of frames <= ``up_to_frame``: the latency, and which
-        answered frames' commands the robot passed over (those its state never showed it
-        following, though a later one's it did)."""
-        later = []
-        for state in sorted(self._states, key=lambda s: (s.throw_id, s.frame)):
-            if state.throw_id != self._throw_id or state.frame > up_to_frame:
-                later.append(state)
-                continue
-            frame = state.command_frame
-            frame_t_s = self._frame_t_s.get(frame) if frame is not None else None
-            if frame_t_s is not None and state.command_t_s is not None:
-                self.latency.add(frame_t_s, state.command_t_s)
-            if frame is not None and frame > self._followed_frame:
-                for skipped in range(self._followed_frame + 1, frame):
-                    if skipped in self._frame_t_s:
-                        self.planner.not_carried_out(self._frame_t_s[skipped])
-                self._followed_frame = frame
-        self._states = later
+        self.feedback.add(state, self._throw_id)
 
     def _on_world_presence(self, alive: bool) -> None:
         self._world_present = alive
@@ -243,9 +155,7 @@ class VisionController:
         self._answered.clear()
         self._throw_wall = self._last_image_wall = time.monotonic()
         self._pending.clear()
-        self._frame_t_s.clear()
-        self._followed_frame = -1
-        self._states = [s for s in self._states if s.throw_id >= throw_id]
+        self.feedback.start_throw(throw_id)
         self.planner.reset()
 
     def _may_start_next(self) -> bool:
@@ -371,59 +281,27 @@ class VisionController:
         all of them when ``force``d (a new throw starts: the robot's states of this one are in)."""
         while self._ready:
             throw_id, frame, pair, deadline = self._ready[0]
-            waiting = self._state_seen < (throw_id, frame) and time.monotonic() < deadline
+            waiting = self.feedback.seen < (throw_id, frame) and time.monotonic() < deadline
             if waiting and not force and not self.stop.is_set():
                 return
             self._ready.pop(0)
-            self._fold_states(frame)
+            self.feedback.fold(self._throw_id, frame, self.planner)
             self._publish_answer(throw_id, frame, pair)
 
     def _publish_answer(self, throw_id: int, frame: int, pair: dict[str, protocol.Image]) -> None:
         t_s = next(iter(pair.values())).t_s
-        self._frame_t_s[frame] = t_s
+        self.feedback.frame_t_s[frame] = t_s
         # IK branches are chosen nearest the joints last commanded, where the robot is heading;
         # the intercept planner knows where that is from its own replay of its commands.
-        latency_s = self.latency.value_s if self._uses_state else None
+        latency_s = self.feedback.latency.value_s if self._uses_state else None
         decision = self.planner.step(t_s, {cam: image.pixels() for cam, image in pair.items()}, latency_s)
         self.times.add(self.planner.timings)
-        crossing = decision.crossing
-        command = protocol.JointCommand(
-            throw_id=throw_id,
-            frame=frame,
-            q_deg=decision.q_deg,
-            grasp_world=None if crossing is None else crossing.point,
-            t_P_s=None if crossing is None else crossing.t_P,
-            samples=decision.samples,
-            t_arrive_s=decision.t_arrive_s,
-            t_close_s=decision.t_close_s,
-        )
-        self._publisher.put(protocol.encode(command))
-        self._trace_publisher.put(
-            protocol.encode(
-                trace_message(throw_id, frame, t_s, decision, self.planner.timings, self.rejections.total())
-            )
-        )
-        if decision.status in (DecisionStatus.PREDICTED, DecisionStatus.TOO_LATE):
-            log.debug("throw %d frame %d: grasp %s after %d samples", throw_id, frame, crossing.point, decision.samples)
-        elif decision.status not in (DecisionStatus.COLLECTING_SAMPLES, DecisionStatus.SAMPLE_LOST):
-            log.info(
-                "throw %d frame %d: kept the last command: %s %s",
-                throw_id,
-                frame,
-                decision.status.value,
-                decision.detail,
-            )
+        self._outbox.publish(throw_id, frame, t_s, decision, self.planner.timings)
 
     def close(self) -> None:
         self._token.undeclare()
-        self._world_watch.undeclare()
-        for subscriber in self._subscribers:
-            subscriber.undeclare()
+        self.intake.close()
         self.rejections.flush()
-
-    def inbox_dropped(self) -> dict[str, int]:
-        """Messages the full inbox pushed out, per kind."""
-        return {getattr(lane, "__name__", lane): n for lane, n in self._inbox.dropped().items()}
 
 
 def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Event) -> int:
@@ -445,11 +323,11 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
             controller.run()
         finally:
             controller.close()
-        log_timing(log, controller.times, controller.latency_s)
-        if controller.latency.samples:
-            log.info("loop latency %.1f ms (%d reports)", 1e3 * controller.latency.value_s, controller.latency.samples)
+        log_timing(log, controller.times, controller.intake.latency_s)
+        if (latency := controller.feedback.latency).samples:
+            log.info("loop latency %.1f ms (%d reports)", 1e3 * latency.value_s, latency.samples)
         if rejected := rejections.counts():
             log.info("rejected messages: %s", rejected)
-        if dropped := controller.inbox_dropped():
+        if dropped := controller.intake.dropped():
             log.info("inbox full, oldest dropped: %s", dropped)
     return 0

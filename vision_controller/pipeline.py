@@ -4,68 +4,41 @@ feature points (5.1) -> triangulation (5.2) -> identification (6.1) -> grasp pre
 -> inverse kinematics (6.3). The Zenoh shell feeds it decoded images; a test or a replay can feed
 it the same pixels and gets the same commands.
 
-Beyond the thesis, two choices: the ``Estimator`` (``thesis``: eq. 16 on triangulated samples;
-``rays``: eq. 1-3 fitted to every image observation; ``drag``: the throw in air, drag coefficient
-unknown, fitted robustly to every observation with its covariance) and the ``Planner`` (``plane``:
-thesis 6.2, the crossing of X = X_P with the thesis's gripper orientation, as fast as the arm
-goes; ``intercept``: a catch point and time chosen along the predicted flight that the arm reaches
-in time under its jerk-limited motion, the gripper facing the ball, with an arrival time and a
-timed grasp, every decision made for the moment it takes effect, one loop latency after capture).
-``thesis`` + ``plane`` is the thesis's controller, unchanged.
+Beyond the thesis, two choices, set in ``config.PlannerConfig``: the ``Estimator`` (``thesis``:
+eq. 16 on triangulated samples; ``rays``: eq. 1-3 fitted to every image observation; ``drag``: the
+throw in air, drag coefficient unknown, fitted robustly to every observation with its covariance)
+and the ``Planner`` (``plane``: thesis 6.2, the crossing of X = X_P with the thesis's gripper
+orientation, as fast as the arm goes; ``intercept``: a catch point and time chosen along the
+predicted flight that the arm reaches in time under its jerk-limited motion, the gripper facing the
+ball, with an arrival time and a timed grasp, every decision made for the moment it takes effect,
+one loop latency after capture). ``thesis`` + ``plane`` is the thesis's controller, unchanged. Each
+frame pair's answer is a ``decision.Decision``.
 """
 
 from __future__ import annotations
 
-import enum
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from protocol.conventions import DecisionStatus
 
-from .arm import GRIPPER, IRB2000, IRB2000_LIMITS, T_WORLD_BASE, ArmGeometry, ArmLimits, grasp_pose_world
+from .arm import GRIPPER, grasp_pose_world
 from .arm_motion import CommandedMotion
-from .drag_identification import DragEstimate, DragFitConfig, DragPrior, identify_with_drag
-from .features import GreenThreshold
+from .config import Estimator, Planner, PlannerConfig
+from .decision import Decision
+from .drag_identification import DragEstimate, DragPrior, identify_with_drag
 from .flight import crossing_times
 from .grasp import close_time
 from .identification import ThrowEstimate, identify, identify_from_rays
-from .ik_selection import FRONT_NOFLIP, IKBranch, solve
-from .interception import CatchCandidate, InterceptConfig, candidates, choose, still_meets
-from .prediction import CATCH_PLANE_X_M, Crossing, predict_crossing
-from .tracking import BallTracker, TrackerConfig
+from .ik_selection import solve
+from .interception import CatchCandidate, candidates, choose, still_meets
+from .prediction import Crossing, predict_crossing
+from .tracking import BallTracker
 from .triangulation import triangulate
 
-__all__ = [
-    "Estimator",
-    "Planner",
-    "READY_Q_DEG",
-    "CatchPlanner",
-    "Decision",
-    "PlannerConfig",
-    "StereoRig",
-]
-
-# The ready pose the controller commands before its first prediction: the front/no-flip IK
-# solution for the window centre (-3, -0.1, 0.8), as the world documents it.
-READY_Q_DEG = np.array([14.70, 3.65, 57.98, -11.67, -62.13, 5.52])
-READY_Q_DEG.setflags(write=False)
-
-
-class Estimator(enum.Enum):
-    """How the throw is identified from the observations."""
-
-    THESIS = "thesis"  # regression on triangulated samples (eq. 16)
-    RAYS = "rays"  # the throw fitted straight to every image observation (identify_from_rays)
-    DRAG = "drag"  # the throw in air fitted robustly to every observation (identify_with_drag)
-
-
-class Planner(enum.Enum):
-    """How the catch is planned from the identified throw."""
-
-    PLANE = "plane"  # thesis 6.2-6.3: the crossing of X = X_P, gripper along world +x
-    INTERCEPT = "intercept"  # a catch along the flight reachable in time, timed grasp (interception)
+__all__ = ["CatchPlanner", "StereoRig"]
 
 
 @dataclass(frozen=True)
@@ -76,79 +49,6 @@ class StereoRig:
     camera_b: str
     P_a: np.ndarray
     P_b: np.ndarray
-
-
-@dataclass(frozen=True)
-class PlannerConfig:
-    geometry: ArmGeometry = IRB2000
-    T_world_base: np.ndarray = field(default_factory=lambda: T_WORLD_BASE.copy())
-    ready_q_deg: np.ndarray = field(default_factory=lambda: READY_Q_DEG.copy())
-    X_P: float = CATCH_PLANE_X_M
-    first_prediction_sample: int = 6  # thesis 6.2: samples 1..6 give the first prediction
-    ik_branch: IKBranch = FRONT_NOFLIP
-    threshold: GreenThreshold = GreenThreshold()
-    # Where to look for the ball in each image; None searches every image whole (same centroids).
-    tracking: TrackerConfig | None = TrackerConfig()
-    # RAYS starts predicting from as many observations as ``first_prediction_sample`` two-camera
-    # samples would give.
-    estimator: Estimator = Estimator.THESIS
-    planner: Planner = Planner.PLANE
-    # DRAG starts on a rough estimate from two frame pairs, so the arm is moving early.
-    drag_first_observations: int = 4
-    drag: DragFitConfig = DragFitConfig()
-    # Learn the cell's k over the throws (DragPrior), the throw-to-throw spread of k (1/m) assumed.
-    learn_drag: bool = True
-    drag_spread_per_m: float = 0.0015
-    intercept: InterceptConfig = InterceptConfig()
-    limits: ArmLimits = IRB2000_LIMITS
-    latency_s: float = 0.0  # the loop latency assumed until measured (the step's latency_s)
-    # The fingers are shut this long after the ball reaches the palm. The real cell's gripper, at
-    # rest, holds a ball whose fingers shut 0 to 100 ms after it lands on the palm; an arm still
-    # moving lets the ball roll off the palm sooner, so early in that range.
-    shut_after_s: float = 0.02
-    horizon_s: float = 1.0  # how far ahead of a command's effect the flight is predicted
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.estimator, Estimator):
-            raise ValueError(f"estimator must be an Estimator, got {self.estimator!r}")
-        if not isinstance(self.planner, Planner):
-            raise ValueError(f"planner must be a Planner, got {self.planner!r}")
-        if self.planner is Planner.INTERCEPT and self.estimator is not Estimator.DRAG:
-            raise ValueError(
-                f"planner {self.planner.value} needs estimator {Estimator.DRAG.value} (it plans with the"
-                f" estimate's covariance), got estimator {self.estimator.value}"
-            )
-        if not (np.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 1.0):
-            raise ValueError(f"latency_s must be in [0, 1] s, got {self.latency_s}")
-        if self.drag_first_observations < self.drag.min_observations:
-            raise ValueError(
-                f"drag_first_observations must be >= drag.min_observations ({self.drag.min_observations}),"
-                f" got {self.drag_first_observations}"
-            )
-
-
-@dataclass(frozen=True, eq=False)
-class Decision:
-    """What to command for one frame pair, and why."""
-
-    q_deg: np.ndarray
-    samples: int  # 3-D samples of this throw so far
-    status: DecisionStatus  # PREDICTED, or why the last command (the ready pose at first) was kept
-    crossing: Crossing | None = None  # the prediction this command serves, if any
-    estimate: ThrowEstimate | None = None  # this frame pair's identification, if any
-    p_world: np.ndarray | None = None  # this frame pair's triangulated ball, if seen by both
-    uv: dict = field(default_factory=dict)  # camera id -> (2,) centroid, for cameras that saw it
-    detail: str = ""  # free text for people (which grasp point, which limit); no code compares it
-    # Planner INTERCEPT: arrive at q_deg at t_arrive_s, start closing the fingers at t_close_s.
-    t_arrive_s: float | None = None
-    t_close_s: float | None = None
-    # Estimator DRAG: the estimated drag coefficient (1/m); planner INTERCEPT: the 1-sigma lateral
-    # uncertainty of the catch point (m) and the loop latency the decision assumed (s).
-    drag_k_per_m: float | None = None
-    catch_sigma_m: float | None = None
-    latency_s: float | None = None
-    # Camera id -> True if the ball was found in its tracking window, False if the image was searched whole.
-    window: dict = field(default_factory=dict)
 
 
 class CatchPlanner:

@@ -1,0 +1,110 @@
+"""The controller's message intake: its Zenoh subscriptions, decoded and checked, into one inbox.
+
+Zenoh runs each subscription's callback on its own thread. Each callback decodes its message,
+counts and drops what fails, notes the world-to-controller latency from the send-time attachment,
+and puts the rest in an ``Inbox`` the controller's loop takes them from one at a time.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import zenoh
+
+import protocol
+from protocol import keys
+from protocol.checks import check_key_ids
+from protocol.conventions import unpack_send_time
+from protocol.guard import Inbox, Rejections
+
+__all__ = ["Intake", "WorldPresence"]
+
+# Inbox lanes: a flood of one kind pushes out only older messages of that kind. Lockstep never has
+# more than a frame pair in flight; realtime wants the newest frames anyway.
+_INBOX = {protocol.Image: 8, protocol.RobotState: 16, protocol.ThrowEvent: 16, "presence": 4}
+
+
+@dataclass(frozen=True)
+class WorldPresence:
+    """The world's liveliness token came (``alive``) or went."""
+
+    alive: bool
+
+
+class Intake:
+    """The subscriptions to world ``world_id``'s images, throw events, robot states (only when
+    ``robot_states``) and liveliness token, feeding one inbox. ``check_image`` is the controller's
+    check of an image against its state (raises ``ProtocolError``), run on the callback's thread."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        world_id: str,
+        rejections: Rejections,
+        check_image: Callable[[protocol.Image], object],
+        *,
+        robot_states: bool,
+    ):
+        self.rejections = rejections
+        self._check_image = check_image
+        # World put -> here, per accepted image, from the send-time attachment (the newest 10^5).
+        self.latency_s: deque[float] = deque(maxlen=100_000)
+        self._inbox: Inbox = Inbox(_INBOX)
+        w = world_id
+        self._subscribers = [
+            session.declare_subscriber(keys.camera_images(w), self._on_message(protocol.Image)),
+            session.declare_subscriber(keys.throw_event(w), self._on_message(protocol.ThrowEvent)),
+        ]
+        if robot_states:
+            self._subscribers.append(
+                session.declare_subscriber(keys.robot_state(w), self._on_message(protocol.RobotState))
+            )
+        self._world_watch = session.liveliness().declare_subscriber(
+            keys.liveliness(w, keys.ROLE_WORLD), self._on_world_token, history=True
+        )
+
+    def get(self, timeout: float):
+        """The oldest message in (a ``WorldPresence`` for the world's token); ``queue.Empty`` if
+        none came within ``timeout`` s."""
+        return self._inbox.get(timeout=timeout)
+
+    def _decode(self, sample: zenoh.Sample, cls):
+        try:
+            message = protocol.decode(sample.payload.to_bytes(), expected=cls)
+            if cls is protocol.Image:
+                check_key_ids(sample.key_expr, message)
+                # Checked here too, against the loop's state as it is now, so that a flood of
+                # implausible images never takes the inbox's places from the world's.
+                self._check_image(message)
+            return message
+        except protocol.ProtocolError as exc:
+            self.rejections.reject(exc.kind, "rejected %s on %s: %s", cls.__name__, sample.key_expr, exc)
+            return None
+
+    def _on_message(self, cls):
+        def callback(sample: zenoh.Sample) -> None:
+            message = self._decode(sample, cls)
+            if message is None:
+                return
+            attachment = sample.attachment
+            sent_ns = None if attachment is None else unpack_send_time(attachment.to_bytes())
+            if sent_ns is not None:
+                self.latency_s.append((time.time_ns() - sent_ns) * 1e-9)
+            self._inbox.put(message, cls)
+
+        return callback
+
+    def _on_world_token(self, sample: zenoh.Sample) -> None:
+        self._inbox.put(WorldPresence(alive=sample.kind == zenoh.SampleKind.PUT), "presence")
+
+    def close(self) -> None:
+        self._world_watch.undeclare()
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+
+    def dropped(self) -> dict[str, int]:
+        """Messages the full inbox pushed out, per kind."""
+        return {getattr(lane, "__name__", lane): n for lane, n in self._inbox.dropped().items()}
