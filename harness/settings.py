@@ -19,7 +19,7 @@ from pathlib import Path
 
 from protocol import keys
 from protocol.conventions import Clock
-from vision_controller.config import Estimator, Planner
+from vision_controller.config import Estimator, Learning, Planner
 from world_server.profile import CellConfig, Profile
 from world_server.throws import Window
 
@@ -133,6 +133,13 @@ class RunSettings:
     )
     planner: Planner = passed(
         "--planner", Planner.PLANE, CONTROLLER, "the controller's catch planning (see vision-controller --help)"
+    )
+    learning: Learning = passed(
+        "--learning",
+        Learning.ACROSS_THROWS,
+        CONTROLLER,
+        "what the controller carries from throw to throw; per-throw: nothing, so each throw's result"
+        " is independent of the others and --jobs N gives the one-job run's results",
     )
     profile: Profile = passed("--profile", Profile.THESIS, WORLD, "the lab: the thesis's, or a real cell (docs/lab.md)")
     window: Window | None = passed(

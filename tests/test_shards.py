@@ -13,7 +13,9 @@ from harness.evaluation import evaluate
 from harness.rundata import RunData, ThrowRecord
 from harness.settings import RunSettings
 from harness.shards import Shard, merge, merge_world_stats, plan_shards
+from vision_controller.config import Estimator, Learning, Planner
 from world_server.__main__ import cli as world_cli
+from world_server.profile import Profile
 
 # Timing is the one thing a parallel run changes.
 TIMING = {"controller_frame_pair_ms", "stage_median_ms", "wall_s", "throws_per_minute"}
@@ -208,3 +210,18 @@ def test_the_command_line_refuses_a_recording_of_several_pairs(capsys, tmp_path)
     assert cli(["run", "--throws", "2", "--jobs", "2", "--record", str(tmp_path / "r.mcap")]) == 1
     assert "record needs the run's traffic in one place" in capsys.readouterr().err
     assert not (tmp_path / "r.mcap").exists()
+
+
+def test_the_learning_catcher_run_per_throw_gives_the_single_pairs_report_on_two_jobs():
+    settings = RunSettings(
+        throws=4,
+        seed=3,
+        profile=Profile.REAL,
+        estimator=Estimator.DRAG,
+        planner=Planner.INTERCEPT,
+        learning=Learning.PER_THROW,
+    )
+    one, two = evaluate(settings), evaluate(dataclasses.replace(settings, jobs=2))
+    assert one.report["settings"]["learning"] == "per-throw"
+    assert one.summary["caught"] >= 1
+    assert _differences(two.report, one.report) == []

@@ -10,7 +10,7 @@ import zenoh
 
 from protocol import transport
 
-from .config import ControllerConfig, Estimator, Planner
+from .config import ControllerConfig, Estimator, Learning, Planner
 from .controller import run
 
 
@@ -48,6 +48,14 @@ def _parser() -> argparse.ArgumentParser:
         help="intercept: the loop latency (capture to command in effect) assumed until the robot's "
         "reports measure it (default: 0)",
     )
+    parser.add_argument(
+        "--learning",
+        choices=[m.value for m in Learning],
+        default=ControllerConfig.learning.value,
+        help="what carries over from throw to throw: across-throws, the drag prior finished throws "
+        "taught and the measured loop latency; per-throw, nothing, so every throw's result is "
+        "independent of the throws before it (default: across-throws)",
+    )
     parser.add_argument("--log-level", type=str.upper, choices=transport.LOG_LEVELS, default="INFO")
     transport.add_zenoh_arguments(parser, default_listen=None, default_connect=[transport.DEFAULT_ENDPOINT])
     return parser
@@ -64,6 +72,7 @@ def cli(argv: list[str] | None = None) -> int:
             estimator=Estimator(args.estimator),
             planner=Planner(args.planner),
             latency_s=1e-3 * args.latency_ms,
+            learning=Learning(args.learning),
         )
         config.planner_config()  # a bad combination of options fails here, before any network
     except ValueError as exc:

@@ -19,7 +19,7 @@ from .interception import InterceptConfig
 from .prediction import CATCH_PLANE_X_M
 from .tracking import TrackerConfig
 
-__all__ = ["READY_Q_DEG", "ControllerConfig", "Estimator", "Planner", "PlannerConfig"]
+__all__ = ["READY_Q_DEG", "ControllerConfig", "Estimator", "Learning", "Planner", "PlannerConfig"]
 
 # The ready pose the controller commands before its first prediction: the front/no-flip IK
 # solution for the window centre (-3, -0.1, 0.8), as the world documents it.
@@ -40,6 +40,15 @@ class Planner(enum.Enum):
 
     PLANE = "plane"  # thesis 6.2-6.3: the crossing of X = X_P, gripper along world +x
     INTERCEPT = "intercept"  # a catch along the flight reachable in time, timed grasp (interception)
+
+
+class Learning(enum.Enum):
+    """What the controller carries from one throw to the next (the drag-aware catcher learns)."""
+
+    ACROSS_THROWS = "across-throws"  # the drag prior finished throws taught, the measured loop latency
+    # Nothing: every throw starts from the priors alone, so its result does not depend on the
+    # throws before it (and a run split into shards gives the single run's results).
+    PER_THROW = "per-throw"
 
 
 @dataclass(frozen=True)
@@ -99,6 +108,7 @@ class ControllerConfig:
     planner: Planner = Planner.PLANE
     latency_s: float = 0.0  # the loop latency assumed until the robot's reports measure it
     state_wait_s: float = 0.25  # intercept: how long a frame pair may wait for its robot state
+    learning: Learning = Learning.ACROSS_THROWS
 
     def __post_init__(self) -> None:
         keys.check_chunk(self.world_id, "world id")
@@ -110,9 +120,16 @@ class ControllerConfig:
             raise ValueError(f"planner must be a Planner, got {self.planner!r}")
         if not (np.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 1.0):
             raise ValueError(f"latency must be in [0, 1000] ms, got {1e3 * self.latency_s:g} ms")
+        if not isinstance(self.learning, Learning):
+            raise ValueError(f"learning must be a Learning, got {self.learning!r}")
         if not self.state_wait_s >= 0:
             raise ValueError(f"state_wait_s must be >= 0, got {self.state_wait_s}")
 
     def planner_config(self) -> PlannerConfig:
         """The pipeline's settings these options select (raises ValueError on a bad combination)."""
-        return PlannerConfig(estimator=self.estimator, planner=self.planner, latency_s=self.latency_s)
+        return PlannerConfig(
+            estimator=self.estimator,
+            planner=self.planner,
+            latency_s=self.latency_s,
+            learn_drag=self.learning is Learning.ACROSS_THROWS,
+        )

@@ -31,7 +31,7 @@ from protocol.fields import Rejection
 from protocol.guard import RateLimitedLog, Rejections
 
 from .calibration import fetch_calibration, rig_from
-from .config import ControllerConfig, Planner, PlannerConfig
+from .config import ControllerConfig, Learning, Planner, PlannerConfig
 from .intake import Intake, WorldPresence
 from .outbox import Outbox
 from .pipeline import CatchPlanner, StereoRig
@@ -155,7 +155,7 @@ class VisionController:
         self._answered.clear()
         self._throw_wall = self._last_image_wall = time.monotonic()
         self._pending.clear()
-        self.feedback.start_throw(throw_id)
+        self.feedback.start_throw(throw_id, forget_latency=self.config.learning is Learning.PER_THROW)
         self.planner.reset()
 
     def _may_start_next(self) -> bool:

@@ -40,8 +40,11 @@ class RobotFeedback:
         if throw_id is None or state.throw_id >= throw_id:
             self._states.append(state)
 
-    def start_throw(self, throw_id: int) -> None:
-        """Forget the last throw's frames; keep the states of this throw and later ones."""
+    def start_throw(self, throw_id: int, forget_latency: bool = False) -> None:
+        """Forget the last throw's frames (with ``forget_latency`` its latency measurements too:
+        the prior stands again); keep the states of this throw and later ones."""
+        if forget_latency:
+            self.latency = LatencyEstimator(self.latency.prior_s)
         self.frame_t_s.clear()
         self._followed_frame = -1
         self._states = [s for s in self._states if s.throw_id >= throw_id]
