@@ -19,7 +19,7 @@ from pathlib import Path
 
 from protocol import keys
 from protocol.conventions import Clock
-from vision_controller.config import Estimator, Learning, Planner
+from vision_controller.config import CatchAt, Estimator, Learning, Planner
 from world_server.profile import CellConfig, Profile
 from world_server.throws import Window
 
@@ -134,6 +134,14 @@ class RunSettings:
     planner: Planner = passed(
         "--planner", Planner.PLANE, CONTROLLER, "the controller's catch planning (see vision-controller --help)"
     )
+    catch_at: CatchAt | None = passed(
+        "--catch-at",
+        None,
+        CONTROLLER,
+        "where the intercept planner may catch (default: the profile's task: plane in the thesis's lab,"
+        " which judges at X = -3, region in the real cell)",
+        kind=CatchAt,
+    )
     learning: Learning = passed(
         "--learning",
         Learning.ACROSS_THROWS,
@@ -198,6 +206,11 @@ class RunSettings:
         return 1e3 * CellConfig.for_profile(self.profile).latency_s
 
     @property
+    def profile_catch_at(self) -> CatchAt:
+        """Where the profile's cell counts a catch: the thesis's lab at its plane, a real cell anywhere."""
+        return CatchAt.PLANE if self.profile is Profile.THESIS else CatchAt.REGION
+
+    @property
     def expected_throws(self) -> int:
         """How many throws the world will serve (reads ``throws_file``; ValueError if it is bad)."""
         total = self.listed_throws
@@ -237,6 +250,8 @@ class RunSettings:
             # The controller knows the cell's nominal latency as a prior (a datasheet figure); it
             # measures the real one from the robot's reports.
             args += ["--latency-ms", _option_value(self.nominal_latency_ms)]
+            if self.catch_at is None:
+                args += ["--catch-at", _option_value(self.profile_catch_at)]
         return args + list(self.world_args if to == WORLD else self.controller_args)
 
     def report_settings(self) -> dict:

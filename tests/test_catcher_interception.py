@@ -135,7 +135,7 @@ def test_meeting_measures_the_miss_and_the_angles_in_the_tool_frame():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"x_near_m": -2.0, "x_far_m": -3.0}, "must be below x_far_m"),
+        ({"x_near_m": -2.0, "x_far_m": -3.0}, "must not be above x_far_m"),
         ({"x_step_m": 0.0}, "x_step_m must be > 0"),
         ({"tilt_fractions": (1.5,)}, r"tilt_fractions must be in \[0, 1\]"),
         ({"margin_s": -0.1}, "must be >= 0"),

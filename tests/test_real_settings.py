@@ -9,7 +9,7 @@ from harness import RunData
 from harness.report import build_report
 from harness.report_schema import validate_report
 from harness.settings import CONTROLLER, WORLD, RunSettings
-from vision_controller.config import Estimator, Planner
+from vision_controller.config import CatchAt, ControllerConfig, Estimator, Planner
 from world_server.profile import Profile
 from world_server.throws import Window
 
@@ -32,7 +32,21 @@ def test_the_real_profile_gives_the_controller_its_nominal_latency():
     explicit = RunSettings(profile=Profile.REAL, window=Window.STANDARD, latency_ms=90.0)
     world = explicit.process_args(WORLD)
     assert world[world.index("--window") + 1] == "standard" and world[world.index("--latency-ms") + 1] == "90.0"
-    assert explicit.process_args(CONTROLLER)[-2:] == ["--latency-ms", "90.0"]
+    assert explicit.process_args(CONTROLLER)[-4:] == ["--latency-ms", "90.0", "--catch-at", "region"]
+
+
+def test_the_controller_catches_where_the_profile_counts_a_catch_unless_told():
+    def catch_at(settings):
+        args = settings.process_args(CONTROLLER)
+        assert args.count("--catch-at") == 1
+        return args[args.index("--catch-at") + 1]
+
+    assert catch_at(RunSettings(profile=Profile.THESIS)) == "plane"
+    assert catch_at(RunSettings(profile=Profile.REAL)) == "region"
+    assert catch_at(RunSettings(profile=Profile.THESIS, catch_at=CatchAt.REGION)) == "region"
+    one_plane = ControllerConfig(estimator=Estimator.DRAG, planner=Planner.INTERCEPT, catch_at=CatchAt.PLANE)
+    assert one_plane.planner_config().intercept.planes_x_m.tolist() == [-3.0]
+    assert len(ControllerConfig().planner_config().intercept.planes_x_m) > 1
 
 
 def test_a_wrong_kind_of_setting_is_refused():

@@ -10,7 +10,7 @@ import zenoh
 
 from protocol import transport
 
-from .config import ControllerConfig, Estimator, Learning, Planner
+from .config import CatchAt, ControllerConfig, Estimator, Learning, Planner
 from .controller import run
 
 
@@ -49,6 +49,14 @@ def _parser() -> argparse.ArgumentParser:
         "reports measure it (default: 0)",
     )
     parser.add_argument(
+        "--catch-at",
+        choices=[m.value for m in CatchAt],
+        default=ControllerConfig.catch_at.value,
+        help="intercept: where a catch counts in this cell: region, anywhere in the catch region the "
+        "gripper holds the ball (a real cell); plane, only at the thesis's plane X = -3, where the "
+        "thesis's lab judges it (default: region)",
+    )
+    parser.add_argument(
         "--learning",
         choices=[m.value for m in Learning],
         default=ControllerConfig.learning.value,
@@ -73,6 +81,7 @@ def cli(argv: list[str] | None = None) -> int:
             planner=Planner(args.planner),
             latency_s=1e-3 * args.latency_ms,
             learning=Learning(args.learning),
+            catch_at=CatchAt(args.catch_at),
         )
         config.planner_config()  # a bad combination of options fails here, before any network
     except ValueError as exc:

@@ -5,7 +5,7 @@ pipeline's (``PlannerConfig``, with the ``Estimator`` and ``Planner`` choices an
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -19,7 +19,7 @@ from .interception import InterceptConfig
 from .prediction import CATCH_PLANE_X_M
 from .tracking import TrackerConfig
 
-__all__ = ["READY_Q_DEG", "ControllerConfig", "Estimator", "Learning", "Planner", "PlannerConfig"]
+__all__ = ["READY_Q_DEG", "CatchAt", "ControllerConfig", "Estimator", "Learning", "Planner", "PlannerConfig"]
 
 # The ready pose the controller commands before its first prediction: the front/no-flip IK
 # solution for the window centre (-3, -0.1, 0.8), as the world documents it.
@@ -40,6 +40,13 @@ class Planner(enum.Enum):
 
     PLANE = "plane"  # thesis 6.2-6.3: the crossing of X = X_P, gripper along world +x
     INTERCEPT = "intercept"  # a catch along the flight reachable in time, timed grasp (interception)
+
+
+class CatchAt(enum.Enum):
+    """Where a catch counts, as the cell defines its task: where the intercept planner may catch."""
+
+    REGION = "region"  # anywhere in the catch region the gripper holds the ball (a real cell)
+    PLANE = "plane"  # at the thesis's plane X = X_P only, where its lab judges a catch (thesis 6.2)
 
 
 class Learning(enum.Enum):
@@ -109,6 +116,7 @@ class ControllerConfig:
     latency_s: float = 0.0  # the loop latency assumed until the robot's reports measure it
     state_wait_s: float = 0.25  # intercept: how long a frame pair may wait for its robot state
     learning: Learning = Learning.ACROSS_THROWS
+    catch_at: CatchAt = CatchAt.REGION
 
     def __post_init__(self) -> None:
         keys.check_chunk(self.world_id, "world id")
@@ -120,6 +128,8 @@ class ControllerConfig:
             raise ValueError(f"planner must be a Planner, got {self.planner!r}")
         if not (np.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 1.0):
             raise ValueError(f"latency must be in [0, 1000] ms, got {1e3 * self.latency_s:g} ms")
+        if not isinstance(self.catch_at, CatchAt):
+            raise ValueError(f"catch_at must be a CatchAt, got {self.catch_at!r}")
         if not isinstance(self.learning, Learning):
             raise ValueError(f"learning must be a Learning, got {self.learning!r}")
         if not self.state_wait_s >= 0:
@@ -127,9 +137,14 @@ class ControllerConfig:
 
     def planner_config(self) -> PlannerConfig:
         """The pipeline's settings these options select (raises ValueError on a bad combination)."""
+        intercept = InterceptConfig()
+        if self.catch_at is CatchAt.PLANE:
+            x_m = PlannerConfig.X_P
+            intercept = replace(intercept, x_near_m=x_m, x_far_m=x_m, preferred_x_m=x_m)
         return PlannerConfig(
             estimator=self.estimator,
             planner=self.planner,
             latency_s=self.latency_s,
             learn_drag=self.learning is Learning.ACROSS_THROWS,
+            intercept=intercept,
         )

@@ -77,8 +77,8 @@ class InterceptConfig:
     weight_previous: float = 0.2
 
     def __post_init__(self) -> None:
-        if not self.x_near_m < self.x_far_m:
-            raise ValueError(f"InterceptConfig: x_near_m {self.x_near_m} must be below x_far_m {self.x_far_m}")
+        if not self.x_near_m <= self.x_far_m:  # equal: one plane
+            raise ValueError(f"InterceptConfig: x_near_m {self.x_near_m} must not be above x_far_m {self.x_far_m}")
         if not self.x_step_m > 0:
             raise ValueError(f"InterceptConfig.x_step_m must be > 0, got {self.x_step_m}")
         if not self.tilt_fractions or any(not 0.0 <= f <= 1.0 for f in self.tilt_fractions):
