@@ -1,7 +1,8 @@
 """The world server's Zenoh shell: publishes frames, truth and events; executes joint commands.
 
 Everything physical lives in ``episode`` (and the modules it drives); this module moves bytes and
-keeps time.
+keeps time. What goes out is built in ``publishing``, what comes in is checked in
+``command_intake``, and the run's account is kept in ``run_stats``.
 """
 
 from __future__ import annotations
@@ -11,30 +12,27 @@ import logging
 import queue
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import zenoh
 
-import protocol
-from protocol import keys, transport
-from protocol.conventions import Clock, pack_send_time
-from protocol.fields import Rejection
+from protocol import keys
+from protocol.conventions import Clock
 from protocol.guard import Inbox, RateLimitedLog, Rejections
 
-from . import robot
+from .command_intake import accept_command
 from .config import WorldConfig
 from .episode import Episode, ThrowResult
-from .journal import end_event, end_line, joints_text, log_timing
+from .journal import joints_text, log_timing
 from .latency import Command
-from .layout import CAMERA_IDS, CAMERA_RATE_HZ
-from .motion import check_target
+from .layout import CAMERA_RATE_HZ
 from .noise import FrameNoise
-from .profile import CellConfig
+from .publishing import WorldPublisher
+from .run_stats import RunStats
 from .sim import Lab
 from .throws import Throw
-from .timing import RealtimeLedger, StageTimes, deadline_tick
+from .timing import deadline_tick
 
 __all__ = ["WorldServer", "run"]
 
@@ -46,60 +44,19 @@ log = logging.getLogger("world_server")
 _ANSWER_CAPACITY = 64
 
 
-@dataclass
-class _Stats:
-    command_timeouts: int = 0
-    answers_missed: int = 0  # lockstep answers simulated past: timed out, or the controller went
-    commands_late: int = 0
-    frames_dropped: int = 0
-    render_s: list = field(default_factory=list)
-    stages: StageTimes = field(default_factory=StageTimes)
-    realtime: RealtimeLedger = field(default_factory=RealtimeLedger)
-    # Frame-to-command latency: when each frame of the running throw had its last image put
-    # (monotonic s), the frames whose first command was timed, and those times (s).
-    published: dict = field(default_factory=dict)
-    answered: set = field(default_factory=set)
-    frame_to_command_s: list = field(default_factory=list)
-    first_start: float | None = None  # perf_counter at the first throw's start
-    last_end: float | None = None  # and at the last throw's end
-
-
 class WorldServer:
     def __init__(self, session: zenoh.Session, lab: Lab, config: WorldConfig, stop: threading.Event):
         self.session = session
         self.lab = lab
         self.config = config
         self.stop = stop
-        self.stats = _Stats()
+        self.stats = RunStats()
         self.rejections = Rejections(RateLimitedLog(log))
         self._answers: Inbox[Command] = Inbox(_ANSWER_CAPACITY)
         # (throw id, frame) being published: a command for a later one answers nothing that exists.
         self._current = (-1, -1)
-        # The thesis's lab publishes exactly what it always did; any real-cell part adds its fields.
-        self._real_fields = config.cell != CellConfig(window=config.cell.window)
         w = config.world_id
-        self._infos = {
-            cam: protocol.CameraInfo(
-                world_id=w,
-                camera_id=cam,
-                width=c.width,
-                height=c.height,
-                K=c.K,
-                T_world_camera=c.T_world_camera,
-            )
-            for cam, c in lab.cameras.items()
-        }
-        block = config.clock is Clock.LOCKSTEP  # lockstep must lose nothing; realtime drops when congested
-        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
-        self._pub_image = {
-            cam: session.declare_publisher(keys.camera_image(w, cam), congestion_control=cc) for cam in CAMERA_IDS
-        }
-        self._pub_state = session.declare_publisher(keys.robot_state(w), congestion_control=cc)
-        self._pub_truth = session.declare_publisher(keys.truth(w), congestion_control=cc)
-        # Realtime drops even events rather than block: a blocked put behind a dead link would
-        # freeze the clock (and the robot watchdog) until the link's lease runs out.
-        self._pub_event = session.declare_publisher(keys.throw_event(w), congestion_control=cc)
-        self._info_queryable = transport.serve_camera_infos(session, w, self._infos)
+        self._publisher = WorldPublisher(session, lab, config, self.stats, self.rejections)
         self._command_sub = session.declare_subscriber(keys.robot_command(w), self._on_command)
         self._controller_alive = threading.Event()
         self._controller_watch = session.liveliness().declare_subscriber(
@@ -107,8 +64,7 @@ class WorldServer:
         )
         self._last_command_wall = 0.0
         self._token = session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_WORLD))
-        for cam, info in self._infos.items():
-            session.put(keys.camera_info(w, cam), protocol.encode(info))
+        self._publisher.put_camera_infos()
 
     # -- Zenoh callbacks (Zenoh's threads) -------------------------------------------------------
 
@@ -122,30 +78,8 @@ class WorldServer:
             self._controller_alive.clear()
 
     def _on_command(self, sample: zenoh.Sample) -> None:
-        try:
-            cmd = protocol.decode(sample.payload.to_bytes(), expected=protocol.JointCommand)
-        except protocol.ProtocolError as exc:
-            self.rejections.reject(exc.kind, "rejected joint command: %s", exc)
-            return
-        if (cmd.throw_id, cmd.frame) > self._current:
-            self.rejections.reject(
-                Rejection.FRAME_AHEAD,
-                "rejected joint command for throw %d frame %d: the world is at throw %d frame %d",
-                cmd.throw_id,
-                cmd.frame,
-                *self._current,
-            )
-            return
-        reason = check_target(cmd.q_deg, robot.JOINT_LIMITS_RAD)
-        if reason is not None:
-            # Only a valid command answers a frame: a lockstep wait goes on for the real one.
-            self.rejections.reject(
-                Rejection.OUT_OF_RANGE,
-                "rejected joint command for throw %d frame %d: %s",
-                cmd.throw_id,
-                cmd.frame,
-                reason,
-            )
+        cmd = accept_command(sample.payload.to_bytes(), self._current, self.rejections)
+        if cmd is None:
             return
         key, published = (cmd.throw_id, cmd.frame), self.stats.published
         if key in published and key not in self.stats.answered:
@@ -191,7 +125,7 @@ class WorldServer:
         stages, started = self.stats.stages, time.perf_counter()
         self.stats.published, self.stats.answered = {}, set()  # new objects: the callback may hold the old
         params = dict(x0=throw.x0, y0=throw.y0, z0=throw.z0, v0=throw.v0, theta=throw.theta, phi=throw.phi)
-        self._pub_event.put(protocol.encode(protocol.ThrowEvent(throw_id=throw_id, event="start", t_s=0.0, **params)))
+        self._publisher.publish_start(throw_id, **params)
         stages.add("publish", time.perf_counter() - started)
         log.info("throw %d started: %s", throw_id, throw.as_degrees_dict())
 
@@ -214,7 +148,7 @@ class WorldServer:
                 self._current = (throw_id, frame)
                 if cfg.clock is Clock.REALTIME:
                     self.stats.realtime.frame_started(time.monotonic() - (wall_start + frame / CAMERA_RATE_HZ))
-                complete = self._publish_tick(throw_id, frame, episode, noise)
+                complete = self._publisher.publish_tick(throw_id, frame, episode, noise)
                 # With a camera frame lost the controller answers only once the next frame shows
                 # the pair will stay incomplete: waiting would time out, and taking whatever answer
                 # happens to be queued would make the run depend on timing. The robot keeps its
@@ -253,73 +187,9 @@ class WorldServer:
 
         self.stats.commands_late += episode.schedule.late
         started = time.perf_counter()
-        self._publish_end(throw_id, outcome, episode, **params)
+        self._publisher.publish_end(throw_id, outcome, episode, **params)
         stages.add("publish", time.perf_counter() - started)
         return outcome
-
-    def _publish_tick(self, throw_id: int, frame: int, episode: Episode, noise: FrameNoise) -> bool:
-        """Publish truth, robot state and the camera frames of one tick; False if a frame was lost."""
-        lab, w, t_s = self.lab, self.config.world_id, episode.t_s
-        tick_started, render_s = time.perf_counter(), 0.0
-        T_world_tool = lab.T_world_tool()
-        self._pub_truth.put(
-            protocol.encode(
-                protocol.GroundTruth(
-                    throw_id=throw_id,
-                    frame=frame,
-                    t_s=t_s,
-                    ball_world=lab.ball_world(),
-                    tcp_world=T_world_tool[:3, 3],
-                    drag_k_per_m=episode.drag_k_per_m,
-                )
-            )
-        )
-        real = {}
-        if self._real_fields:
-            real = dict(
-                qd_deg_s=np.rad2deg(episode.qd_rad_s),
-                command_frame=episode.command_frame,
-                command_t_s=episode.command_t_s,
-                on_time=episode.on_time,
-                gripper_closed=lab.gripper_closed() if self.config.cell.gripper else None,
-            )
-        self._pub_state.put(
-            protocol.encode(
-                protocol.RobotState(
-                    throw_id=throw_id,
-                    frame=frame,
-                    t_s=t_s,
-                    q_deg=np.rad2deg(episode.q_rad),
-                    T_world_tool=T_world_tool,
-                    commands_rejected=self.rejections.total(),
-                    commands_timed_out=self.stats.command_timeouts,
-                    **real,
-                )
-            )
-        )
-        complete = True
-        for cam in CAMERA_IDS:
-            dropped, shift_px = noise.draw()
-            started = time.perf_counter()
-            pixels = noise.pixels(lab.render(cam, shift_px))
-            self.stats.render_s.append(time.perf_counter() - started)
-            render_s += self.stats.render_s[-1]
-            if dropped:
-                complete = False
-                self.stats.frames_dropped += 1
-                continue
-            image = protocol.Image.from_pixels(w, cam, throw_id, frame, t_s, pixels)
-            payload = protocol.encode(image)
-            # Set before the put: the answer may come back before the put returns.
-            self.stats.published[(throw_id, frame)] = time.monotonic()
-            # The wall-clock send time rides along as a Zenoh attachment (outside the message),
-            # so a receiver on a host with the same clock can measure the transport latency.
-            self._pub_image[cam].put(payload, attachment=pack_send_time())
-        if not complete:
-            self.stats.published.pop((throw_id, frame), None)  # answered only at the next frame
-        self.stats.stages.add("render", render_s)
-        self.stats.stages.add("publish", time.perf_counter() - tick_started - render_s)
-        return complete
 
     def _await_due(self, episode: Episode) -> None:
         """Lockstep: before simulating the next step, have every answer that takes effect there."""
@@ -367,32 +237,17 @@ class WorldServer:
     def _drain_answers(self) -> list[Command]:
         return self._answers.drain()
 
-    def _publish_end(self, throw_id: int, outcome: ThrowResult, episode: Episode, **params) -> None:
-        self._pub_event.put(protocol.encode(end_event(throw_id, outcome, **params)))
-        log.info("%s", end_line(throw_id, outcome, episode))
-
     def run_stats(self, throws: int, wall_s: float) -> dict:
         """The run's timing as plain JSON values: per-stage seconds, every frame-to-command
         latency (s), the realtime ledger (None in lockstep) and the render cache's use."""
         realtime = self.config.clock is Clock.REALTIME
-        return {
-            "throws": throws,
-            "wall_s": wall_s,
-            "command_timeouts": self.stats.command_timeouts,
-            "answers_missed": self.stats.answers_missed,
-            # From the first throw's start to the last one's end: the world's time without its start-up.
-            "serving_s": 0.0 if self.stats.last_end is None else self.stats.last_end - self.stats.first_start,
-            "stages": self.stats.stages.as_dict(),
-            "frame_to_command_s": list(self.stats.frame_to_command_s),
-            "realtime": self.stats.realtime.as_dict() if realtime else None,
-            "render_cache": self.lab.render_cache_stats(),
-        }
+        return self.stats.as_dict(throws, wall_s, realtime, self.lab.render_cache_stats())
 
     def close(self) -> None:
         self._token.undeclare()
         self._controller_watch.undeclare()
         self._command_sub.undeclare()
-        self._info_queryable.undeclare()
+        self._publisher.close()
         self.rejections.flush()
         if dropped := sum(self._answers.dropped().values()):
             log.warning("%d valid commands dropped unused: more came than the world could take", dropped)

@@ -14,60 +14,35 @@ With drag on, the world integrates the ball's free flight itself (``drag.rk4_ste
 each step's state into Bullet until a contact acts on the ball; from then on Bullet's contact
 dynamics carry it, with drag applied as an external force. The contact-free path (the "ghost") is
 integrated on to the end of the throw, for the thesis-style geometric verdict.
+
+The bodies are built by ``scene``; the camera frames are rendered by ``rendering``.
 """
 
 from __future__ import annotations
 
-import tempfile
-from collections import OrderedDict
-from pathlib import Path
-
 import numpy as np
 import pybullet
 
-from . import robot
+from . import robot, scene
 from .cameras import PinholeCamera
 from .contacts import BallContacts
 from .drag import BALL_MASS_KG, rk4_step
 from .judge import Contact
-from .layout import (
-    BALL_RADIUS_M,
-    CAMERA_IDS,
-    CAMERA_K,
-    CAMERA_SIZE,
-    GRAVITY_M_S2,
-    T_WORLD_BASE,
-    T_WORLD_CAMERA,
-)
+from .layout import CAMERA_IDS, CAMERA_K, CAMERA_SIZE, GRAVITY_M_S2, T_WORLD_CAMERA
 from .profile import THESIS_PHYSICS_HZ, CellConfig
+from .rendering import FrameRenderer
 from .throws import Throw, velocity
 
 __all__ = ["Lab", "PHYSICS_HZ", "make_cameras"]
 
 PHYSICS_HZ = THESIS_PHYSICS_HZ
-BALL_SUPERSAMPLING = 4
 # Big enough that no ball contact slows a driven joint noticeably (they are reset every step).
 _ARM_MOTOR_FORCE = 1e6
-_BALL_RGBA = (0.0, 1.0, 0.0, 1.0)
-_HIDDEN_RGBA = (0.0, 1.0, 0.0, 0.0)  # TinyRenderer skips a fully transparent shape
-# Ball-free renders kept per camera, by arm pose: the pose the last throw started from (every throw
-# starts from the ready pose) and the poses the arm was last seen in.
-_BACKGROUNDS_PER_CAMERA = 3
-# How far beyond a sphere's exact image TinyRenderer may still fill a pixel: it samples each pixel
-# half a pixel from its centre (cameras.opengl_projection), and a margin for its float rounding.
-_RASTER_SLACK_PX = 1.5
-_GROUND_RGBA = (0.55, 0.55, 0.58, 1.0)
 
 
 def make_cameras() -> dict[str, PinholeCamera]:
     width, height = CAMERA_SIZE
     return {cam: PinholeCamera(cam, CAMERA_K[cam], T_WORLD_CAMERA[cam], width, height) for cam in CAMERA_IDS}
-
-
-def _quaternion_xyzw(R: np.ndarray) -> list[float]:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(R).as_quat().tolist()
 
 
 class Lab:
@@ -88,48 +63,13 @@ class Lab:
         pybullet.setGravity(0.0, 0.0, -GRAVITY_M_S2, physicsClientId=c)
         pybullet.setTimeStep(self.dt_s, physicsClientId=c)
 
-        ground_half = [15.0, 15.0, 0.05]
-        self._ground = pybullet.createMultiBody(
-            0.0,
-            pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=ground_half, physicsClientId=c),
-            pybullet.createVisualShape(
-                pybullet.GEOM_BOX, halfExtents=ground_half, rgbaColor=_GROUND_RGBA, physicsClientId=c
-            ),
-            basePosition=[0.0, 0.0, -ground_half[2]],
-            physicsClientId=c,
-        )
-        self.ball = pybullet.createMultiBody(
-            BALL_MASS_KG,
-            pybullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=BALL_RADIUS_M, physicsClientId=c),
-            pybullet.createVisualShape(
-                pybullet.GEOM_SPHERE, radius=BALL_RADIUS_M, rgbaColor=_BALL_RGBA, physicsClientId=c
-            ),
-            basePosition=[0.0, 0.0, 1.0],
-            physicsClientId=c,
-        )
-        # Bullet damps velocities by default; drag, where simulated, is ours.
-        pybullet.changeDynamics(self.ball, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=c)
-
-        with tempfile.TemporaryDirectory() as tmp:
-            urdf = robot.write_urdf(Path(tmp), real_gripper=cell.gripper)
-            self.robot = pybullet.loadURDF(
-                str(urdf),
-                basePosition=T_WORLD_BASE[:3, 3].tolist(),
-                baseOrientation=_quaternion_xyzw(T_WORLD_BASE[:3, :3]),
-                useFixedBase=True,
-                physicsClientId=c,
-            )
-        self._joints, self._tcp_link = self._index_robot()
-        self._link_names = {-1: robot.BASE_LINK} | {
-            j: pybullet.getJointInfo(self.robot, j, physicsClientId=c)[12].decode()
-            for j in range(pybullet.getNumJoints(self.robot, physicsClientId=c))
-        }
+        self._ground = scene.add_ground(c)
+        self.ball = scene.add_ball(c)
+        self.robot = scene.load_arm(c, cell.gripper)
+        self._joints, self._tcp_link = scene.index_arm(c, self.robot)
+        self._link_names = scene.link_names(c, self.robot)
         self._contacts = BallContacts(c, self.ball, self._ground, self.robot, self._link_names)
-        self._fingers = [
-            j
-            for j in range(pybullet.getNumJoints(self.robot, physicsClientId=c))
-            if pybullet.getJointInfo(self.robot, j, physicsClientId=c)[1].decode() in robot.FINGER_JOINTS
-        ]
+        self._fingers = scene.finger_joints(c, self.robot)
         if cell.gripper:
             self._contacts.set_materials()
             self.open_gripper()
@@ -140,27 +80,8 @@ class Lab:
         self._drag_k: float | None = None
         self._free = False  # the ball's state is written from the ghost
         self._touching: list[Contact] = []
-        self._all_joints = list(range(pybullet.getNumJoints(self.robot, physicsClientId=c)))
-        # camera id -> {arm pose: ball-free image}, least recently used first; see _background.
-        self._backgrounds: dict[str, OrderedDict[bytes, np.ndarray]] = {cam: OrderedDict() for cam in self.cameras}
-        self._start_pose: dict[str, bytes | None] = dict.fromkeys(self.cameras)  # kept whatever came since
-        self._starting: set[str] = set()  # cameras whose next frame is a throw's first
-        self._cache_hits = self._cache_misses = 0
+        self._frames = FrameRenderer(c, self.ball, self.robot, self.cameras)
         self.set_joints(robot.READY_Q_RAD)
-
-    def _index_robot(self) -> tuple[list[int], int]:
-        c = self._client
-        by_joint, tcp = {}, None
-        for j in range(pybullet.getNumJoints(self.robot, physicsClientId=c)):
-            info = pybullet.getJointInfo(self.robot, j, physicsClientId=c)
-            if info[2] == pybullet.JOINT_REVOLUTE:
-                by_joint[info[1].decode()] = j
-            if info[12].decode() == robot.TCP_LINK:
-                tcp = j
-        joints = [by_joint[name] for name in robot.JOINT_NAMES]
-        if tcp is None:
-            raise RuntimeError(f"robot URDF has no link {robot.TCP_LINK!r}")
-        return joints, tcp
 
     # -- state -----------------------------------------------------------------------------------
 
@@ -260,7 +181,7 @@ class Lab:
         drifting by g dt t / 2 (11 mm at 0.55 s and 240 Hz). With drag the world integrates it.
         """
         self.place_ball(throw.p0)
-        self._starting = set(self.cameras)
+        self._frames.throw_started()
         if drag_k_per_m is not None or self.cell.gripper:
             self._ghost = [throw.p0, velocity(throw, 0.0)]
             self._drag_k = drag_k_per_m
@@ -321,7 +242,7 @@ class Lab:
         """One camera frame; with ``ball_shift_px`` this camera sees the ball moved by that many
         pixels (same depth), the ball's physical state being restored afterwards.
 
-        The ball's neighbourhood is supersampled (``BALL_SUPERSAMPLING``^2
+        The ball's neighbourhood is supersampled (``rendering.BALL_SUPERSAMPLING``^2
         samples a pixel), so its edge pixels blend ball and background as a real sensor's do;
         TinyRenderer alone samples each pixel once, which limits any centroid to about 0.15 px
         and the stereo depth at the catch plane to about 7 mm. Re-rendering only that patch keeps
@@ -332,78 +253,21 @@ class Lab:
         render again, pixel for pixel; ``cached=False`` renders it afresh (``render_cache_stats``)."""
         camera = self.cameras[camera_id]
         if ball_shift_px is None or not np.any(ball_shift_px):
-            return self._render(camera, self.ball_world(), cached)
+            return self._frames.render(camera, self.ball_world(), cached)
         c = self._client
         pose = pybullet.getBasePositionAndOrientation(self.ball, physicsClientId=c)
         velocity = pybullet.getBaseVelocity(self.ball, physicsClientId=c)
         shown = camera.shifted_point(np.array(pose[0]), np.asarray(ball_shift_px, dtype=float))
         pybullet.resetBasePositionAndOrientation(self.ball, shown.tolist(), pose[1], physicsClientId=c)
         try:
-            return self._render(camera, shown, cached)
+            return self._frames.render(camera, shown, cached)
         finally:
             pybullet.resetBasePositionAndOrientation(self.ball, pose[0], pose[1], physicsClientId=c)
             pybullet.resetBaseVelocity(self.ball, velocity[0], velocity[1], physicsClientId=c)
 
-    def _render(self, camera: PinholeCamera, ball_world: np.ndarray, cached: bool) -> np.ndarray:
-        region = camera.region_around(ball_world, BALL_RADIUS_M)
-        if cached and self._ball_confined(camera, ball_world, region):
-            image = self._background(camera)
-        else:
-            image = camera.render(pybullet, self._client)
-        if region is not None:
-            camera.render_supersampled(pybullet, self._client, image, region, BALL_SUPERSAMPLING)
-        return image
-
-    def _ball_confined(self, camera: PinholeCamera, ball_world: np.ndarray, region) -> bool:
-        """Whether every pixel TinyRenderer could fill with the ball lies in ``region`` (which the
-        supersampled patch overwrites) or outside the image: then a ball-free render is the same
-        frame outside the region."""
-        bounds = camera.sphere_bounds(ball_world, BALL_RADIUS_M)
-        if bounds is None:
-            return False
-        u_min, v_min, u_max, v_max = bounds
-        s, w, h = _RASTER_SLACK_PX, camera.width, camera.height
-        if u_max + s < 0 or v_max + s < 0 or u_min - s > w - 1 or v_min - s > h - 1:
-            return True  # wholly outside the image
-        if region is None:
-            return False
-        u0, v0, u1, v1 = region
-        return (
-            (u0 == 0 or u0 <= u_min - s)
-            and (v0 == 0 or v0 <= v_min - s)
-            and (u1 == w or u1 - 1 >= u_max + s)
-            and (v1 == h or v1 - 1 >= v_max + s)
-        )
-
-    def _background(self, camera: PinholeCamera) -> np.ndarray:
-        """A copy of the scene without the ball as ``camera`` sees it with the arm (and fingers)
-        exactly where they are, rendered once per pose (a miss costs what a plain frame costs)."""
-        c = self._client
-        states = pybullet.getJointStates(self.robot, self._all_joints, physicsClientId=c)
-        pose = np.array([s[0] for s in states]).tobytes()
-        cam, kept = camera.camera_id, self._backgrounds[camera.camera_id]
-        if cam in self._starting:
-            self._starting.discard(cam)
-            self._start_pose[cam] = pose
-        image = kept.get(pose)
-        if image is not None:
-            self._cache_hits += 1
-            kept.move_to_end(pose)
-            return image.copy()
-        self._cache_misses += 1
-        pybullet.changeVisualShape(self.ball, -1, rgbaColor=_HIDDEN_RGBA, physicsClientId=c)
-        try:
-            image = camera.render(pybullet, c)
-        finally:
-            pybullet.changeVisualShape(self.ball, -1, rgbaColor=_BALL_RGBA, physicsClientId=c)
-        kept[pose] = image
-        if len(kept) > _BACKGROUNDS_PER_CAMERA:
-            del kept[next(k for k in kept if k != self._start_pose[cam])]
-        return image.copy()
-
     def render_cache_stats(self) -> dict[str, int]:
         """Frames whose ball-free part was a kept render (hits) or rendered afresh (misses)."""
-        return {"hits": self._cache_hits, "misses": self._cache_misses}
+        return self._frames.cache_stats()
 
     # -- lifetime --------------------------------------------------------------------------------
 
