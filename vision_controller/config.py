@@ -140,7 +140,8 @@ class ControllerConfig:
         intercept = InterceptConfig()
         if self.catch_at is CatchAt.PLANE:
             x_m = PlannerConfig.X_P
-            intercept = replace(intercept, x_near_m=x_m, x_far_m=x_m, preferred_x_m=x_m)
+            # Judged where the ball crosses, not held: follow every estimate, no settling.
+            intercept = replace(intercept, x_near_m=x_m, x_far_m=x_m, preferred_x_m=x_m, keep_within_m=0.0)
         return PlannerConfig(
             estimator=self.estimator,
             planner=self.planner,
