@@ -7,8 +7,6 @@ and calls one typed function; defaults and choices are read from those definitio
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import enum
 import logging
 import sys
 from pathlib import Path
@@ -17,10 +15,10 @@ import zenoh
 
 from protocol import transport
 
+from . import options
 from .net.pki import DEFAULT_DAYS, DEFAULT_HOSTS
 from .settings import (
     NoiseKind,
-    Passed,
     RecordSettings,
     ReplaySettings,
     ReplaySide,
@@ -34,97 +32,6 @@ __all__ = ["cli"]
 
 # A person at the command line replays at the recorded pace unless asking for --fast (lockstep).
 _REPLAY_SPEED = 1.0
-
-
-def _default(cls: type, name: str):
-    return next(f.default for f in dataclasses.fields(cls) if f.name == name)
-
-
-def _add_passed(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
-    """An option per ``passed`` field of RunSettings: its flag, default, choices and help."""
-    for f, how in passed_fields(RunSettings):
-        if f.name in skip:
-            continue
-        _add_passed_option(parser, f, how)
-
-
-def _shown(value) -> str:
-    if isinstance(value, enum.Enum):
-        return value.value
-    return f"{value:g}" if isinstance(value, float) else str(value)
-
-
-def _add_passed_option(parser: argparse.ArgumentParser, f: dataclasses.Field, how: Passed) -> None:
-    help = how.help if f.default is None else f"{how.help} (default: {_shown(f.default)})"
-    kind = how.value_type(f)
-    if issubclass(kind, enum.Enum):
-        metavar = "{" + ",".join(m.value for m in kind) + "}"
-        parser.add_argument(
-            how.option, dest=f.name, type=kind, choices=list(kind), default=f.default, metavar=metavar, help=help
-        )
-    else:
-        parser.add_argument(how.option, dest=f.name, type=kind, default=f.default, metavar=how.metavar, help=help)
-
-
-def _add_run_options(parser: argparse.ArgumentParser) -> None:
-    source = parser.add_mutually_exclusive_group()
-    throws = _default(RunSettings, "throws")
-    source.add_argument("--throws", type=int, default=throws, help=f"seeded throws in the standard window ({throws})")
-    source.add_argument("--throws-file", type=Path, help='JSON list of {"x0","y0","z0","v0","theta_deg","phi_deg"}')
-    parser.add_argument("--seed", type=int, default=_default(RunSettings, "seed"))
-    parser.add_argument("--log-dir", type=Path, help="where the processes' logs go (default: a temporary folder)")
-    parser.add_argument(
-        "--world-arg",
-        dest="world_args",
-        action="append",
-        default=[],
-        metavar="ARG",
-        help="one more world-server option, passed as is (repeatable; e.g. --world-arg=--command-timeout=5)",
-    )
-    parser.add_argument(
-        "--controller-arg",
-        dest="controller_args",
-        action="append",
-        default=[],
-        metavar="ARG",
-        help="one more vision-controller option, passed as is (repeatable)",
-    )
-    speed = parser.add_argument_group(
-        "parallel runs (docs/speed.md): the throws shared by several world/controller pairs"
-    )
-    speed.add_argument(
-        "--jobs",
-        type=int,
-        metavar="N",
-        help="world/controller pairs sharing the throws (default: 1; on Ray, as many as the cluster holds)",
-    )
-    speed.add_argument(
-        "--ray",
-        metavar="auto|local|ADDRESS",
-        help="run the pairs as Ray tasks: auto joins this machine's cluster, local starts one here, "
-        "or a cluster address (HOST:6379, ray://HOST:10001); needs catchlab[cluster]",
-    )
-    cpus = _default(RunSettings, "ray_cpus_per_shard")
-    speed.add_argument(
-        "--ray-cpus-per-shard", type=float, default=cpus, metavar="C", help=f"CPUs Ray reserves per pair ({cpus:g})"
-    )
-
-
-def _run_settings(args: argparse.Namespace, **overrides) -> RunSettings:
-    values = {f.name: getattr(args, f.name) for f, _ in passed_fields(RunSettings) if hasattr(args, f.name)}
-    return RunSettings(
-        throws=args.throws,
-        seed=args.seed,
-        throws_file=args.throws_file,
-        log_dir=args.log_dir,
-        world_args=tuple(args.world_args),
-        controller_args=tuple(args.controller_args),
-        jobs=args.jobs,
-        ray=args.ray,
-        ray_cpus_per_shard=args.ray_cpus_per_shard,
-        **values,
-        **overrides,
-    )
 
 
 def _fail(command: str, problem: object) -> int:
@@ -141,7 +48,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     try:
         view = run_view_output(args)
-        settings = _run_settings(args, report=args.report, plots=args.plots, record=args.record, view=view)
+        settings = options.run_settings(args, report=args.report, plots=args.plots, record=args.record, view=view)
         with Progress(settings.expected_throws) as progress:
             evaluation = evaluate(settings, progress.update)
     except (RunFailed, ValueError, OSError, ViewFailed) as exc:
@@ -186,7 +93,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     try:
         levels = tuple(getattr(args, _levels_dest(kind)))
-        settings = SweepSettings(_run_settings(args), kind, levels, report=args.report, plots=args.plots)
+        settings = SweepSettings(options.run_settings(args), kind, levels, report=args.report, plots=args.plots)
         result = sweep(settings, on_level, lambda record: progress.update(record))
     except (RunFailed, ValueError, OSError, ImportError) as exc:
         where = "" if level is None else f" at {kind.value} = {level:g}"
@@ -312,8 +219,8 @@ def _parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
 
     run = commands.add_parser("run", help="run throws with the world and controller on loopback")
-    _add_run_options(run)
-    _add_passed(run)
+    options.add_run_options(run)
+    options.add_passed(run)
     run.add_argument("--report", type=Path, metavar="FILE.json")
     run.add_argument("--plots", type=Path, metavar="DIR")
     run.add_argument("--record", type=Path, metavar="FILE.mcap", help="also record the run's traffic")
@@ -321,8 +228,8 @@ def _parser() -> argparse.ArgumentParser:
     run.set_defaults(func=_cmd_run)
 
     sweep = commands.add_parser("sweep", help="catch rate and miss against a noise level")
-    _add_run_options(sweep)
-    _add_passed(sweep, skip=tuple(k.value for k in NoiseKind))
+    options.add_run_options(sweep)
+    options.add_passed(sweep, skip=tuple(k.value for k in NoiseKind))
     levels = sweep.add_mutually_exclusive_group(required=True)
     for kind in NoiseKind:
         how = dict((f.name, h) for f, h in passed_fields(RunSettings))[kind.value]
@@ -337,7 +244,7 @@ def _parser() -> argparse.ArgumentParser:
 
     rec = commands.add_parser("record", help="record every message of a world into an MCAP file")
     rec.add_argument("file", type=Path, metavar="FILE.mcap")
-    rec.add_argument("--world", default=_default(RecordSettings, "world_id"))
+    rec.add_argument("--world", default=options.default(RecordSettings, "world_id"))
     rec.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     transport.add_zenoh_arguments(rec, default_listen=None, default_connect=[transport.DEFAULT_ENDPOINT])
     rec.set_defaults(func=_cmd_record)
@@ -349,7 +256,7 @@ def _parser() -> argparse.ArgumentParser:
         "--speed", type=float, default=_REPLAY_SPEED, metavar="X", help="original pacing scaled by X (default 1)"
     )
     pace.add_argument("--fast", action="store_true", help="as fast as the live side answers (lockstep)")
-    side = _default(ReplaySettings, "side")
+    side = options.default(ReplaySettings, "side")
     rep.add_argument(
         "--only", type=ReplaySide, choices=list(ReplaySide), default=side, metavar="{world,controller,all}"
     )
