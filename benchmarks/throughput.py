@@ -36,7 +36,7 @@ import numpy as np
 from harness.evaluation import evaluate
 from harness.rundata import RunData
 from harness.settings import RunSettings
-from vision_controller.config import Estimator, Planner
+from vision_controller.config import Estimator, Learning, Planner
 from world_server.episode import Episode, ThrowResult
 from world_server.latency import Command
 from world_server.layout import CAMERA_IDS
@@ -55,6 +55,9 @@ class Case:
     profile: Profile
     estimator: Estimator
     planner: Planner
+    # The drag catcher learns across throws unless told not to: per throw, so that --jobs N can
+    # give the one-job run's results (docs/speed.md).
+    learning: Learning = Learning.PER_THROW
 
 
 CASES = {
@@ -65,7 +68,13 @@ CASES = {
 
 def run_settings(case: Case, throws: int, seed: int, jobs: int = 1) -> RunSettings:
     return RunSettings(
-        throws=throws, seed=seed, profile=case.profile, estimator=case.estimator, planner=case.planner, jobs=jobs
+        throws=throws,
+        seed=seed,
+        profile=case.profile,
+        estimator=case.estimator,
+        planner=case.planner,
+        learning=case.learning,
+        jobs=jobs,
     )
 
 
