@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import enum
 import logging
 import sys
 
@@ -12,6 +13,12 @@ from protocol import transport
 
 from .config import CatchAt, ControllerConfig, Estimator, Learning, Planner
 from .controller import run
+
+
+def _add_choice(parser: argparse.ArgumentParser, flag: str, default: enum.Enum, help: str) -> None:
+    """An option choosing a member of ``default``'s enum by value, the default named in its help."""
+    choices = [m.value for m in type(default)]
+    parser.add_argument(flag, choices=choices, default=default.value, help=f"{help} (default: {default.value})")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -24,21 +31,21 @@ def _parser() -> argparse.ArgumentParser:
         metavar="S",
         help="seconds to wait for the world's camera calibration (default: 30)",
     )
-    parser.add_argument(
+    _add_choice(
+        parser,
         "--estimator",
-        choices=[e.value for e in Estimator],
-        default=ControllerConfig.estimator.value,
-        help="thesis: regression on triangulated samples (eq. 16); rays: the throw fitted "
+        ControllerConfig.estimator,
+        "thesis: regression on triangulated samples (eq. 16); rays: the throw fitted "
         "to every image observation, one-camera frames included; drag: the throw in air (drag "
-        "coefficient unknown) fitted robustly to every observation, with its covariance (default: thesis)",
+        "coefficient unknown) fitted robustly to every observation, with its covariance",
     )
-    parser.add_argument(
+    _add_choice(
+        parser,
         "--planner",
-        choices=[p.value for p in Planner],
-        default=ControllerConfig.planner.value,
-        help="plane: thesis 6.2, the crossing of X = -3, as fast as the arm goes; intercept: a catch "
+        ControllerConfig.planner,
+        "plane: thesis 6.2, the crossing of X = -3, as fast as the arm goes; intercept: a catch "
         "point and time along the flight the arm reaches in time, gripper facing the ball, timed "
-        "grasp (needs --estimator drag) (default: plane)",
+        "grasp (needs --estimator drag)",
     )
     parser.add_argument(
         "--latency-ms",
@@ -48,21 +55,21 @@ def _parser() -> argparse.ArgumentParser:
         help="intercept: the loop latency (capture to command in effect) assumed until the robot's "
         "reports measure it (default: 0)",
     )
-    parser.add_argument(
+    _add_choice(
+        parser,
         "--catch-at",
-        choices=[m.value for m in CatchAt],
-        default=ControllerConfig.catch_at.value,
-        help="intercept: where a catch counts in this cell: region, anywhere in the catch region the "
+        ControllerConfig.catch_at,
+        "intercept: where a catch counts in this cell: region, anywhere in the catch region the "
         "gripper holds the ball (a real cell); plane, only at the thesis's plane X = -3, where the "
-        "thesis's lab judges it (default: region)",
+        "thesis's lab judges it",
     )
-    parser.add_argument(
+    _add_choice(
+        parser,
         "--learning",
-        choices=[m.value for m in Learning],
-        default=ControllerConfig.learning.value,
-        help="what carries over from throw to throw: across-throws, the drag prior finished throws "
+        ControllerConfig.learning,
+        "what carries over from throw to throw: across-throws, the drag prior finished throws "
         "taught and the measured loop latency; per-throw, nothing, so every throw's result is "
-        "independent of the throws before it (default: across-throws)",
+        "independent of the throws before it",
     )
     parser.add_argument("--log-level", type=str.upper, choices=transport.LOG_LEVELS, default="INFO")
     transport.add_zenoh_arguments(parser, default_listen=None, default_connect=[transport.DEFAULT_ENDPOINT])
