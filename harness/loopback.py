@@ -41,6 +41,8 @@ log = logging.getLogger("harness.loopback")
 # answer to a final incomplete pair may still be on its way.
 _DRAIN_S = 0.2
 _POLL_S = 0.05  # how often the run looks at its processes while no traffic comes
+# Connecting to the world before it listens: retry every 20 ms (Zenoh's default backs off from 1 s).
+_PROMPT_RETRY = "#retry_period_init_ms=20;retry_period_max_ms=100;retry_period_increase_factor=1"
 
 
 class RunFailed(RuntimeError):
@@ -66,17 +68,29 @@ def run_loopback(
     data = RunData(settings=settings.report_settings())
     started_wall = time.monotonic()
     stats_path = log_dir / "world-stats.json"
+    # The world and the controller start together (their start-up is most of a short run's time);
+    # the world waits for the controller and for this harness's observer token before its first
+    # throw, and the peers that connect to it before it listens retry every few ms.
+    world_args = ("--world", world_id, "--listen", endpoint, *settings.throw_args(), "--await-observer")
     world = start_module(
         "world_server",
-        *("--world", world_id, "--listen", endpoint, *settings.throw_args(), "--stats-file", str(stats_path)),
+        *world_args,
+        *("--stats-file", str(stats_path)),
         *settings.process_args(WORLD),
         log_path=log_dir / "world.log",
     )
     processes = {"world server": (world, log_dir / "world.log")}
     try:
+        to_world = endpoint + _PROMPT_RETRY
+        controller = start_module(
+            "vision_controller",
+            *("--world", world_id, "--connect", to_world, *settings.process_args(CONTROLLER)),
+            log_path=log_dir / "controller.log",
+        )
+        processes["vision controller"] = (controller, log_dir / "controller.log")
         # Listening too, so the controller (told of it by the world) links to this session directly:
         # a peer does not forward one peer's samples to another.
-        config = transport.zenoh_config(connect=[endpoint], listen=[loopback_endpoint()])
+        config = transport.zenoh_config(connect=[to_world], listen=[loopback_endpoint()])
         with zenoh.open(config) as session, contextlib.ExitStack() as stack:
             if settings.record is not None:
                 from .mcap.recorder import Recorder
@@ -95,16 +109,13 @@ def run_loopback(
                 stack.callback(session.declare_subscriber(key, on_sample).undeclare)
             images = _KeptImages(session.declare_subscriber(keys.camera_images(world_id), on_sample))
             stack.callback(images.release)
-            _await_world(session, world_id, processes, settings.stall_timeout_s)
+            _await_peers(session, world_id, processes, settings.stall_timeout_s)
             for reply in session.get(keys.camera_infos(world_id), timeout=5.0):
                 if reply.ok is not None:
                     data.add(protocol.decode(reply.ok.payload.to_bytes(), expected=protocol.CameraInfo))
-            controller = start_module(
-                "vision_controller",
-                *("--world", world_id, "--connect", endpoint, *settings.process_args(CONTROLLER)),
-                log_path=log_dir / "controller.log",
-            )
-            processes["vision controller"] = (controller, log_dir / "controller.log")
+            # Both peers' links are up and every subscription above is declared on them: the world
+            # may begin.
+            stack.callback(session.liveliness().declare_token(keys.liveliness(world_id, keys.ROLE_OBSERVER)).undeclare)
             _follow(arrived, data, expected, processes, settings.stall_timeout_s, on_throw, cancel, images)
         if world.wait(settings.stall_timeout_s) != 0:
             raise RunFailed(f"world server exited with code {world.returncode}:\n{tail(log_dir / 'world.log')}")
@@ -196,16 +207,26 @@ def _follow(
             raise RunFailed(f"no traffic for {stall_timeout_s:.0f} s after {len(data.finished)} throws")
 
 
-def _await_world(
+def _await_peers(
     session: zenoh.Session, world_id: str, processes: dict[str, tuple[subprocess.Popen, Path]], timeout_s: float
 ) -> None:
-    """Block until the world's liveliness token is visible, so no throw starts unobserved."""
-    world, log_path = processes["world server"]
+    """Block until this session sees the world's and the controller's liveliness tokens: it is
+    linked to both, so none of their messages goes unheard."""
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if world.poll() is not None:
-            raise RunFailed(f"world server exited with code {world.returncode}:\n{tail(log_path)}")
-        if transport.is_alive(session, world_id, keys.ROLE_WORLD):
-            return
-        time.sleep(0.1)
-    raise RunFailed(f"world server did not come up within {timeout_s:.0f} s")
+    for role, name in ((keys.ROLE_WORLD, "world server"), (keys.ROLE_CONTROLLER, "vision controller")):
+        present = threading.Event()
+
+        def on_token(sample: zenoh.Sample, present: threading.Event = present) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                present.set()
+
+        watch = session.liveliness().declare_subscriber(keys.liveliness(world_id, role), on_token, history=True)
+        try:
+            proc, log_path = processes[name]
+            while not present.wait(_POLL_S / 5):
+                if proc.poll() is not None:
+                    raise RunFailed(f"{name} exited with code {proc.returncode}:\n{tail(log_path)}")
+                if time.monotonic() > deadline:
+                    raise RunFailed(f"{name} did not come up within {timeout_s:.0f} s")
+        finally:
+            watch.undeclare()

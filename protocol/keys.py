@@ -13,6 +13,7 @@ __all__ = [
     "MAX_ID_CHARS",
     "PREFIX",
     "ROLE_CONTROLLER",
+    "ROLE_OBSERVER",
     "ROLE_WORLD",
     "camera_image",
     "camera_images",
@@ -35,6 +36,9 @@ PREFIX = "catch"
 # Roles for liveliness(): each process declares a token under its own role.
 ROLE_WORLD = "world"
 ROLE_CONTROLLER = "controller"
+# A follower that must hear a run from its first message (the loopback harness): a world started
+# with --await-observer begins its first throw only once such a token is there.
+ROLE_OBSERVER = "observer"
 
 _FORBIDDEN = frozenset("/*$?#")
 MAX_ID_CHARS = 256  # an id is a name, not a payload: this bounds what checking one costs

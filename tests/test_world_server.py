@@ -10,7 +10,7 @@ import zenoh
 from conftest import endpoint, free_port, start_module, stop_process, wait_until, zenoh_config
 
 import protocol
-from protocol import keys
+from protocol import keys, transport
 from world_server import robot
 from world_server.throws import Throw, crossing
 
@@ -144,3 +144,29 @@ def test_world_serves_calibration_frames_and_follows_commands_at_the_speed_limit
     assert end.t_cross_s == pytest.approx(t_P, abs=1e-4)
     assert end.miss_m == pytest.approx(np.linalg.norm(end.crossing_world - end.tcp_world))
     assert proc.wait(30) == 0
+
+
+def test_an_awaited_observer_holds_the_first_throw_until_its_token_is_there(tmp_path, process_log):
+    throws_file = tmp_path / "throws.json"
+    throws_file.write_text(json.dumps([THROW.as_degrees_dict()]))
+    port = free_port()
+    proc = start_module(
+        "world_server",
+        *("--world", WORLD, "--throws-file", str(throws_file), "--listen", endpoint(port)),
+        *("--controller-timeout", "60", "--await-observer"),
+        log_path=process_log("world"),
+    )
+    try:
+        with zenoh.open(zenoh_config(connect=[endpoint(port)])) as session:
+            events = _fifo(session, keys.throw_event(WORLD))
+            wait_until(lambda: transport.is_alive(session, WORLD, keys.ROLE_WORLD), timeout_s=30.0)
+            controller = session.liveliness().declare_token(keys.liveliness(WORLD, keys.ROLE_CONTROLLER))
+            with pytest.raises(AssertionError, match="nothing received"):
+                _recv(events, timeout_s=1.5)  # a controller alone does not start the run
+            observer = session.liveliness().declare_token(keys.liveliness(WORLD, keys.ROLE_OBSERVER))
+            start = protocol.decode(_recv(events).payload.to_bytes(), expected=protocol.ThrowEvent)
+            assert start.event == "start" and start.throw_id == 0
+            observer.undeclare()
+            controller.undeclare()
+    finally:
+        stop_process(proc)

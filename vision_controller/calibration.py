@@ -61,5 +61,5 @@ def fetch_calibration(
             infos.setdefault(cam, info)
         if all(cam in infos for cam in CAMERA_IDS):
             return infos
-        time.sleep(0.2)
+        time.sleep(0.05)  # the world may be coming up alongside
     return None

@@ -50,6 +50,12 @@ def _parser() -> argparse.ArgumentParser:
         metavar="S",
         help="lockstep: seconds to wait for a controller to appear (default: 60)",
     )
+    parser.add_argument(
+        "--await-observer",
+        action="store_true",
+        help="begin the first throw only once an observer's liveliness token (catch/<world>/alive/observer)"
+        " is there too, within --controller-timeout: a follower started alongside hears the whole run",
+    )
     noise = parser.add_argument_group("measurement noise (thesis 7.6; the controller is not told)")
     noise.add_argument(
         "--centroid-noise",
@@ -215,6 +221,7 @@ def cli(argv: list[str] | None = None) -> int:
             cell=cell,
             seed=args.seed,
             first_throw_id=first,
+            await_observer=args.await_observer,
         )
     except ValueError as exc:
         print(f"world-server: {exc}", file=sys.stderr)

@@ -26,6 +26,9 @@ class WorldConfig:
     cell: CellConfig = CellConfig()
     seed: int = 0  # of the per-throw drag coefficients
     first_throw_id: int = 0  # the id of the first throw served (a shard of a longer list)
+    # Begin the first throw only once an observer's token is there too (keys.ROLE_OBSERVER), within
+    # controller_timeout_s: a follower started alongside must not miss the run's first messages.
+    await_observer: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.clock, Clock):

@@ -62,6 +62,14 @@ class WorldServer:
         self._controller_watch = session.liveliness().declare_subscriber(
             keys.liveliness(w, keys.ROLE_CONTROLLER), self._on_controller_token, history=True
         )
+        self._observer_present = threading.Event()
+        self._observer_watch = (
+            session.liveliness().declare_subscriber(
+                keys.liveliness(w, keys.ROLE_OBSERVER), self._on_observer_token, history=True
+            )
+            if config.await_observer
+            else None
+        )
         self._last_command_wall = 0.0
         self._token = session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_WORLD))
         self._publisher.put_camera_infos()
@@ -76,6 +84,10 @@ class WorldServer:
         else:
             log.warning("controller lost: holding the robot still")
             self._controller_alive.clear()
+
+    def _on_observer_token(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._observer_present.set()
 
     def _on_command(self, sample: zenoh.Sample) -> None:
         cmd = accept_command(sample.payload.to_bytes(), self._current, self.rejections)
@@ -101,8 +113,23 @@ class WorldServer:
                 return True
         return False
 
+    def wait_for_observer(self) -> bool:
+        """With ``await_observer``: an observer's token has been seen (once is enough)."""
+        if self._observer_watch is None or self._observer_present.is_set():
+            return True
+        log.info("waiting for an observer (%s)", keys.liveliness(self.config.world_id, keys.ROLE_OBSERVER))
+        deadline = time.monotonic() + self.config.controller_timeout_s
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            if self._observer_present.wait(0.1):
+                return True
+        if not self.stop.is_set():
+            log.error("no observer within %.0f s", self.config.controller_timeout_s)
+        return False
+
     def run(self, throws: list[Throw]) -> list[ThrowResult] | None:
-        """Serve the throws; None when a controller did not appear (or come back) in time."""
+        """Serve the throws; None when a controller (or the awaited observer) did not appear in time."""
+        if not self.wait_for_observer():
+            return None if not self.stop.is_set() else []
         results = []
         for throw_id, throw in enumerate(throws, start=self.config.first_throw_id):
             if self.stop.is_set():
@@ -246,6 +273,8 @@ class WorldServer:
     def close(self) -> None:
         self._token.undeclare()
         self._controller_watch.undeclare()
+        if self._observer_watch is not None:
+            self._observer_watch.undeclare()
         self._command_sub.undeclare()
         self._publisher.close()
         self.rejections.flush()
@@ -274,7 +303,7 @@ def run(
         if stats_path is not None:
             Path(stats_path).write_text(json.dumps(stats) + "\n")
         if results is None:
-            log.error("no controller within %.0f s", config.controller_timeout_s)
+            log.error("no controller (or awaited observer) within %.0f s", config.controller_timeout_s)
             return 2
         caught = sum(r.caught for r in results)
         render_ms = 1e3 * np.median(server.stats.render_s) if server.stats.render_s else float("nan")
