@@ -37,8 +37,8 @@ __all__ = ["RunFailed", "run_loopback"]
 
 log = logging.getLogger("harness.loopback")
 
-# After the last throw's end, keep reading this long once the world has exited: the controller's
-# answer to a final incomplete pair may still be on its way.
+# After the last throw's end, keep reading this long, and until the world has exited: the
+# controller's answer to a final incomplete pair may still be on its way.
 _DRAIN_S = 0.2
 _POLL_S = 0.05  # how often the run looks at its processes while no traffic comes
 # Connecting to the world before it listens: retry every 20 ms (Zenoh's default backs off from 1 s).
@@ -117,6 +117,8 @@ def run_loopback(
             # may begin.
             stack.callback(session.liveliness().declare_token(keys.liveliness(world_id, keys.ROLE_OBSERVER)).undeclare)
             _follow(arrived, data, expected, processes, settings.stall_timeout_s, on_throw, cancel, images)
+            if controller.poll() is None:
+                controller.terminate()  # its work is done: let it shut down while this session does
         if world.wait(settings.stall_timeout_s) != 0:
             raise RunFailed(f"world server exited with code {world.returncode}:\n{tail(log_dir / 'world.log')}")
         data.world_stats = _read_stats(stats_path)
@@ -174,7 +176,7 @@ def _follow(
     world, _ = processes["world server"]
     last_progress = time.monotonic()
     drain_until = None
-    while drain_until is None or time.monotonic() < drain_until:
+    while drain_until is None or time.monotonic() < drain_until or world.poll() is None:
         if cancel is not None and cancel.is_set():
             raise RunFailed(f"stopped after {len(data.finished)} of {expected} throws")
         try:
@@ -193,7 +195,7 @@ def _follow(
             images.update(data)
             if ended is not None and on_throw is not None:
                 on_throw(ended)
-        if drain_until is None and len(data.finished) >= expected and world.poll() is not None:
+        if drain_until is None and len(data.finished) >= expected:
             drain_until = now + _DRAIN_S
         if payload is not None:
             continue
@@ -204,6 +206,8 @@ def _follow(
                     f"{expected} throws; log tail:\n{tail(log_path)}"
                 )
         if now - last_progress > stall_timeout_s:
+            if drain_until is not None:
+                raise RunFailed("world server did not exit after its last throw")
             raise RunFailed(f"no traffic for {stall_timeout_s:.0f} s after {len(data.finished)} throws")
 
 
