@@ -15,6 +15,7 @@ dropping it) holds a pair at most ``state_wait_s``.
 
 from __future__ import annotations
 
+import gc
 import logging
 import queue
 import threading
@@ -318,6 +319,7 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
         controller = VisionController(
             session, rig_from(infos), config, stop, config.planner_config(), infos=infos, rejections=rejections
         )
+        gc.freeze()  # the set-up's objects stay: later collections need not walk them again
         log.info("ready")
         try:
             controller.run()

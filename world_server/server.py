@@ -7,6 +7,7 @@ keeps time. What goes out is built in ``publishing``, what comes in is checked i
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import queue
@@ -293,6 +294,9 @@ def run(
     (``run_stats``) is written there as JSON at the end."""
     with zenoh.open(zenoh_config) as session, Lab(config.cell) as lab:
         server = WorldServer(session, lab, config, stop)
+        # The set-up's objects live as long as the process: collections need not walk them again
+        # (a full collection over them can hold a realtime frame back by tens of ms).
+        gc.freeze()
         started = time.perf_counter()
         try:
             results = server.run(throws)
