@@ -43,7 +43,7 @@ def _derivative(y: np.ndarray, k: float, g: float) -> np.ndarray:
     # d(|v| v)/dv = |v| I + v v^T / |v|, applied to S_v without forming it.
     dS_v = -k * speed * S_v
     if speed > 0.0:
-        dS_v -= (k / speed) * np.outer(v, v @ S_v)
+        dS_v -= (k / speed) * (v[:, None] * (v @ S_v)[None, :])  # np.outer's products, without its checks
     dS_v[:, 6] -= speed * v
     out[27:] = dS_v.ravel()
     return out

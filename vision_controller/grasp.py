@@ -23,6 +23,12 @@ from .arm import GRIPPER, GripperSpec
 __all__ = ["approach_pose_world", "close_time"]
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors, the same products and differences in the same order, without
+    its general machinery (a planner calls this thousands of times a frame)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def approach_pose_world(
     p_world, v_world, tilt_fraction: float = 1.0, roll_rad: float = 0.0, yaw_offset_rad: float = 0.0
 ) -> np.ndarray:
@@ -73,10 +79,10 @@ def approach_pose_world(
     z = np.array([np.cos(elevation) * heading[0], np.cos(elevation) * heading[1], np.sin(elevation)])
     down = np.array([0.0, 0.0, -1.0]) - z * -z[2]
     down /= np.linalg.norm(down)
-    x = np.cos(roll_rad) * down + np.sin(roll_rad) * np.cross(z, down)
+    x = np.cos(roll_rad) * down + np.sin(roll_rad) * _cross(z, down)
     T_world_tool = np.eye(4)
     T_world_tool[:3, 0] = x
-    T_world_tool[:3, 1] = np.cross(z, x)
+    T_world_tool[:3, 1] = _cross(z, x)
     T_world_tool[:3, 2] = z
     T_world_tool[:3, 3] = p
     return T_world_tool
