@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_protocol import ALL_TYPES, random_message
+from protocol_samples import ALL_TYPES, random_message
 
 from protocol import Image, JointCommand, ProtocolError, decode, encode
 from protocol.codec import MAX_DIMS, MAX_IMAGE_BYTES, MAX_MESSAGE_BYTES, max_bytes
