@@ -248,3 +248,19 @@ def test_thresholds_carry_into_the_window():
     strict = GreenThreshold(min_pixels=500)
     assert detect_ball_in_window(image, WINDOW, strict) is None
     assert detect_ball(image, strict) is None
+
+
+def test_images_searched_as_they_come_give_the_pairs_decision(throws):
+    """The controller searches each image on arrival (cam3 first here) and decides once the pair is in."""
+    c2, c3 = make_cameras()["cam2"], make_cameras()["cam3"]
+    rig = StereoRig("cam2", "cam3", projection(c2.K, c2.T_world_camera), projection(c3.K, c3.T_world_camera))
+    whole, by_image = CatchPlanner(rig), CatchPlanner(rig)
+    for frames in throws:
+        whole.reset()
+        by_image.reset()
+        for t, images in frames:
+            found = {cam: by_image.detect(cam, t, images[cam]) for cam in ("cam3", "cam2")}
+            a, b = whole.step(t, images), by_image.step_found(t, found)
+            assert a.uv.keys() == b.uv.keys() and all(np.array_equal(a.uv[c], b.uv[c]) for c in a.uv)
+            assert a.window == b.window and a.status is b.status and np.array_equal(a.q_deg, b.q_deg)
+            assert by_image.timings["frame_pair"] >= by_image.timings["segmentation"] > 0

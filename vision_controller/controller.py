@@ -35,7 +35,7 @@ from .calibration import fetch_calibration, rig_from
 from .config import ControllerConfig, Learning, Planner, PlannerConfig
 from .intake import Intake, WorldPresence
 from .outbox import Outbox
-from .pipeline import CatchPlanner, StereoRig
+from .pipeline import CatchPlanner, Detected, StereoRig
 from .robot_feedback import RobotFeedback
 from .trace import StageTimes, log_timing
 
@@ -70,7 +70,9 @@ class VisionController:
         self.times = StageTimes()
         self.rejections = rejections
         self._infos = infos  # the calibration the rig was built from: images must match its sizes
-        self._pending: dict[tuple[int, int], dict[str, protocol.Image]] = {}
+        # Pairs waiting for their other half: each image searched as it came (while the world
+        # renders the other camera's), camera id -> (image, what was found).
+        self._pending: dict[tuple[int, int], dict[str, tuple[protocol.Image, Detected]]] = {}
         self._throw_id: int | None = None
         self._last_frame = -1
         self._answered: set[int] = set()  # frames of this throw answered (a pair never twice)
@@ -257,7 +259,9 @@ class VisionController:
         # Frames arrive in order per camera: a newer frame means an older pair lost its other half.
         self._answer_incomplete(before_frame=image.frame)
         pair = self._pending.setdefault((image.throw_id, image.frame), {})
-        pair[image.camera_id] = image
+        if image.camera_id in pair:
+            return  # that camera's image of this frame came already: the tracker has seen it
+        pair[image.camera_id] = (image, self.planner.detect(image.camera_id, image.t_s, image.pixels()))
         if len(pair) == len(CAMERA_IDS):
             self._answer(image.throw_id, image.frame, pair)
 
@@ -266,7 +270,7 @@ class VisionController:
         for throw_id, frame in sorted(k for k in self._pending if before_frame is None or k[1] < before_frame):
             self._answer(throw_id, frame, self._pending[(throw_id, frame)])
 
-    def _answer(self, throw_id: int, frame: int, pair: dict[str, protocol.Image]) -> None:
+    def _answer(self, throw_id: int, frame: int, pair: dict[str, tuple[protocol.Image, Detected]]) -> None:
         for key in [k for k in self._pending if k[1] <= frame]:
             del self._pending[key]
         self._answered.add(frame)
@@ -289,13 +293,13 @@ class VisionController:
             self.feedback.fold(self._throw_id, frame, self.planner)
             self._publish_answer(throw_id, frame, pair)
 
-    def _publish_answer(self, throw_id: int, frame: int, pair: dict[str, protocol.Image]) -> None:
-        t_s = next(iter(pair.values())).t_s
+    def _publish_answer(self, throw_id: int, frame: int, pair: dict[str, tuple[protocol.Image, Detected]]) -> None:
+        t_s = next(iter(pair.values()))[0].t_s
         self.feedback.frame_t_s[frame] = t_s
         # IK branches are chosen nearest the joints last commanded, where the robot is heading;
         # the intercept planner knows where that is from its own replay of its commands.
         latency_s = self.feedback.latency.value_s if self._uses_state else None
-        decision = self.planner.step(t_s, {cam: image.pixels() for cam, image in pair.items()}, latency_s)
+        decision = self.planner.step_found(t_s, {cam: found for cam, (_, found) in pair.items()}, latency_s)
         self.times.add(self.planner.timings)
         self._outbox.publish(throw_id, frame, t_s, decision, self.planner.timings)
 

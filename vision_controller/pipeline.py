@@ -35,10 +35,18 @@ from .identification import ThrowEstimate, identify, identify_from_rays
 from .ik_selection import solve
 from .interception import CatchCandidate, candidates, choose, still_meets
 from .prediction import Crossing, predict_crossing
-from .tracking import BallTracker
+from .tracking import BallTracker, Tracked
 from .triangulation import triangulate
 
-__all__ = ["CatchPlanner", "StereoRig"]
+__all__ = ["CatchPlanner", "Detected", "StereoRig"]
+
+
+@dataclass(frozen=True)
+class Detected:
+    """One camera's image searched: what the tracker found, and the seconds it took."""
+
+    tracked: Tracked
+    seconds: float
 
 
 @dataclass(frozen=True)
@@ -94,19 +102,29 @@ class CatchPlanner:
         ``latency_s``: the loop latency measured so far (None: the configured prior); only the
         INTERCEPT planner uses it.
         """
-        timings = {}
-        started = time.perf_counter()
-        uv, window = {}, {}
+        found = {}
         for cam in (self.rig.camera_a, self.rig.camera_b):
             image = pixels.get(cam)
             if image is not None:
-                found = self._tracker.detect(cam, t_s, image)
-                window[cam] = found.windowed
-                if found.detection is not None:
-                    uv[cam] = found.detection.uv
-        timings["segmentation"] = time.perf_counter() - started
+                found[cam] = self.detect(cam, t_s, image)
+        return self.step_found(t_s, found, latency_s)
+
+    def detect(self, camera_id: str, t_s: float, pixels: np.ndarray) -> Detected:
+        """One camera's image of the frame pair captured at ``t_s``, searched as it comes (a
+        camera's images in the order of their frames): ``step_found`` takes the pair's."""
+        started = time.perf_counter()
+        tracked = self._tracker.detect(camera_id, t_s, pixels)
+        return Detected(tracked, time.perf_counter() - started)
+
+    def step_found(self, t_s: float, found: dict[str, Detected], latency_s: float | None = None) -> Decision:
+        """``step`` from the pair's images already searched by ``detect`` (camera id -> what it found)."""
+        cameras = [cam for cam in (self.rig.camera_a, self.rig.camera_b) if cam in found]
+        timings = {"segmentation": sum(found[cam].seconds for cam in cameras)}
+        started = time.perf_counter()
+        uv = {cam: found[cam].tracked.detection.uv for cam in cameras if found[cam].tracked.detection is not None}
+        window = {cam: found[cam].tracked.windowed for cam in cameras}
         decision = replace(self._plan(t_s, uv, timings, latency_s), window=window)
-        timings["frame_pair"] = time.perf_counter() - started
+        timings["frame_pair"] = timings["segmentation"] + time.perf_counter() - started
         self.timings = timings
         return decision
 
