@@ -7,15 +7,20 @@ and calls one typed function; defaults and choices are read from those definitio
 from __future__ import annotations
 
 import argparse
+import enum
 import logging
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import zenoh
 
 from protocol import transport
+from world_server.profile import Profile
+from world_server.throws import Window
 
 from . import options
+from .compare import CATCHER, THESIS_PIPELINE, CompareSettings, Condition, Pipeline, compare, conditions
 from .net.pki import DEFAULT_DAYS, DEFAULT_HOSTS
 from .settings import (
     NoiseKind,
@@ -104,6 +109,50 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     print(sweep_table(kind.value, settings.levels, result.summaries))
     if result.plot is not None:
         print(f"robustness curves: {result.plot}")
+    return 0
+
+
+def _names(kind: type[enum.Enum]) -> Callable[[str], list]:
+    def parse(text: str) -> list:
+        try:
+            return [kind(part.strip()) for part in text.split(",") if part.strip()]
+        except ValueError:
+            names = "|".join(m.value for m in kind)
+            raise argparse.ArgumentTypeError(f"expected a comma-separated list of {names}") from None
+
+    return parse
+
+
+def _pipelines(text: str) -> list[Pipeline]:
+    try:
+        return [Pipeline.parse(part) for part in text.split(",") if part.strip()]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .console import Progress, compare_tables
+    from .loopback import RunFailed
+
+    progress = None
+
+    def on_cell(condition: Condition, pipeline: Pipeline) -> None:
+        nonlocal progress
+        if progress is not None:
+            progress.close()
+        print(f"{condition.label}: {pipeline.name}", file=sys.stderr)
+        progress = Progress(settings.run.expected_throws, lines=False)
+
+    try:
+        cells = conditions(args.profiles, args.windows, args.noise_levels, args.drop_levels)
+        settings = CompareSettings(options.run_settings(args), cells, tuple(args.pipelines), report=args.report)
+        result = compare(settings, on_cell, lambda record: progress.update(record))
+    except (RunFailed, ValueError, OSError) as exc:
+        return _fail("compare", exc)
+    finally:
+        if progress is not None:
+            progress.close()
+    print(compare_tables(result))
     return 0
 
 
@@ -238,6 +287,29 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--report", type=Path, metavar="FILE.json")
     sweep.set_defaults(func=_cmd_sweep)
 
+    cmp = commands.add_parser("compare", help="pipelines side by side on the same throws, condition by condition")
+    options.add_run_options(cmp)
+    varied = ("profile", "window", "centroid_noise_px", "drop_frames", "estimator", "planner")
+    options.add_passed(cmp, skip=varied)
+    grid = cmp.add_argument_group("the conditions: every combination of these (harness.compare)")
+    grid.add_argument("--profiles", type=_names(Profile), default=list(Profile), metavar="P,..", help="(thesis,real)")
+    grid.add_argument(
+        "--windows", type=_names(Window), default=list(Window), metavar="W,..", help="(standard,extended)"
+    )
+    noise, drops = [0.0, 1.0, 2.0, 4.0], [0.0, 0.2]
+    grid.add_argument(
+        "--centroid-noise", dest="noise_levels", type=_levels, default=noise, metavar="PX,..", help="(0,1,2,4)"
+    )
+    grid.add_argument("--drop-frames", dest="drop_levels", type=_levels, default=drops, metavar="P,..", help="(0,0.2)")
+    cmp.add_argument(
+        "--pipelines",
+        type=_pipelines,
+        default=[THESIS_PIPELINE, CATCHER],
+        metavar="E+P,..",
+        help="estimator+planner pairs to compare (thesis+plane,drag+intercept)",
+    )
+    cmp.add_argument("--report", type=Path, metavar="FILE.json", help="write every cell's figures here")
+    cmp.set_defaults(func=_cmd_compare)
     router = commands.add_parser("router", help="run a Zenoh router for a hub of worlds and controllers")
     transport.add_zenoh_arguments(router, default_listen=[transport.DEFAULT_ENDPOINT], default_connect=None)
     router.set_defaults(func=_cmd_router)

@@ -16,6 +16,7 @@ from .rundata import ThrowRecord
 
 __all__ = [
     "Progress",
+    "compare_tables",
     "format_inspection",
     "format_replay",
     "summary_table",
@@ -146,6 +147,41 @@ def sweep_table(kind: str, levels: Sequence[float], summaries: Sequence[dict]) -
             f"{level:18g}  {100.0 * (summary['catch_rate'] or 0.0):9.1f}%  {_stat(summary, 'miss_m', 'median'):>16}"
             f"  {_stat(summary, 'final_prediction_error_m', 'median'):>34}"
         )
+    return "\n".join(lines)
+
+
+def _percent(rate: float | None) -> str:
+    return "-" if rate is None else f"{100.0 * rate:.1f} %"
+
+
+def _misses(reasons: dict) -> str:
+    return ", ".join(f"{n} {why}" for why, n in sorted(reasons.items())) or "-"
+
+
+def compare_tables(result) -> str:
+    """``catchlab compare``'s two Markdown tables: the catches per condition and pipeline, and the
+    prediction error against the time left until the catch plane (``harness.compare``)."""
+    pipelines = result.settings.pipelines
+    head = ["condition"]
+    for p in pipelines:
+        head += [f"{p.name}: caught", "geometric", "miss median / p95 [mm]", "misses"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for condition in result.settings.conditions:
+        row = [condition.label]
+        for p in pipelines:
+            f = result.cell(condition, p).figures
+            miss = _stats(f, "miss_m", ("median", "p95"))
+            row += [_percent(f["catch_rate"]), _percent(f["catch_rate_geometric"]), miss, _misses(f["miss_reasons"])]
+        lines.append("| " + " | ".join(row) + " |")
+    bins = next(iter(result.cells)).figures["prediction_error_by_time_to_catch"]
+    edges = [f"{b['from_s']:g}-{b['to_s']:g} s" if b["to_s"] is not None else f">= {b['from_s']:g} s" for b in bins]
+    lines += ["", "| condition | pipeline | " + " | ".join(edges) + " |", "|" + " --- |" * (len(edges) + 2)]
+    for cell in result.cells:
+        errors = [
+            "-" if b["median_m"] is None else f"{1e3 * b['median_m']:.1f} mm"
+            for b in cell.figures["prediction_error_by_time_to_catch"]
+        ]
+        lines.append(f"| {cell.condition.label} | {cell.pipeline.name} | " + " | ".join(errors) + " |")
     return "\n".join(lines)
 
 

@@ -1,0 +1,226 @@
+"""Pipelines side by side on the same seeded throws, condition by condition (``catchlab compare``).
+
+A condition is a cell and its measurement noise: profile, catch window, centroid noise (px) and
+the share of frames lost. Every pipeline (an estimator and a planner) runs every condition on the
+same throws (the run's ``throws`` and ``seed``), each run an ordinary ``evaluate``; what is kept of
+each is its catch rates (physical and, in the real cell, the thesis's geometric verdict), miss
+reasons, the miss and final prediction error, and the prediction error against the time left
+until the ball reaches the catch plane.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from protocol.conventions import CAMERA_RATE_HZ
+from vision_controller.config import Estimator, Planner, PlannerConfig
+from world_server.profile import Profile
+from world_server.throws import Window
+
+from .evaluation import evaluate
+from .rundata import ThrowRecord
+from .settings import RunSettings
+
+__all__ = [
+    "CATCHER",
+    "THESIS_PIPELINE",
+    "TIME_TO_CATCH_EDGES_S",
+    "Cell",
+    "CompareResult",
+    "CompareSettings",
+    "Condition",
+    "Pipeline",
+    "compare",
+    "conditions",
+    "error_by_time_to_catch",
+]
+
+# Bins of the time left, at a prediction's frame, until the ball crosses the catch plane (s).
+TIME_TO_CATCH_EDGES_S = (0.0, 0.1, 0.2, 0.3, 0.4, math.inf)
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    """An estimator and a planner, written ``estimator+planner`` (``drag+intercept``)."""
+
+    estimator: Estimator
+    planner: Planner
+
+    @property
+    def name(self) -> str:
+        return f"{self.estimator.value}+{self.planner.value}"
+
+    @classmethod
+    def parse(cls, text: str) -> Pipeline:
+        """ValueError unless ``text`` is ``ESTIMATOR+PLANNER`` with known names."""
+        estimator, plus, planner = text.strip().partition("+")
+        try:
+            if not plus:
+                raise ValueError
+            return cls(Estimator(estimator), Planner(planner))
+        except ValueError:
+            estimators = "|".join(e.value for e in Estimator)
+            planners = "|".join(p.value for p in Planner)
+            raise ValueError(f"pipeline {text!r}: expected {estimators} + {planners}, e.g. drag+intercept") from None
+
+
+THESIS_PIPELINE = Pipeline(Estimator.THESIS, Planner.PLANE)
+CATCHER = Pipeline(Estimator.DRAG, Planner.INTERCEPT)
+
+
+@dataclass(frozen=True)
+class Condition:
+    profile: Profile
+    window: Window
+    centroid_noise_px: float = 0.0
+    drop_frames: float = 0.0
+
+    @property
+    def label(self) -> str:
+        parts = [self.profile.value, self.window.value]
+        if self.centroid_noise_px:
+            parts.append(f"{self.centroid_noise_px:g} px")
+        if self.drop_frames:
+            parts.append(f"{100 * self.drop_frames:g} % lost")
+        return ", ".join(parts)
+
+
+def conditions(
+    profiles: Sequence[Profile], windows: Sequence[Window], noise_px: Sequence[float], drops: Sequence[float]
+) -> tuple[Condition, ...]:
+    """Every combination, profile by profile, window by window, then noise, then frame loss."""
+    return tuple(
+        Condition(p, w, float(n), float(d)) for p, w, n, d in itertools.product(profiles, windows, noise_px, drops)
+    )
+
+
+@dataclass(frozen=True)
+class CompareSettings:
+    """``run`` gives the throws, seed, jobs and the processes' other settings; each cell replaces
+    its profile, window, noise, frame loss, estimator and planner (and writes no report of its own)."""
+
+    run: RunSettings
+    conditions: tuple[Condition, ...]
+    pipelines: tuple[Pipeline, ...] = (THESIS_PIPELINE, CATCHER)
+    report: Path | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "conditions", tuple(self.conditions))
+        object.__setattr__(self, "pipelines", tuple(self.pipelines))
+        if not self.conditions or not self.pipelines:
+            raise ValueError("compare: needs at least one condition and one pipeline")
+        for condition in self.conditions:
+            if condition.centroid_noise_px < 0 or not 0.0 <= condition.drop_frames < 1.0:
+                raise ValueError(
+                    f"compare: condition {condition.label!r} has a noise < 0 or a frame loss not in [0, 1)"
+                )
+        for pipeline in self.pipelines:
+            PlannerConfig(estimator=pipeline.estimator, planner=pipeline.planner)  # a bad pairing fails now
+
+    def cell_run(self, condition: Condition, pipeline: Pipeline) -> RunSettings:
+        return dataclasses.replace(
+            self.run,
+            profile=condition.profile,
+            window=condition.window,
+            centroid_noise_px=condition.centroid_noise_px,
+            drop_frames=condition.drop_frames,
+            estimator=pipeline.estimator,
+            planner=pipeline.planner,
+            report=None,
+            plots=None,
+        )
+
+
+@dataclass(frozen=True)
+class Cell:
+    condition: Condition
+    pipeline: Pipeline
+    figures: dict  # JSON-ready: see ``cell_figures``
+
+    def as_dict(self) -> dict:
+        c = self.condition
+        condition = {
+            "profile": c.profile.value,
+            "window": c.window.value,
+            "centroid_noise_px": c.centroid_noise_px,
+            "drop_frames": c.drop_frames,
+        }
+        return {"condition": condition, "pipeline": self.pipeline.name, **self.figures}
+
+
+@dataclass(frozen=True)
+class CompareResult:
+    settings: CompareSettings
+    cells: tuple[Cell, ...]
+
+    def cell(self, condition: Condition, pipeline: Pipeline) -> Cell:
+        return next(c for c in self.cells if c.condition == condition and c.pipeline == pipeline)
+
+
+def error_by_time_to_catch(throws: Sequence[dict]) -> list[dict]:
+    """Median and count of the report's prediction errors per bin of the time left until the
+    ball crossed the catch plane, taken at each prediction's frame (``TIME_TO_CATCH_EDGES_S``)."""
+    left, errors = [], []
+    for throw in throws:
+        if throw.get("t_cross_s") is None:
+            continue
+        for p in throw["predictions"]:
+            left.append(throw["t_cross_s"] - p["frame"] / CAMERA_RATE_HZ)
+            errors.append(p["error_m"])
+    left_s, error_m = np.asarray(left), np.asarray(errors)
+    rows = []
+    for lo, hi in itertools.pairwise(TIME_TO_CATCH_EDGES_S):
+        inside = error_m[(left_s >= lo) & (left_s < hi)]
+        median = float(np.median(inside)) if len(inside) else None
+        rows.append({"from_s": lo, "to_s": None if math.isinf(hi) else hi, "count": len(inside), "median_m": median})
+    return rows
+
+
+def cell_figures(report: dict) -> dict:
+    """What the comparison keeps of one run's report."""
+    summary = report["summary"]
+    geometric = summary["catch_rate_geometric"]
+    return {
+        "throws": summary["throws"],
+        "catch_rate": summary["catch_rate"],
+        # The thesis's lab judges geometrically: there the two verdicts are one.
+        "catch_rate_geometric": summary["catch_rate"] if geometric is None else geometric,
+        "miss_reasons": summary["miss_reasons"] or {},
+        "miss_m": summary["miss_m"],
+        "final_prediction_error_m": summary["final_prediction_error_m"],
+        "prediction_error_by_time_to_catch": error_by_time_to_catch(report["throws"]),
+    }
+
+
+def compare(
+    settings: CompareSettings,
+    on_cell: Callable[[Condition, Pipeline], None] | None = None,
+    on_throw: Callable[[ThrowRecord], None] | None = None,
+) -> CompareResult:
+    """Run every pipeline in every condition (``on_cell`` before each run); write the report
+    (JSON) where ``settings.report`` says. A failed run raises what ``evaluate`` raises."""
+    cells = []
+    for condition in settings.conditions:
+        for pipeline in settings.pipelines:
+            if on_cell is not None:
+                on_cell(condition, pipeline)
+            evaluation = evaluate(settings.cell_run(condition, pipeline), on_throw)
+            cells.append(Cell(condition, pipeline, cell_figures(evaluation.report)))
+    result = CompareResult(settings, tuple(cells))
+    if settings.report is not None:
+        varied = {"profile", "window", "centroid_noise_px", "drop_frames", "estimator", "planner"}
+        document = {
+            "settings": {k: v for k, v in settings.run.report_settings().items() if k not in varied},
+            "pipelines": [p.name for p in settings.pipelines],
+            "cells": [c.as_dict() for c in cells],
+        }
+        Path(settings.report).write_text(json.dumps(document, indent=2) + "\n")
+    return result
