@@ -41,6 +41,7 @@ log = logging.getLogger("harness.loopback")
 # controller's answer to a final incomplete pair may still be on its way.
 _DRAIN_S = 0.2
 _POLL_S = 0.05  # how often the run looks at its processes while no traffic comes
+_EXIT_GRACE_S = 1.0  # after a process exited early, what it sent may still arrive this long
 # Connecting to the world before it listens: retry every 20 ms (Zenoh's default backs off from 1 s).
 _PROMPT_RETRY = "#retry_period_init_ms=20;retry_period_max_ms=100;retry_period_increase_factor=1"
 
@@ -176,6 +177,7 @@ def _follow(
     world, _ = processes["world server"]
     last_progress = time.monotonic()
     drain_until = None
+    exited_s: dict[str, float] = {}  # when each process was first seen exited
     while drain_until is None or time.monotonic() < drain_until or world.poll() is None:
         if cancel is not None and cancel.is_set():
             raise RunFailed(f"stopped after {len(data.finished)} of {expected} throws")
@@ -200,7 +202,11 @@ def _follow(
         if payload is not None:
             continue
         for name, (proc, log_path) in processes.items():
-            if proc.poll() is not None and len(data.finished) < expected:
+            if proc.poll() is None or len(data.finished) >= expected:
+                continue
+            # Its last messages may still be on their way: an early exit fails the run once they
+            # had time to come.
+            if now - exited_s.setdefault(name, now) > _EXIT_GRACE_S:
                 raise RunFailed(
                     f"{name} exited with code {proc.returncode} after {len(data.finished)} of "
                     f"{expected} throws; log tail:\n{tail(log_path)}"
