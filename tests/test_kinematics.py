@@ -227,3 +227,19 @@ def test_solve_many_needs_a_fully_specified_branch_and_poses():
         solve_many(G, np.eye(4)[None], READY_Q_RAD, ANY_BRANCH)
     with pytest.raises(ValueError, match=r"shape \(n, 4, 4\)"):
         solve_many(G, np.eye(4), READY_Q_RAD)
+
+
+def test_solving_the_front_branch_alone_gives_what_the_full_solution_set_gives():
+    rng = np.random.default_rng(12)
+    branches = [FRONT_NOFLIP, IKBranch(front=True, elbow_up=False, noflip=None), IKBranch(front=True, noflip=False)]
+    reasons = set()
+    for _ in range(400):
+        T = forward(IRB2000, rng.uniform(-np.pi, np.pi, 6))
+        T[:3, 3] += rng.normal(0.0, 0.6, 3)  # some poses out of reach, some behind joint 1
+        q_now = rng.uniform(-1.0, 1.0, 6)
+        for branch in branches:
+            fast, full = solve(IRB2000, T, q_now, branch), select(IRB2000, inverse(IRB2000, T), q_now, branch)
+            assert fast.reason == full.reason
+            assert (fast.q is None and full.q is None) or np.array_equal(fast.q, full.q)
+            reasons.add(fast.reason)
+    assert len(reasons) >= 3  # reachable, and refused for more than one reason

@@ -228,6 +228,12 @@ def solve(
     ValueError
         As ``inverse`` and ``select``.
     """
+    if branch.front:
+        # A front-only branch never takes a back solution: solve the front ones alone, and all
+        # only when there are none (to tell an unreachable pose from one reachable only behind).
+        front = inverse(geometry, T_base_tool, front_only=True)
+        if len(front):
+            return select(geometry, front, q_current, branch)
     return select(geometry, inverse(geometry, T_base_tool), q_current, branch)
 
 
