@@ -37,8 +37,8 @@ __all__ = ["RunFailed", "run_loopback"]
 
 log = logging.getLogger("harness.loopback")
 
-# After the last throw's end, keep reading this long, and until the world has exited: the
-# controller's answer to a final incomplete pair may still be on its way.
+# After the last throw's end, keep reading this long once the world has exited: the controller's
+# answers to the last frames may still be on their way.
 _DRAIN_S = 0.2
 _POLL_S = 0.05  # how often the run looks at its processes while no traffic comes
 _EXIT_GRACE_S = 1.0  # after a process exited early, what it sent may still arrive this long
@@ -178,7 +178,7 @@ def _follow(
     last_progress = time.monotonic()
     drain_until = None
     exited_s: dict[str, float] = {}  # when each process was first seen exited
-    while drain_until is None or time.monotonic() < drain_until or world.poll() is None:
+    while drain_until is None or time.monotonic() < drain_until:
         if cancel is not None and cancel.is_set():
             raise RunFailed(f"stopped after {len(data.finished)} of {expected} throws")
         try:
@@ -197,7 +197,7 @@ def _follow(
             images.update(data)
             if ended is not None and on_throw is not None:
                 on_throw(ended)
-        if drain_until is None and len(data.finished) >= expected:
+        if drain_until is None and len(data.finished) >= expected and world.poll() is not None:
             drain_until = now + _DRAIN_S
         if payload is not None:
             continue
@@ -212,7 +212,7 @@ def _follow(
                     f"{expected} throws; log tail:\n{tail(log_path)}"
                 )
         if now - last_progress > stall_timeout_s:
-            if drain_until is not None:
+            if len(data.finished) >= expected:
                 raise RunFailed("world server did not exit after its last throw")
             raise RunFailed(f"no traffic for {stall_timeout_s:.0f} s after {len(data.finished)} throws")
 
