@@ -1,8 +1,12 @@
 """The controller's message intake: its Zenoh subscriptions, decoded and checked, into one inbox.
 
-Zenoh runs each subscription's callback on its own thread. Each callback decodes its message,
-counts and drops what fails, notes the world-to-controller latency from the send-time attachment,
-and puts the rest in an ``Inbox`` the controller's loop takes them from one at a time.
+Images, throw events and robot states come through one subscription to the world's keys, so they
+reach the inbox in the order they came over the link: with a subscription each, Zenoh runs each
+callback on its own thread, and a throw's start could overtake the last image of the throw before
+(the report then depended on timing). The callback passes over the world's other keys unread,
+decodes its message, counts and drops what fails, notes the world-to-controller latency from the
+send-time attachment, and puts the rest in an ``Inbox`` the controller's loop takes them from one
+at a time.
 """
 
 from __future__ import annotations
@@ -54,14 +58,14 @@ class Intake:
         self.latency_s: deque[float] = deque(maxlen=100_000)
         self._inbox: Inbox = Inbox(_INBOX)
         w = world_id
-        self._subscribers = [
-            session.declare_subscriber(keys.camera_images(w), self._on_message(protocol.Image)),
-            session.declare_subscriber(keys.throw_event(w), self._on_message(protocol.ThrowEvent)),
-        ]
+        self._images = zenoh.KeyExpr(keys.camera_images(w))
+        self._kinds = {keys.throw_event(w): protocol.ThrowEvent}
         if robot_states:
-            self._subscribers.append(
-                session.declare_subscriber(keys.robot_state(w), self._on_message(protocol.RobotState))
-            )
+            self._kinds[keys.robot_state(w)] = protocol.RobotState
+        # Only the remote world's: never this session's own commands and traces.
+        self._subscribers = [
+            session.declare_subscriber(keys.everything(w), self._on_sample, allowed_origin=zenoh.Locality.REMOTE)
+        ]
         self._world_watch = session.liveliness().declare_subscriber(
             keys.liveliness(w, keys.ROLE_WORLD), self._on_world_token, history=True
         )
@@ -84,18 +88,25 @@ class Intake:
             self.rejections.reject(exc.kind, "rejected %s on %s: %s", cls.__name__, sample.key_expr, exc)
             return None
 
-    def _on_message(self, cls):
-        def callback(sample: zenoh.Sample) -> None:
-            message = self._decode(sample, cls)
-            if message is None:
-                return
-            attachment = sample.attachment
-            sent_ns = None if attachment is None else unpack_send_time(attachment.to_bytes())
-            if sent_ns is not None:
-                self.latency_s.append((time.time_ns() - sent_ns) * 1e-9)
-            self._inbox.put(message, cls)
+    def _kind(self, key: zenoh.KeyExpr) -> type | None:
+        """The message type a key carries for this controller; None: not one it reads."""
+        cls = self._kinds.get(str(key))
+        if cls is None and self._images.intersects(key):
+            cls = protocol.Image
+        return cls
 
-        return callback
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        cls = self._kind(sample.key_expr)
+        if cls is None:
+            return
+        message = self._decode(sample, cls)
+        if message is None:
+            return
+        attachment = sample.attachment
+        sent_ns = None if attachment is None else unpack_send_time(attachment.to_bytes())
+        if sent_ns is not None:
+            self.latency_s.append((time.time_ns() - sent_ns) * 1e-9)
+        self._inbox.put(message, cls)
 
     def _on_world_token(self, sample: zenoh.Sample) -> None:
         self._inbox.put(WorldPresence(alive=sample.kind == zenoh.SampleKind.PUT), "presence")
