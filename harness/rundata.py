@@ -17,6 +17,9 @@ __all__ = ["KEEP_IMAGE_FRAME", "RunData", "ThrowRecord"]
 # Raw frames kept for the figures: this frame index of the first throw (about mid-flight). The
 # others are dropped on arrival, so a long run or recording does not have to fit in memory.
 KEEP_IMAGE_FRAME = 8
+# Messages of a throw that may come before its start event: how many, of how many throws ahead.
+_EARLY_MESSAGES = 64
+_EARLY_THROWS = 2
 
 
 @dataclass
@@ -70,6 +73,9 @@ class RunData:
     # The world's own account of its time (world_server.server.WorldServer.run_stats), when it
     # wrote one: per-stage seconds, frame-to-command latencies, realtime overruns.
     world_stats: dict | None = None
+    # Messages of a throw whose start event has not come yet (the harness hears the world on
+    # several subscriptions, whose callbacks may overtake each other): filed when it comes.
+    _early: dict[int, list[protocol.Message]] = field(default_factory=dict, repr=False)
 
     def add(self, message: protocol.Message) -> ThrowRecord | None:
         """File one decoded message; returns the throw's record when this message ended it.
@@ -89,10 +95,14 @@ class RunData:
         if isinstance(message, protocol.ThrowEvent):
             if message.event == "start":
                 self.throws[message.throw_id] = ThrowRecord(message.throw_id, message)
-                return None
+                ended = None
+                for early in self._early.pop(message.throw_id, []):
+                    ended = self.add(early) or ended
+                return ended
             record = self.throws.get(message.throw_id)
-            if record is not None:
-                record.end = message
+            if record is None:
+                return self._keep_early(message)
+            record.end = message
             return record
         if isinstance(message, protocol.RobotState):
             self.rejected["joint_commands"] = message.commands_rejected or 0
@@ -101,7 +111,7 @@ class RunData:
             self.rejected["controller_inputs"] = message.messages_rejected
         record = self.throws.get(getattr(message, "throw_id", None))
         if record is None:
-            return None
+            return self._keep_early(message)
         if isinstance(message, protocol.JointCommand):
             record.commands.append(message)
         elif isinstance(message, protocol.ControllerTrace):
@@ -112,6 +122,23 @@ class RunData:
             record.states.append(message)
         elif isinstance(message, protocol.Image):
             record.images.setdefault(message.frame, {})[message.camera_id] = message
+        return None
+
+    def _keep_early(self, message: protocol.Message) -> None:
+        """Hold a message of a throw not started yet (a throw's few messages at most, of the
+        throws right after the latest one), to be filed when its start comes."""
+        throw_id = getattr(message, "throw_id", None)
+        if throw_id is None:
+            return None
+        if self.throws:
+            latest = max(self.throws)
+            if not latest < throw_id <= latest + _EARLY_THROWS:
+                return None  # a throw long over, or implausibly far ahead
+        elif throw_id not in self._early and len(self._early) >= _EARLY_THROWS:
+            return None  # before any start (a shard's first throw may have any id): a few throws
+        held = self._early.setdefault(throw_id, [])
+        if len(held) < _EARLY_MESSAGES:
+            held.append(message)
         return None
 
     @property

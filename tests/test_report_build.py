@@ -185,3 +185,36 @@ def test_non_finite_settings_become_null_and_odd_ones_are_refused():
     assert build_report(data)["settings"] == {"noise": None, "levels": [0.0, 0.5]}
     with pytest.raises(ValueError, match=r"settings\.when: cannot put a object in the report"):
         build_report(RunData(settings={"when": object()}))
+
+
+def test_messages_that_overtake_their_throws_start_are_filed_when_it_comes():
+    """The harness hears the world on several subscriptions: a throw's first trace, command or even
+    its end may come before its start event, and must land in the same record."""
+    from report_helpers import _command, _end, _start, _trace
+
+    crossing = np.array([-3.0, 0.1, 0.7])
+    in_order = [
+        _start(5),
+        _trace(5, 0, 1, "collecting samples"),
+        _command(5, 0, 1),
+        _end(5, crossing_world=crossing, tcp_world=crossing),
+        _start(6),
+        _trace(6, 0, 1, "collecting samples"),
+        _end(6, crossing_world=crossing, tcp_world=crossing),
+    ]
+    overtaken = [in_order[1], in_order[2], in_order[0], in_order[5], in_order[3], in_order[6], in_order[4]]
+    stale = _trace(2, 0, 1, "collecting samples")  # a throw long over: passed over
+    runs = []
+    for messages in (in_order, [*overtaken, stale]):
+        data, ended = RunData(), []
+        for message in messages:
+            record = data.add(message)
+            if record is not None:
+                ended.append(record.throw_id)
+        runs.append((data, sorted(ended)))
+    (a, ended_a), (b, ended_b) = runs
+    assert ended_a == ended_b == [5, 6] and sorted(a.throws) == sorted(b.throws) == [5, 6]
+    for throw_id in (5, 6):
+        x, y = a.throws[throw_id], b.throws[throw_id]
+        assert (len(x.traces), len(x.commands), x.end) == (len(y.traces), len(y.commands), y.end)
+    assert not b._early
