@@ -4,11 +4,13 @@ The harness only starts, watches and stops them; it judges nothing itself. The w
 events carry the verdicts, the controller's commands the predictions.
 
 Everything the run hears arrives through subscriptions whose callbacks only queue the sample: one
-queue, unbounded, so nothing is lost however long the main thread takes, and Zenoh delivers the
-samples of one link in the order they came over it. The harness follows every key but the camera
-images (``keys.everything_but_images``): the images are the world's largest puts, and with no
-subscriber of the harness matching them Zenoh does not send them here at all. It hears the images
-only until it holds the frame it keeps for the figures (``rundata.KEEP_IMAGE_FRAME``).
+queue, unbounded, so nothing is lost however long the main thread takes. The harness follows every
+key but the camera images (``keys.everything_but_images``): the images are the world's largest
+puts, and with no subscriber of the harness matching them Zenoh does not send them here at all. It
+hears the images only until it holds the frame it keeps for the figures
+(``rundata.KEEP_IMAGE_FRAME``). Each subscription's callback runs on its own thread, so messages
+of different keys may overtake each other; ``RunData`` files those of a throw that come before its
+start event once it comes.
 """
 
 from __future__ import annotations
