@@ -20,7 +20,7 @@ from world_server.profile import Profile
 from world_server.throws import Window
 
 from . import options
-from .compare import CATCHER, THESIS_PIPELINE, CompareSettings, Condition, Pipeline, compare, conditions
+from .compare import CATCHER, THESIS_PIPELINE, VARIED, CompareSettings, Condition, Pipeline, compare, conditions
 from .net.pki import DEFAULT_DAYS, DEFAULT_HOSTS
 from .settings import (
     NoiseKind,
@@ -289,8 +289,7 @@ def _parser() -> argparse.ArgumentParser:
 
     cmp = commands.add_parser("compare", help="pipelines side by side on the same throws, condition by condition")
     options.add_run_options(cmp)
-    varied = ("profile", "window", "centroid_noise_px", "drop_frames", "estimator", "planner")
-    options.add_passed(cmp, skip=varied)
+    options.add_passed(cmp, skip=VARIED)
     grid = cmp.add_argument_group("the conditions: every combination of these (harness.compare)")
     grid.add_argument("--profiles", type=_names(Profile), default=list(Profile), metavar="P,..", help="(thesis,real)")
     grid.add_argument(

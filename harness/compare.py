@@ -33,6 +33,7 @@ __all__ = [
     "CATCHER",
     "THESIS_PIPELINE",
     "TIME_TO_CATCH_EDGES_S",
+    "VARIED",
     "Cell",
     "CompareResult",
     "CompareSettings",
@@ -43,6 +44,8 @@ __all__ = [
     "error_by_time_to_catch",
 ]
 
+# The RunSettings fields each cell sets itself (condition and pipeline): not options of the comparison.
+VARIED = ("profile", "window", "centroid_noise_px", "drop_frames", "estimator", "planner")
 # Bins of the time left, at a prediction's frame, until the ball crosses the catch plane (s).
 TIME_TO_CATCH_EDGES_S = (0.0, 0.1, 0.2, 0.3, 0.4, math.inf)
 
@@ -216,9 +219,8 @@ def compare(
             cells.append(Cell(condition, pipeline, cell_figures(evaluation.report)))
     result = CompareResult(settings, tuple(cells))
     if settings.report is not None:
-        varied = {"profile", "window", "centroid_noise_px", "drop_frames", "estimator", "planner"}
         document = {
-            "settings": {k: v for k, v in settings.run.report_settings().items() if k not in varied},
+            "settings": {k: v for k, v in settings.run.report_settings().items() if k not in VARIED},
             "pipelines": [p.name for p in settings.pipelines],
             "cells": [c.as_dict() for c in cells],
         }
