@@ -54,6 +54,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         view = run_view_output(args)
         settings = options.run_settings(args, report=args.report, plots=args.plots, record=args.record, view=view)
+        print(
+            f"{settings.profile.value} profile, {settings.run_estimator.value} estimator,"
+            f" {settings.run_planner.value} planner",
+            file=sys.stderr,
+        )
         with Progress(settings.expected_throws) as progress:
             evaluation = evaluate(settings, progress.update)
     except (RunFailed, ValueError, OSError, ViewFailed) as exc:

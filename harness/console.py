@@ -37,9 +37,11 @@ def throw_line(record: ThrowRecord) -> str:
     """One line per finished throw: verdict, miss, final prediction error, samples, frames, reason."""
     end = record.end
     last = record.final_prediction
+    # A real cell catches wherever the gripper takes the ball: its miss is the one at the thesis's plane.
+    miss = "miss" if end.caught_geometric is None else "plane miss"
     return (
         f"throw {record.throw_id:3d}  {_verdict(record.caught)}  "
-        f"miss {_mm(record.miss_m)} mm  final prediction error {_mm(record.final_prediction_error_m)} mm  "
+        f"{miss} {_mm(record.miss_m)} mm  final prediction error {_mm(record.final_prediction_error_m)} mm  "
         f"samples {last.samples if last is not None else 0:2d}  frames {end.frames:2d}  ({_why(end)})"
     )
 

@@ -125,14 +125,21 @@ class RunSettings:
     )
     pixel_noise: float = passed("--pixel-noise", 0.0, WORLD, "Gaussian noise on every pixel, 0..255 units", "SIGMA")
     drop_frames: float = passed("--drop-frames", 0.0, WORLD, "probability that a camera frame is lost", "P")
-    estimator: Estimator = passed(
+    estimator: Estimator | None = passed(
         "--estimator",
-        Estimator.THESIS,
+        None,
         CONTROLLER,
-        "the controller's throw identification (see vision-controller --help)",
+        "the controller's throw identification (see vision-controller --help; default: the profile's:"
+        " thesis in the thesis's lab, drag in the real cell)",
+        kind=Estimator,
     )
-    planner: Planner = passed(
-        "--planner", Planner.PLANE, CONTROLLER, "the controller's catch planning (see vision-controller --help)"
+    planner: Planner | None = passed(
+        "--planner",
+        None,
+        CONTROLLER,
+        "the controller's catch planning (see vision-controller --help; default: the profile's:"
+        " plane in the thesis's lab, intercept in the real cell)",
+        kind=Planner,
     )
     catch_at: CatchAt | None = passed(
         "--catch-at",
@@ -149,7 +156,12 @@ class RunSettings:
         "what the controller carries from throw to throw; per-throw: nothing, so each throw's result"
         " is independent of the others and --jobs N gives the one-job run's results",
     )
-    profile: Profile = passed("--profile", Profile.THESIS, WORLD, "the lab: the thesis's, or a real cell (docs/lab.md)")
+    profile: Profile = passed(
+        "--profile",
+        Profile.REAL,
+        WORLD,
+        "the lab: a real cell, or the thesis's, whose pipeline it then runs too, as the thesis did (docs/lab.md)",
+    )
     window: Window | None = passed(
         "--window", None, WORLD, "catch window of generated throws (default: the profile's)", kind=Window
     )
@@ -206,6 +218,22 @@ class RunSettings:
         return 1e3 * CellConfig.for_profile(self.profile).latency_s
 
     @property
+    def run_estimator(self) -> Estimator:
+        """The controller's estimator: ``estimator``, else the profile's (the thesis's regression in
+        its lab, the drag-aware fit in the real cell)."""
+        if self.estimator is not None:
+            return self.estimator
+        return Estimator.THESIS if self.profile is Profile.THESIS else Estimator.DRAG
+
+    @property
+    def run_planner(self) -> Planner:
+        """The controller's planner: ``planner``, else the profile's (the thesis's plane in its lab,
+        interception in the real cell)."""
+        if self.planner is not None:
+            return self.planner
+        return Planner.PLANE if self.profile is Profile.THESIS else Planner.INTERCEPT
+
+    @property
     def profile_catch_at(self) -> CatchAt:
         """Where the profile's cell counts a catch: the thesis's lab at its plane, a real cell anywhere."""
         return CatchAt.PLANE if self.profile is Profile.THESIS else CatchAt.REGION
@@ -250,6 +278,10 @@ class RunSettings:
             # The controller knows the cell's nominal latency as a prior (a datasheet figure); it
             # measures the real one from the robot's reports.
             args += ["--latency-ms", _option_value(self.nominal_latency_ms)]
+            if self.estimator is None:
+                args += ["--estimator", _option_value(self.run_estimator)]
+            if self.planner is None:
+                args += ["--planner", _option_value(self.run_planner)]
             if self.catch_at is None:
                 args += ["--catch-at", _option_value(self.profile_catch_at)]
         return args + list(self.world_args if to == WORLD else self.controller_args)
@@ -264,6 +296,7 @@ class RunSettings:
         }
         for f, _ in passed_fields(type(self)):
             settings[f.name] = _report_value(getattr(self, f.name))
+        settings["estimator"], settings["planner"] = self.run_estimator.value, self.run_planner.value  # those used
         return settings
 
 

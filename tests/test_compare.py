@@ -75,7 +75,7 @@ def test_both_pipelines_run_every_condition_on_the_same_throws(tmp_path):
         (1.0, CATCHER),
     ]
     # A cell is the ordinary run of its settings: the same as evaluating them alone.
-    alone = evaluate(RunSettings(throws=2, seed=4, centroid_noise_px=1.0)).summary
+    alone = evaluate(RunSettings(throws=2, seed=4, centroid_noise_px=1.0, profile=Profile.THESIS)).summary
     assert result.cell(grid[1], THESIS_PIPELINE).figures["catch_rate"] == alone["catch_rate"]
     assert result.cell(grid[1], THESIS_PIPELINE).figures["miss_m"] == alone["miss_m"]
     document = json.loads((tmp_path / "c.json").read_text())

@@ -4,10 +4,11 @@ import numpy as np
 
 from harness import RunSettings, run_loopback
 from vision_controller.config import Estimator
+from world_server.profile import Profile
 
 
 def test_catches_at_least_19_of_20_seeded_throws(tmp_path):
-    result = run_loopback(RunSettings(throws=20, seed=7, log_dir=tmp_path))
+    result = run_loopback(RunSettings(throws=20, seed=7, profile=Profile.THESIS, log_dir=tmp_path))
     throws = result.finished
     assert len(throws) == 20
     assert sum(t.caught for t in throws) >= 19, [(t.throw_id, t.miss_m) for t in throws]
@@ -18,7 +19,10 @@ def test_catches_at_least_19_of_20_seeded_throws(tmp_path):
 
 
 def test_a_seeded_lockstep_run_is_reproducible_bit_for_bit(tmp_path):
-    runs = [run_loopback(RunSettings(throws=3, seed=11, log_dir=tmp_path / str(i))) for i in range(2)]
+    runs = [
+        run_loopback(RunSettings(throws=3, seed=11, profile=Profile.THESIS, log_dir=tmp_path / str(i)))
+        for i in range(2)
+    ]
     for a, b in zip(*(r.finished for r in runs)):
         assert a.end == b.end
         assert a.commands == b.commands
@@ -30,6 +34,8 @@ def test_a_seeded_lockstep_run_is_reproducible_bit_for_bit(tmp_path):
 
 
 def test_the_rays_estimator_catches_too(tmp_path):
-    result = run_loopback(RunSettings(throws=6, seed=9, log_dir=tmp_path, estimator=Estimator.RAYS))
+    result = run_loopback(
+        RunSettings(throws=6, seed=9, profile=Profile.THESIS, log_dir=tmp_path, estimator=Estimator.RAYS)
+    )
     assert all(t.caught for t in result.finished)
     assert all(t.final_prediction_error_m < 5e-3 for t in result.finished)

@@ -49,7 +49,7 @@ RUN_FIGURES = ["miss_histogram.png"]
 
 @pytest.fixture(scope="module")
 def run3(tmp_path_factory) -> RunData:
-    return run_loopback(RunSettings(throws=3, seed=1, log_dir=tmp_path_factory.mktemp("run3")))
+    return run_loopback(RunSettings(throws=3, seed=1, profile=Profile.THESIS, log_dir=tmp_path_factory.mktemp("run3")))
 
 
 @pytest.fixture(scope="module")

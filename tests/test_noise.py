@@ -6,6 +6,7 @@ import pytest
 from harness import RunSettings, run_loopback
 from vision_controller.features import detect_ball
 from world_server.noise import FrameNoise, NoiseConfig, add_pixel_noise
+from world_server.profile import Profile
 from world_server.sim import Lab
 from world_server.throws import generate_throws
 
@@ -82,7 +83,14 @@ def test_a_shifted_render_moves_the_detection_and_leaves_the_physics_alone(lab):
 
 def test_lockstep_run_with_lost_frames_completes_without_timeouts(tmp_path):
     data = run_loopback(
-        RunSettings(throws=4, seed=2, log_dir=tmp_path, drop_frames=0.2, world_args=("--command-timeout", "10"))
+        RunSettings(
+            throws=4,
+            seed=2,
+            profile=Profile.THESIS,
+            log_dir=tmp_path,
+            drop_frames=0.2,
+            world_args=("--command-timeout", "10"),
+        )
     )
     assert len(data.finished) == 4
     assert data.rejected.get("command_timeouts", 0) == 0
@@ -95,7 +103,16 @@ def test_lockstep_run_with_lost_frames_completes_without_timeouts(tmp_path):
 
 def test_a_seeded_lockstep_run_with_lost_frames_is_reproducible(tmp_path):
     runs = [
-        run_loopback(RunSettings(throws=3, seed=6, log_dir=tmp_path / str(i), drop_frames=0.25, centroid_noise_px=0.5))
+        run_loopback(
+            RunSettings(
+                throws=3,
+                seed=6,
+                profile=Profile.THESIS,
+                log_dir=tmp_path / str(i),
+                drop_frames=0.25,
+                centroid_noise_px=0.5,
+            )
+        )
         for i in range(2)
     ]
     for a, b in zip(*(r.finished for r in runs)):

@@ -14,13 +14,36 @@ from world_server.profile import Profile
 from world_server.throws import Window
 
 
-def test_the_thesis_settings_pass_no_real_cell_option_but_the_zero_latency_prior():
+def test_by_default_a_run_is_the_real_cell_with_the_drag_catcher():
     settings = RunSettings()
+    world, controller = settings.process_args(WORLD), settings.process_args(CONTROLLER)
+    assert world[world.index("--profile") + 1] == "real"
+    assert [controller[controller.index(o) + 1] for o in ("--estimator", "--planner", "--catch-at")] == [
+        "drag",
+        "intercept",
+        "region",
+    ]
+    assert (settings.report_settings()["estimator"], settings.report_settings()["planner"]) == ("drag", "intercept")
+
+
+def test_the_thesis_profile_is_the_thesis_lab_and_pipeline_with_no_real_cell_option():
+    settings = RunSettings(profile=Profile.THESIS)
     world = settings.process_args(WORLD)
     assert world[world.index("--profile") + 1] == "thesis"
     assert "--window" not in world and "--latency-ms" not in world  # the profile's own defaults
     controller = settings.process_args(CONTROLLER)
     assert controller[controller.index("--latency-ms") + 1] == "0.0"
+    assert [controller[controller.index(o) + 1] for o in ("--estimator", "--planner")] == ["thesis", "plane"]
+    assert settings.report_settings()["estimator"] == "thesis"
+
+
+def test_a_pipeline_given_is_the_one_used_in_either_profile():
+    settings = RunSettings(profile=Profile.THESIS, estimator=Estimator.DRAG, planner=Planner.INTERCEPT)
+    controller = settings.process_args(CONTROLLER)
+    assert controller.count("--estimator") == 1 and controller[controller.index("--estimator") + 1] == "drag"
+    assert controller[controller.index("--catch-at") + 1] == "plane"
+    rays = RunSettings(estimator=Estimator.RAYS, planner=Planner.PLANE).process_args(CONTROLLER)
+    assert (rays[rays.index("--estimator") + 1], rays.count("--planner")) == ("rays", 1)
 
 
 def test_the_real_profile_gives_the_controller_its_nominal_latency():
@@ -32,7 +55,9 @@ def test_the_real_profile_gives_the_controller_its_nominal_latency():
     explicit = RunSettings(profile=Profile.REAL, window=Window.STANDARD, latency_ms=90.0)
     world = explicit.process_args(WORLD)
     assert world[world.index("--window") + 1] == "standard" and world[world.index("--latency-ms") + 1] == "90.0"
-    assert explicit.process_args(CONTROLLER)[-4:] == ["--latency-ms", "90.0", "--catch-at", "region"]
+    controller = explicit.process_args(CONTROLLER)
+    assert controller[controller.index("--latency-ms") + 1] == "90.0"
+    assert controller[-2:] == ["--catch-at", "region"]
 
 
 def test_the_controller_catches_where_the_profile_counts_a_catch_unless_told():

@@ -16,7 +16,7 @@ def _catchlab(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
 
 def test_a_recorded_20_throw_run_replays_bit_exactly_and_reports_from_the_file(tmp_path, process_log):
     mcap = tmp_path / "run.mcap"
-    run = _catchlab("run", "--throws", "20", "--seed", "1", "--record", str(mcap))
+    run = _catchlab("run", "--profile", "thesis", "--throws", "20", "--seed", "1", "--record", str(mcap))
     assert run.returncode == 0, run.stderr
 
     inspected = _catchlab("inspect", str(mcap))

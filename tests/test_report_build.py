@@ -14,11 +14,12 @@ from report_helpers import _hand_made_run
 from harness import RunData, RunSettings, run_loopback
 from harness.report import SAMPLE_OF_FIG17, build_report, validate_report, write_report
 from protocol.conventions import STAGES
+from world_server.profile import Profile
 
 
 @pytest.fixture(scope="module")
 def run3(tmp_path_factory) -> RunData:
-    return run_loopback(RunSettings(throws=3, seed=1, log_dir=tmp_path_factory.mktemp("run3")))
+    return run_loopback(RunSettings(throws=3, seed=1, profile=Profile.THESIS, log_dir=tmp_path_factory.mktemp("run3")))
 
 
 @pytest.fixture(scope="module")

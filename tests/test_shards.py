@@ -19,7 +19,7 @@ from world_server.profile import Profile
 
 # Timing is the one thing a parallel run changes.
 TIMING = {"controller_frame_pair_ms", "stage_median_ms", "wall_s", "throws_per_minute"}
-SETTINGS = RunSettings(throws=4, seed=7)
+SETTINGS = RunSettings(throws=4, seed=7, profile=Profile.THESIS)
 
 
 def _results(report: dict) -> dict:
@@ -83,7 +83,7 @@ def test_a_throws_file_is_shared_as_it_is(tmp_path):
     ]
     path = tmp_path / "throws.json"
     path.write_text(json.dumps(throws))
-    settings = RunSettings(throws_file=path)
+    settings = RunSettings(throws_file=path, profile=Profile.THESIS)
     one, two = evaluate(settings), evaluate(dataclasses.replace(settings, jobs=2))
     assert len(one.report["throws"]) == 3
     assert _differences(two.report, one.report) == []

@@ -191,8 +191,8 @@ def test_stage_times_add_up_and_know_their_stages():
 
 
 def test_a_realtime_run_reports_its_clock_and_a_lockstep_run_does_not():
-    realtime = evaluate(RunSettings(throws=2, seed=3, clock=Clock.REALTIME))
-    lockstep = evaluate(RunSettings(throws=1, seed=3))
+    realtime = evaluate(RunSettings(throws=2, seed=3, clock=Clock.REALTIME, profile=Profile.THESIS))
+    lockstep = evaluate(RunSettings(throws=1, seed=3, profile=Profile.THESIS))
     assert lockstep.summary["realtime"] is None and lockstep.data.world_stats["realtime"] is None
     summary, records = realtime.summary["realtime"], realtime.data.finished
     assert summary["frames"] == sum(r.end.frames for r in records)  # every published frame was judged
