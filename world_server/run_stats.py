@@ -4,6 +4,7 @@ their plain JSON form (``WorldServer.run_stats``, written by ``--stats-file``)."
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 from .timing import RealtimeLedger, StageTimes
@@ -19,7 +20,8 @@ class RunStats:
     frames_dropped: int = 0
     render_s: list = field(default_factory=list)
     stages: StageTimes = field(default_factory=StageTimes)
-    realtime: RealtimeLedger = field(default_factory=RealtimeLedger)
+    # Overruns dated by the machine-wide monotonic clock, which the soak benchmark's samples share.
+    realtime: RealtimeLedger = field(default_factory=lambda: RealtimeLedger(clock=time.monotonic))
     # Frame-to-command latency: when each frame of the running throw had its last image put
     # (monotonic s), the frames whose first command was timed, and those times (s).
     published: dict = field(default_factory=dict)
@@ -30,7 +32,8 @@ class RunStats:
 
     def as_dict(self, throws: int, wall_s: float, realtime: bool, render_cache: dict[str, int]) -> dict:
         """The run's timing as plain JSON values: per-stage seconds, every frame-to-command
-        latency (s), the realtime ledger (None unless ``realtime``) and the render cache's use."""
+        latency (s), the realtime ledger and its dated overruns (both None unless ``realtime``)
+        and the render cache's use."""
         return {
             "throws": throws,
             "wall_s": wall_s,
@@ -41,5 +44,6 @@ class RunStats:
             "stages": self.stages.as_dict(),
             "frame_to_command_s": list(self.frame_to_command_s),
             "realtime": self.realtime.as_dict() if realtime else None,
+            "overruns": self.realtime.overruns_as_dict() if realtime else None,
             "render_cache": render_cache,
         }

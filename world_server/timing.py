@@ -2,8 +2,11 @@
 
 Stage times are summed over a run: ``physics`` (``Episode.step``), ``render`` (camera frames,
 noise included), ``publish`` (encoding and putting every message) and ``wait`` (lockstep: for the
-answers a step needs; realtime: sleeping until the next frame's slot). Nothing here reads a clock:
-the server hands in the times, so the accounting is tested with made-up ones.
+answers a step needs; realtime: sleeping until the next frame's slot). Nothing here reads a clock
+of its own: the server hands in the times, and the ledger dates what is late with the clock it is
+given (``time.monotonic`` in the server, the same clock for every process on the machine, so a
+benchmark can lay late frames beside what it saw the machine do), so the accounting is tested with
+made-up ones.
 
 Realtime keeps two promises, and ``RealtimeLedger`` counts where it breaks them:
 
@@ -19,7 +22,8 @@ Realtime keeps two promises, and ``RealtimeLedger`` counts where it breaks them:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 __all__ = ["LATE_FRAME_S", "STAGES", "RealtimeLedger", "StageTimes", "deadline_tick"]
 
@@ -60,27 +64,39 @@ def deadline_tick(frame: int, effect_step: int, steps_per_frame: int) -> int:
 @dataclass
 class RealtimeLedger:
     """Realtime overruns of one run: frames published and late, commands taken and late, and the
-    largest lag of a frame behind its slot (s)."""
+    largest lag of a frame behind its slot (s).
+
+    With a ``clock`` it also dates each overrun, to find what held it back: ``late_frames`` holds
+    ``(started_s, lag_s)``, when the late frame's publishing started (the clock's reading) and how
+    far behind its slot; ``late_commands`` holds ``(taken_s, ticks_late)``.
+    """
 
     frames: int = 0
     frames_late: int = 0
     max_frame_lag_s: float = 0.0
     commands: int = 0
     commands_late: int = 0
+    clock: Callable[[], float] | None = field(default=None, repr=False, compare=False)
+    late_frames: list[tuple[float, float]] = field(default_factory=list)
+    late_commands: list[tuple[float, int]] = field(default_factory=list)
 
     def frame_started(self, lag_s: float) -> None:
-        """A frame's publishing started ``lag_s`` after its slot."""
+        """A frame's publishing started ``lag_s`` after its slot (just now, by ``clock``)."""
         self.frames += 1
         self.max_frame_lag_s = max(self.max_frame_lag_s, lag_s)
         if lag_s > LATE_FRAME_S:
             self.frames_late += 1
+            if self.clock is not None:
+                self.late_frames.append((self.clock(), lag_s))
 
     def command_taken(self, tick: int, deadline: int) -> bool:
-        """A command was taken at frame tick ``tick`` (its ``deadline_tick`` is ``deadline``);
-        returns whether it was late."""
+        """A command was taken at frame tick ``tick`` (its ``deadline_tick`` is ``deadline``), just
+        now by ``clock``; returns whether it was late."""
         self.commands += 1
         late = tick > deadline
         self.commands_late += late
+        if late and self.clock is not None:
+            self.late_commands.append((self.clock(), tick - deadline))
         return late
 
     def as_dict(self) -> dict:
@@ -90,4 +106,13 @@ class RealtimeLedger:
             "max_frame_lag_s": self.max_frame_lag_s,
             "commands": self.commands,
             "commands_late": self.commands_late,
+        }
+
+    def overruns_as_dict(self) -> dict:
+        """The dated overruns (none without a ``clock``) as plain JSON values: ``frames`` of
+        ``{"started_s", "lag_s"}``, ``commands`` of ``{"taken_s", "ticks_late"}``. Kept apart from
+        ``as_dict``, whose fields are counts that add up across worlds."""
+        return {
+            "frames": [{"started_s": t, "lag_s": lag} for t, lag in self.late_frames],
+            "commands": [{"taken_s": t, "ticks_late": n} for t, n in self.late_commands],
         }
