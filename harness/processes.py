@@ -3,22 +3,36 @@
 One home for what the harness, the tests and the benchmarks all do with child processes: pick a
 free loopback port, start ``python -m module ...`` with its output in a log file (optionally
 behind a prefix such as ``ip netns exec NS``), read the end of that log, and stop the process
-(a signal, then SIGKILL if it hangs).
+(a signal, then SIGKILL if it hangs). A benchmark can put every process a run starts behind a
+prefix of its own (``prefixed``), such as realtime scheduling (``fifo_prefix``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-__all__ = ["LOOPBACK", "free_port", "loopback_endpoint", "start", "start_module", "stop", "tail"]
+__all__ = [
+    "LOOPBACK",
+    "check_prefix",
+    "fifo_prefix",
+    "free_port",
+    "loopback_endpoint",
+    "prefixed",
+    "start",
+    "start_module",
+    "stop",
+    "tail",
+]
 
 LOOPBACK = "127.0.0.1"
+_prefix: tuple[str, ...] = ()  # see ``prefixed``
 
 
 def free_port(host: str = LOOPBACK) -> int:
@@ -37,13 +51,57 @@ def start(
     args: Sequence[str], log_path: Path, *, prefix: Sequence[str] = (), cwd: Path | None = None
 ) -> subprocess.Popen:
     """Start ``[*prefix, python, *args]`` (in ``cwd``, default this process's), stdout and stderr
-    into ``log_path``. The output is unbuffered so a log read while the process runs is up to date.
+    into ``log_path``, behind the ``prefixed`` one first when inside such a block. The output is
+    unbuffered so a log read while the process runs is up to date.
     """
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     with open(log_path, "wb") as out:  # the child keeps its own copy of the descriptor
         return subprocess.Popen(
-            [*prefix, sys.executable, *args], cwd=cwd, stdout=out, stderr=subprocess.STDOUT, env=env
+            [*_prefix, *prefix, sys.executable, *args], cwd=cwd, stdout=out, stderr=subprocess.STDOUT, env=env
         )
+
+
+@contextlib.contextmanager
+def prefixed(prefix: Sequence[str]) -> Iterator[None]:
+    """Inside the block every process ``start`` starts, from any thread, runs behind ``prefix``
+    (before the call's own): for a benchmark whose processes a run starts deep inside the harness.
+    Blocks nest; one thread's block holds for all threads, so use it around a whole run.
+    """
+    global _prefix
+    outer, _prefix = _prefix, (*_prefix, *prefix)
+    try:
+        yield
+    finally:
+        _prefix = outer
+
+
+def fifo_prefix(priority: int) -> tuple[str, ...]:
+    """The prefix that runs a command under SCHED_FIFO at ``priority``: ``chrt -f N``. The policy
+    is inherited, so every thread the command starts (Zenoh's too) runs realtime.
+
+    Raises ValueError for a priority outside this system's SCHED_FIFO range (Linux: 1..99).
+    """
+    low, high = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+    if isinstance(priority, bool) or not isinstance(priority, int) or not low <= priority <= high:
+        raise ValueError(f"SCHED_FIFO priority must be an integer in {low}..{high}, got {priority!r}")
+    return ("chrt", "-f", str(priority))
+
+
+def check_prefix(prefix: Sequence[str]) -> None:
+    """Run this Python behind ``prefix`` once, doing nothing, to learn early that it works.
+
+    Raises RuntimeError with the prefix's own complaint (``chrt: failed to set pid 0's policy:
+    Operation not permitted`` without CAP_SYS_NICE or with no realtime budget in the cgroup), or
+    saying the prefix's program is not installed.
+    """
+    command = [*prefix, sys.executable, "-c", "pass"]
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=30)
+    except FileNotFoundError as exc:
+        raise RuntimeError(f"cannot run {' '.join(prefix)}: {prefix[0]} is not installed") from exc
+    if done.returncode != 0:
+        complaint = (done.stderr or done.stdout).strip() or f"exit code {done.returncode}"
+        raise RuntimeError(f"cannot run processes behind {' '.join(prefix)}: {complaint}")
 
 
 def start_module(
