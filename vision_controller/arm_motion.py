@@ -85,9 +85,16 @@ class CommandedMotion:
         return JointState(self._rest.copy(), zero, zero.copy())
 
     def _plan(self, state: JointState, q_target, duration_s: float | None) -> Trajectory | None:
+        self._start_at(state)
+        return self._plan_from_start(q_target, duration_s)
+
+    def _start_at(self, state: JointState) -> None:
         self._input.current_position = state.q.tolist()
         self._input.current_velocity = state.qd.tolist()
         self._input.current_acceleration = state.qdd.tolist()
+
+    def _plan_from_start(self, q_target, duration_s: float | None) -> Trajectory | None:
+        """The motion from the state ``_start_at`` set (the input keeps it from plan to plan)."""
         self._input.target_position = [float(v) for v in q_target]
         self._input.minimum_duration = duration_s if duration_s is not None and duration_s > 0.0 else None
         trajectory = Trajectory(_DOFS)
@@ -136,13 +143,11 @@ class CommandedMotion:
         t_at_s = np.asarray(t_at_s, dtype=float)
         if q_targets.ndim != 2 or q_targets.shape[1] != _DOFS or t_at_s.shape != (len(q_targets),):
             raise ValueError(f"reach: expected q_targets (n, 6) and t_at_s (n,), got {q_targets.shape}, {t_at_s.shape}")
-        state = self.state_at(t_effect_s)
+        self._start_at(self.state_at(t_effect_s))  # every motion starts there
         duration = np.full(len(q_targets), np.inf)
         q_at = np.full(q_targets.shape, np.nan)
-        for i, q in enumerate(q_targets):
-            if not np.all(np.isfinite(q)):
-                continue
-            trajectory = self._plan(state, q, None)
+        for i in np.flatnonzero(np.all(np.isfinite(q_targets), axis=1)):
+            trajectory = self._plan_from_start(q_targets[i].tolist(), None)
             if trajectory is not None:
                 duration[i] = trajectory.duration
                 elapsed = min(max(t_at_s[i] - t_effect_s, 0.0), trajectory.duration)

@@ -20,13 +20,20 @@ import numpy as np
 
 from .arm import GRIPPER, GripperSpec
 
-__all__ = ["approach_pose_world", "close_time"]
+__all__ = ["approach_pose_world", "approach_poses_world", "close_time"]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` of two 3-vectors, the same products and differences in the same order, without
-    its general machinery (a planner calls this thousands of times a frame)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    """``np.cross`` of 3-vectors along the last axis, the same products and differences in the
+    same order, without its general machinery."""
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
 
 
 def approach_pose_world(
@@ -70,21 +77,51 @@ def approach_pose_world(
         raise ValueError(f"approach_pose_world: expected p_world and v_world of shape (3,), got {p.shape}, {v.shape}")
     if not 0.0 <= tilt_fraction <= 1.0:
         raise ValueError(f"approach_pose_world: tilt_fraction must be in [0, 1], got {tilt_fraction}")
-    horizontal = float(np.hypot(v[0], v[1]))
-    if horizontal < 1e-9:
+    if float(np.hypot(v[0], v[1])) < 1e-9:
         raise ValueError(f"approach_pose_world: v_world {v.tolist()} has no horizontal heading")
+    return approach_poses_world(p[None], v[None], [tilt_fraction], [roll_rad], [yaw_offset_rad])[0]
+
+
+def approach_poses_world(p_world, v_world, tilt_fraction, roll_rad, yaw_offset_rad) -> np.ndarray:
+    """``approach_pose_world`` for many catches at once (not checked: a planner's own values),
+    the same arithmetic elementwise and one 2x2 product and one dot product per pose as
+    ``approach_pose_world`` makes them, so each pose is bit for bit the one it gives.
+
+    Parameters
+    ----------
+    p_world, v_world : array-like, shape (n, 3)
+        Catch points and the ball's velocities there, world frame (m, m/s); every velocity with a
+        horizontal component.
+    tilt_fraction, roll_rad, yaw_offset_rad : array-like, shape (n,)
+        As ``approach_pose_world``'s, per catch.
+
+    Returns
+    -------
+    T_world_tool : ndarray, shape (n, 4, 4)
+    """
+    p = np.asarray(p_world, dtype=float)
+    v = np.asarray(v_world, dtype=float)
+    tilt_fraction, roll_rad, yaw_offset_rad = (
+        np.asarray(a, dtype=float) for a in (tilt_fraction, roll_rad, yaw_offset_rad)
+    )
+    n = len(p)
+    horizontal = np.hypot(v[:, 0], v[:, 1])
     c, s = np.cos(yaw_offset_rad), np.sin(yaw_offset_rad)
-    heading = np.array([[c, -s], [s, c]]) @ (-v[:2] / horizontal)
-    elevation = tilt_fraction * np.arctan2(-v[2], horizontal)
-    z = np.array([np.cos(elevation) * heading[0], np.cos(elevation) * heading[1], np.sin(elevation)])
-    down = np.array([0.0, 0.0, -1.0]) - z * -z[2]
-    down /= np.linalg.norm(down)
-    x = np.cos(roll_rad) * down + np.sin(roll_rad) * _cross(z, down)
-    T_world_tool = np.eye(4)
-    T_world_tool[:3, 0] = x
-    T_world_tool[:3, 1] = _cross(z, x)
-    T_world_tool[:3, 2] = z
-    T_world_tool[:3, 3] = p
+    turn = np.empty((n, 2, 2))
+    turn[:, 0, 0], turn[:, 0, 1], turn[:, 1, 0], turn[:, 1, 1] = c, -s, s, c
+    heading = (turn @ (-v[:, :2] / horizontal[:, None])[:, :, None])[:, :, 0]
+    elevation = tilt_fraction * np.arctan2(-v[:, 2], horizontal)
+    cos_elevation = np.cos(elevation)
+    z = np.column_stack([cos_elevation * heading[:, 0], cos_elevation * heading[:, 1], np.sin(elevation)])
+    down = np.array([0.0, 0.0, -1.0]) - z * -z[:, 2:3]
+    down /= np.sqrt((down[:, None, :] @ down[:, :, None])[:, 0])  # np.linalg.norm: sqrt(down.dot(down))
+    x = np.cos(roll_rad)[:, None] * down + np.sin(roll_rad)[:, None] * _cross(z, down)
+    T_world_tool = np.zeros((n, 4, 4))
+    T_world_tool[:, 3, 3] = 1.0
+    T_world_tool[:, :3, 0] = x
+    T_world_tool[:, :3, 1] = _cross(z, x)
+    T_world_tool[:, :3, 2] = z
+    T_world_tool[:, :3, 3] = p
     return T_world_tool
 
 

@@ -39,11 +39,11 @@ from .arm import IRB2000, T_WORLD_BASE, ArmGeometry
 from .arm_motion import CommandedMotion
 from .drag_identification import DragEstimate
 from .flight import FlightSolution, crossing_times
-from .grasp import approach_pose_world
+from .grasp import approach_poses_world
 from .ik_selection import FRONT_NOFLIP, IKBranch, solve_many
-from .kinematics import forward
+from .kinematics import forward_many
 
-__all__ = ["CatchCandidate", "InterceptConfig", "candidates", "choose", "meeting", "still_meets"]
+__all__ = ["CatchCandidate", "InterceptConfig", "candidates", "choose", "committed", "meeting", "still_meets"]
 
 
 @dataclass(frozen=True)
@@ -153,18 +153,48 @@ def meeting(T_world_tool, p_world, v_world) -> tuple[float, float, float]:
         planes. ``(inf, pi, pi)`` when the ball does not come in along -z_tool.
     """
     T = np.asarray(T_world_tool, dtype=float)
-    R = T[:3, :3]
-    b = R.T @ (np.asarray(p_world, dtype=float) - T[:3, 3])
-    w = R.T @ np.asarray(v_world, dtype=float)
-    if w[2] >= 0.0:
-        return np.inf, np.pi, np.pi
-    point = b - w * (b[2] / w[2])
-    incoming = -w
-    return (
-        float(np.hypot(point[0], point[1])),
-        float(abs(np.arctan2(incoming[1], incoming[2]))),
-        float(abs(np.arctan2(incoming[0], incoming[2]))),
+    p, v = (np.asarray(a, dtype=float) for a in (p_world, v_world))
+    return tuple(float(a[0]) for a in _meetings(T[None], p[None], v[None]))
+
+
+def _meetings(T_world_tool: np.ndarray, p_world: np.ndarray, v_world: np.ndarray):
+    """``meeting`` of n poses (n, 4, 4) and balls (n, 3), as arrays (n,): the same arithmetic,
+    elementwise and one 3x3 product per pose, so each is bit for bit ``meeting``'s."""
+    R_T = T_world_tool[:, :3, :3].transpose(0, 2, 1)
+    b = (R_T @ (p_world - T_world_tool[:, :3, 3])[:, :, None])[:, :, 0]
+    w = (R_T @ v_world[:, :, None])[:, :, 0]
+    incoming = w[:, 2] < 0.0
+    miss, heading, tilt = np.full(len(w), np.inf), np.full(len(w), np.pi), np.full(len(w), np.pi)
+    b, w = b[incoming], w[incoming]
+    point = b - w * (b[:, 2] / w[:, 2])[:, None]
+    miss[incoming] = np.hypot(point[:, 0], point[:, 1])
+    heading[incoming] = np.abs(np.arctan2(-w[:, 1], -w[:, 2]))
+    tilt[incoming] = np.abs(np.arctan2(-w[:, 0], -w[:, 2]))
+    return miss, heading, tilt
+
+
+def _uncertainty(T_world_tool: np.ndarray, v_world: np.ndarray, cov: np.ndarray):
+    """The 1-sigma lateral (m) and timing (s) uncertainty of meeting the ball with velocity
+    ``v_world`` (n, 3), position covariance ``cov`` (n, 3, 3), at the poses (n, 4, 4): the ball
+    meets the plane through the TCP normal to the approach axis; a position error dp there moves
+    the meeting point by Q dp and its time by -axis.dp / along. Arrays (n,), each product made per
+    pose as for one (the axis a column of the pose), so each is bit for bit that of one."""
+    axis_row = T_world_tool[:, None, :3, 2]  # (n, 1, 3), the column's own strides
+    axis_column = T_world_tool[:, :3, 2][:, :, None]
+    along = (axis_row @ v_world[:, :, None])[:, 0, 0]  # < 0: the ball comes in along -z_tool
+    Q = np.eye(3) - (v_world[:, :, None] * T_world_tool[:, None, :3, 2]) / along[:, None, None]
+    lateral = Q @ cov @ Q.transpose(0, 2, 1)
+    trace = (lateral[:, 0, 0] + lateral[:, 1, 1]) + lateral[:, 2, 2]
+    along_axis = ((axis_row @ cov) @ axis_column)[:, 0, 0]
+    return np.sqrt(np.where(0.0 > trace, 0.0, trace)), np.sqrt(np.where(0.0 > along_axis, 0.0, along_axis)) / np.abs(
+        along
     )
+
+
+def committed(previous: CatchCandidate | None, t_effect_s: float, config: InterceptConfig) -> bool:
+    """Whether a command taking effect at ``t_effect_s`` is within ``commit_s`` of the catch of
+    ``previous`` (the last choice): the arm is committed to its plane and tilt."""
+    return previous is not None and previous.t_catch_s - t_effect_s < config.commit_s
 
 
 def candidates(
@@ -177,6 +207,7 @@ def candidates(
     geometry: ArmGeometry = IRB2000,
     T_world_base: np.ndarray = T_WORLD_BASE,
     branch: IKBranch = FRONT_NOFLIP,
+    pose_key: tuple[float, float, float, float] | None = None,
 ) -> list[CatchCandidate]:
     """Every candidate of the catch region the ball reaches after ``t_effect_s``.
 
@@ -198,6 +229,9 @@ def candidates(
         The robot base's pose in the world.
     branch : IKBranch
         The IK branch to solve on (fully specified).
+    pose_key : tuple, optional
+        Only the candidates of this ``CatchCandidate.pose_key`` (all that ``choose`` considers
+        when committed to a choice of that pose), each the same as among all.
 
     Returns
     -------
@@ -220,47 +254,48 @@ def candidates(
     options = [(f, r, y) for f in config.tilt_fractions for r in config.rolls_rad for y in config.yaw_offsets_rad]
     index = np.repeat(np.arange(len(planes)), len(options))
     fractions, rolls, yaws = (np.tile([o[j] for o in options], len(planes)) for j in range(3))
-    T_world_tool = np.array(
-        [approach_pose_world(p[i], v[i], f, r, y) for i, f, r, y in zip(index, fractions, rolls, yaws)]
-    )
+    T_world_tool = approach_poses_world(p[index], v[index], fractions, rolls, yaws)
     q = solve_many(geometry, np.linalg.inv(T_world_base) @ T_world_tool, q_near, branch)
-    durations, q_at_catch = motion.reach(t_effect_s, q, t_cross[index])
-    out = []
-    for n, (i, fraction, roll, yaw) in enumerate(zip(index, fractions, rolls, yaws)):
-        axis = T_world_tool[n, :3, 2]
-        on_time = bool(t_effect_s + durations[n] + config.margin_s <= t_cross[i])
-        if not np.isfinite(durations[n]):
-            miss, heading, tilt = np.inf, np.pi, np.pi
-        elif on_time:
-            miss, heading, tilt = meeting(T_world_tool[n], p[i], v[i])
-        else:
-            miss, heading, tilt = meeting(T_world_base @ forward(geometry, q_at_catch[n]), p[i], v[i])
-        along = float(axis @ v[i])  # < 0: the ball comes in along -z_tool
-        # The ball meets the plane through the TCP normal to the approach axis; a position error
-        # dp there moves the meeting point by Q dp and its time by -axis.dp / along.
-        Q = np.eye(3) - np.outer(v[i], axis) / along
-        lateral = Q @ cov[i] @ Q.T
-        out.append(
-            CatchCandidate(
-                x_m=float(planes[i]),
-                tilt_fraction=float(fraction),
-                roll_rad=float(roll),
-                yaw_offset_rad=float(yaw),
-                t_catch_s=float(t_cross[i]),
-                p_world=p[i].copy(),
-                v_world=v[i].copy(),
-                T_world_tool=T_world_tool[n],
-                q=q[n],
-                duration_s=float(durations[n]),
-                on_time=on_time,
-                miss_m=miss,
-                heading_error_rad=heading,
-                tilt_error_rad=tilt,
-                sigma_lateral_m=float(np.sqrt(max(np.trace(lateral), 0.0))),
-                sigma_t_s=float(np.sqrt(max(axis @ cov[i] @ axis, 0.0)) / abs(along)),
-            )
+    if pose_key is not None:  # the rest cannot be chosen: none of their motions is planned
+        rows = np.flatnonzero(
+            (planes[index] == pose_key[0]) & (fractions == pose_key[1]) & (rolls == pose_key[2]) & (yaws == pose_key[3])
         )
-    return out
+        index, fractions, rolls, yaws, T_world_tool, q = (
+            a[rows] for a in (index, fractions, rolls, yaws, T_world_tool, q)
+        )
+    t_catch, p_catch, v_catch = t_cross[index], p[index], v[index]
+    durations, q_at_catch = motion.reach(t_effect_s, q, t_catch)
+    on_time = t_effect_s + durations + config.margin_s <= t_catch
+    # The ball meets the candidate's own pose when the arm is on time, else the pose the motion
+    # has reached by then; no motion, no meeting.
+    T_meeting = T_world_tool.copy()
+    late = np.isfinite(durations) & ~on_time
+    T_meeting[late] = T_world_base @ forward_many(geometry, q_at_catch[late])
+    miss, heading, tilt = _meetings(T_meeting, p_catch, v_catch)
+    unreached = ~np.isfinite(durations)
+    miss[unreached], heading[unreached], tilt[unreached] = np.inf, np.pi, np.pi
+    sigma_lateral, sigma_t = _uncertainty(T_world_tool, v_catch, cov[index])
+    return [
+        CatchCandidate(
+            x_m=float(planes[i]),
+            tilt_fraction=float(fraction),
+            roll_rad=float(roll),
+            yaw_offset_rad=float(yaw),
+            t_catch_s=float(t_cross[i]),
+            p_world=p[i].copy(),
+            v_world=v[i].copy(),
+            T_world_tool=T_world_tool[n],
+            q=q[n],
+            duration_s=float(durations[n]),
+            on_time=bool(on_time[n]),
+            miss_m=float(miss[n]),
+            heading_error_rad=float(heading[n]),
+            tilt_error_rad=float(tilt[n]),
+            sigma_lateral_m=float(sigma_lateral[n]),
+            sigma_t_s=float(sigma_t[n]),
+        )
+        for n, (i, fraction, roll, yaw) in enumerate(zip(index, fractions, rolls, yaws))
+    ]
 
 
 def choose(
@@ -290,7 +325,7 @@ def choose(
         the committed plane).
     """
     reachable = [c for c in options if c.reachable]
-    if previous is not None and previous.t_catch_s - t_effect_s < config.commit_s:
+    if committed(previous, t_effect_s, config):
         reachable = [c for c in reachable if c.pose_key == previous.pose_key]
     if not reachable:
         return None, False
@@ -359,14 +394,11 @@ def still_meets(
     if not np.isfinite(t_catch) or t_catch <= t_effect_s:
         return None
     p, v, dp, _ = flight.at([t_catch])
-    T_world_arm = T_world_base @ forward(geometry, motion.state_at(t_catch).q)
-    miss, heading, tilt = meeting(T_world_arm, p[0], v[0])
+    T_world_arm = T_world_base @ forward_many(geometry, motion.state_at(t_catch).q[None])
+    miss, heading, tilt = (float(a[0]) for a in _meetings(T_world_arm, p, v))
     if miss > config.keep_within_m or max(heading, tilt) > config.angle_limit_rad:
         return None
-    axis = previous.T_world_tool[:3, 2]
-    along = float(axis @ v[0])
-    cov = estimate.position_covariance(dp)[0]
-    Q = np.eye(3) - np.outer(v[0], axis) / along
+    sigma_lateral, sigma_t = _uncertainty(previous.T_world_tool[None], v, estimate.position_covariance(dp))
     return replace(
         previous,
         t_catch_s=t_catch,
@@ -377,6 +409,6 @@ def still_meets(
         miss_m=miss,
         heading_error_rad=heading,
         tilt_error_rad=tilt,
-        sigma_lateral_m=float(np.sqrt(max(np.trace(Q @ cov @ Q.T), 0.0))),
-        sigma_t_s=float(np.sqrt(max(axis @ cov @ axis, 0.0)) / abs(along)),
+        sigma_lateral_m=float(sigma_lateral[0]),
+        sigma_t_s=float(sigma_t[0]),
     )

@@ -27,6 +27,7 @@ from vision_controller.arm import ArmGeometry
 
 __all__ = [
     "forward",
+    "forward_many",
     "inverse",
 ]
 
@@ -79,13 +80,26 @@ def _elbow_psi(geometry: ArmGeometry) -> float:
     return float(np.arctan2(geometry.c3, geometry.a2))
 
 
-def _wrist_in_arm_plane(geometry: ArmGeometry, q2: float, q3: float) -> tuple[float, float]:
-    """(x, z) of the wrist centre in the arm plane (x forward from joint 1's axis, z up)."""
+def _wrist_in_arm_plane(geometry: ArmGeometry, q2, q3):
+    """(x, z) of the wrist centre in the arm plane (x forward from joint 1's axis, z up); floats,
+    or arrays of shape (n,) for arrays of angles."""
     g = geometry
     t23 = q2 + q3
     x = g.a1 + g.c2 * np.sin(q2) + g.c3 * np.cos(t23) + g.a2 * np.sin(t23)
     z = g.c1 + g.c2 * np.cos(q2) - g.c3 * np.sin(t23) + g.a2 * np.cos(t23)
-    return float(x), float(z)
+    if np.ndim(x) == 0:
+        return float(x), float(z)
+    return x, z
+
+
+def _rotations(axis: str, a: np.ndarray) -> np.ndarray:
+    """``_rx`` / ``_ry`` / ``_rz`` of each angle of ``a`` (n,), shape (n, 3, 3): the same entries."""
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((len(a), 3, 3))
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    R[:, 3 - i - j, 3 - i - j] = 1.0
+    R[:, i, i], R[:, i, j], R[:, j, i], R[:, j, j] = c, -s, s, c
+    return R
 
 
 def forward(geometry: ArmGeometry, q) -> np.ndarray:
@@ -107,14 +121,43 @@ def forward(geometry: ArmGeometry, q) -> np.ndarray:
     ValueError
         If ``q`` does not have shape (6,).
     """
-    q = _joint_vector(q, "forward: q")
+    return forward_many(geometry, _joint_vector(q, "forward: q")[None])[0]
+
+
+def forward_many(geometry: ArmGeometry, q) -> np.ndarray:
+    """``forward`` of many joint vectors at once, the same arithmetic (elementwise, and one 3x3
+    product per pose as ``forward`` makes it), so each pose is bit for bit ``forward``'s.
+
+    Parameters
+    ----------
+    geometry : ArmGeometry
+    q : array-like, shape (n, 6)
+        Joint angles, rad.
+
+    Returns
+    -------
+    T_base_tool : ndarray, shape (n, 4, 4)
+
+    Raises
+    ------
+    ValueError
+        If ``q`` does not have shape (n, 6).
+    """
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 6:
+        raise ValueError(f"forward_many: expected q of shape (n, 6), got shape {q.shape}")
     g = geometry
-    x, z = _wrist_in_arm_plane(g, q[1], q[2])
-    R1 = _rz(q[0])
-    R_base_tool = R1 @ _ry(q[1] + q[2]) @ _rx(q[3]) @ _ry(q[4]) @ _rx(q[5]) @ _R_HOME
-    T_base_tool = np.eye(4)
-    T_base_tool[:3, :3] = R_base_tool
-    T_base_tool[:3, 3] = R1 @ [x, g.b, z] + (g.c4 + g.tool_length) * R_base_tool[:, 2]
+    x, z = _wrist_in_arm_plane(g, q[:, 1], q[:, 2])
+    R1 = _rotations("z", q[:, 0])
+    R_base_tool = R1 @ _rotations("y", q[:, 1] + q[:, 2])
+    for axis, angle in (("x", q[:, 3]), ("y", q[:, 4]), ("x", q[:, 5])):
+        R_base_tool = R_base_tool @ _rotations(axis, angle)
+    R_base_tool = R_base_tool @ _R_HOME
+    T_base_tool = np.zeros((len(q), 4, 4))
+    T_base_tool[:, 3, 3] = 1.0
+    T_base_tool[:, :3, :3] = R_base_tool
+    wrist = np.column_stack([x, np.full(len(q), g.b), z])[:, :, None]
+    T_base_tool[:, :3, 3] = (R1 @ wrist)[:, :, 0] + (g.c4 + g.tool_length) * R_base_tool[:, :, 2]
     return T_base_tool
 
 

@@ -33,7 +33,7 @@ from .flight import crossing_times
 from .grasp import close_time
 from .identification import ThrowEstimate, identify, identify_from_rays
 from .ik_selection import solve
-from .interception import CatchCandidate, candidates, choose, still_meets
+from .interception import CatchCandidate, candidates, choose, committed, still_meets
 from .prediction import Crossing, predict_crossing
 from .tracking import BallTracker, Tracked
 from .triangulation import triangulate
@@ -253,6 +253,8 @@ class CatchPlanner:
         if kept is not None:
             timings["ik"] = time.perf_counter() - mark
             return self._command_intercept(kept, kept.on_time, uv, p_world, estimate, new_target=False)
+        # Committed, the choice can only fall on the last one's pose: no other is weighed.
+        is_committed = committed(self._choice, self._t_effect_s, cfg.intercept)
         options = candidates(
             drag,
             flight,
@@ -263,12 +265,13 @@ class CatchPlanner:
             cfg.geometry,
             cfg.T_world_base,
             cfg.ik_branch,
+            pose_key=self._choice.pose_key if is_committed else None,
         )
         choice, on_time = choose(options, self._t_effect_s, self._choice, cfg.intercept)
         timings["ik"] = time.perf_counter() - mark
         if choice is None:
             previous = self._choice
-            if previous is not None and previous.t_catch_s - self._t_effect_s < cfg.intercept.commit_s:
+            if is_committed:
                 detail = f"committed to the catch at t = {previous.t_catch_s:.3f} s"
                 return self._keep(DecisionStatus.NO_CROSSING_AHEAD, uv, p_world, estimate, detail)
             if not options:
