@@ -66,6 +66,27 @@ def test_crossing_times_are_where_the_reference_crosses():
     assert np.isnan(crossing_times(integrate(state, 0.0, 0.1), [-3.0])[0])  # not within the span
 
 
+def test_nodes_integrated_on_demand_or_shared_are_those_of_a_whole_integration():
+    """Read in any order, over any span, shared with another span: bit for bit a fresh one read whole."""
+    rng = np.random.default_rng(5)
+    for state in _states(10, seed=5):
+        t_ref, step = float(rng.uniform(0.0, 0.1)), 1.0 / 30.0
+        whole = integrate(state, t_ref, t_ref + 1.2, step)
+        y, dy = whole.y.copy(), whole.dy.copy()
+        short = integrate(state, t_ref, t_ref + 0.31, step)
+        t = np.sort(rng.uniform(t_ref, t_ref + 0.31, 9))
+        expected = [a.copy() for a in integrate(state, t_ref, t_ref + 0.31, step).at(t)]
+        assert all(np.array_equal(a, b) for a, b in zip(short.at(t), expected))
+        planes = np.array([-2.5, -3.0, -3.4, 5.0])  # the last one never crossed
+        fresh = integrate(state, t_ref, t_ref + 1.2, step)
+        long = integrate(state, t_ref, t_ref + 1.2, step, like=short)  # continues short's nodes
+        assert np.array_equal(crossing_times(long, planes), crossing_times(fresh, planes), equal_nan=True)
+        assert np.array_equal(long.y, y) and np.array_equal(long.dy, dy)
+        assert np.array_equal(short.y, y[: len(short.t_s)]) and len(short.t_s) == 11
+        other = integrate(state + 1e-3, t_ref, t_ref + 1.2, step, like=short)  # another flight: its own nodes
+        assert not np.array_equal(other.y, y)
+
+
 @pytest.mark.parametrize(
     ("call", "match"),
     [

@@ -30,7 +30,7 @@ is the cell's own, whether that is 0.014 in air or 0 in vacuum.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -82,7 +82,8 @@ class DragEstimate:
 
     ``covariance`` (7, 7) is the state's; ``sigma_px`` the robust pixel standard deviation it is
     scaled by; ``inliers`` (N,) which observations the fit kept; ``residual_rms_px`` the RMS
-    reprojection error of the inliers.
+    reprojection error of the inliers; ``solution`` the fit's integration of ``state``, whose
+    nodes every ``flight`` of it shares (the next frame's fit, warm-started here, too).
     """
 
     t_ref_s: float
@@ -92,6 +93,7 @@ class DragEstimate:
     inliers: np.ndarray
     residual_rms_px: float
     g: float = GRAVITY_M_S2
+    solution: FlightSolution | None = field(default=None, repr=False)
 
     @property
     def observations(self) -> int:
@@ -103,7 +105,7 @@ class DragEstimate:
 
     def flight(self, t_end_s: float, step_s: float = 1.0 / 30.0) -> FlightSolution:
         """The trajectory from ``t_ref_s`` to ``t_end_s`` (see ``flight.integrate``)."""
-        return integrate(self.state, self.t_ref_s, max(t_end_s, self.t_ref_s), step_s, self.g)
+        return integrate(self.state, self.t_ref_s, max(t_end_s, self.t_ref_s), step_s, self.g, like=self.solution)
 
     def position_covariance(self, dp_dstate: np.ndarray) -> np.ndarray:
         """Covariance (n, 3, 3) of positions whose sensitivities are ``dp_dstate`` (n, 3, 7)."""
@@ -133,9 +135,8 @@ def _initial_state(t_s: np.ndarray, P: np.ndarray, uv: np.ndarray, t_ref_s: floa
     return np.concatenate([linear.position(0.0, g=g), v, [config.k_prior_per_m]])
 
 
-def _residuals(state, t_ref_s, t_s, P, uv, config, g):
-    """Pixel residuals (N, 2), their Jacobian (N, 2, 7) and the depths (N,) at ``state``."""
-    solution = integrate(state, t_ref_s, float(t_s.max()), config.step_s, g)
+def _residuals(solution: FlightSolution, t_s, P, uv):
+    """Pixel residuals (N, 2), their Jacobian (N, 2, 7) and the depths (N,) on the flight ``solution``."""
     p, _, dp, _ = solution.at(t_s)
     h = np.einsum("nij,nj->ni", P[:, :, :3], p) + P[:, :, 3]
     depth = h[:, 2]
@@ -239,7 +240,10 @@ def identify_with_drag(
         state = previous.state.copy()
         iterations = config.warm_iterations
 
-    residual, J, depth = _residuals(state, t_ref_s, t_s, P, uv, config, g)
+    solution = integrate(
+        state, t_ref_s, float(t_s.max()), config.step_s, g, like=None if previous is None else previous.solution
+    )
+    residual, J, depth = _residuals(solution, t_s, P, uv)
     for _ in range(iterations):
         in_front = depth > 0
         if np.count_nonzero(in_front) < config.min_observations:
@@ -255,7 +259,8 @@ def identify_with_drag(
         cost = _robust_cost(norms, in_front, sigma, state[6], config)
         for _halving in range(4):
             candidate = state + step
-            new_residual, new_J, new_depth = _residuals(candidate, t_ref_s, t_s, P, uv, config, g)
+            new_solution = integrate(candidate, t_ref_s, float(t_s.max()), config.step_s, g)
+            new_residual, new_J, new_depth = _residuals(new_solution, t_s, P, uv)
             new_norms = np.linalg.norm(new_residual, axis=1)
             if _robust_cost(new_norms, new_depth > 0, sigma, candidate[6], config) <= cost:
                 break
@@ -263,7 +268,7 @@ def identify_with_drag(
         else:
             break  # no descent along the step: this is the minimum
         moved_px = float(np.max(np.abs(np.einsum("nik,k->ni", J, step))))
-        state, residual, J, depth = candidate, new_residual, new_J, new_depth
+        state, solution, residual, J, depth = candidate, new_solution, new_residual, new_J, new_depth
         if moved_px < config.converged_px:
             break
 
@@ -288,6 +293,7 @@ def identify_with_drag(
         inliers=inliers,
         residual_rms_px=float(np.sqrt(np.mean(norms[inliers] ** 2))),
         g=g,
+        solution=solution,
     )
 
 

@@ -13,11 +13,16 @@ Between grid nodes, every quantity is a cubic Hermite interpolant of the nodes' 
 ODE's derivatives there. The flight is smooth on the scale of a grid step (drag changes the
 velocity by under 1 % per 1/30 s), so RK4 and the interpolant stay within micrometres of a tight
 ``scipy.integrate.solve_ivp`` solution over a throw (tests/test_catcher_flight.py).
+
+The nodes are integrated when first read, and every span of one flight (same state, start, step)
+shares them: a planner asking for a second of flight reads it only until the ball has crossed the
+catch region, and the next frame's fit, starting from this one's state, integrates nothing
+again. Node n is the same numbers however far the integration goes.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -34,33 +39,95 @@ def _derivative(y: np.ndarray, k: float, g: float) -> np.ndarray:
     """dy/dt of the augmented state ``y`` (48,): p, v, dp/dstate (3x7), dv/dstate (3x7)."""
     v = y[3:6]
     S_v = y[27:].reshape(3, STATE_SIZE)
-    speed = float(np.sqrt(v @ v))
+    speed = math.sqrt(v.dot(v))  # v @ v's dot product, correctly rounded root as np.sqrt's
+    drag = -k * speed
     out = np.empty(_N)
     out[0:3] = v
-    out[3:6] = -k * speed * v
+    np.multiply(drag, v, out=out[3:6])
     out[5] -= g
     out[6:27] = y[27:]
+    dS_v = out[27:].reshape(3, STATE_SIZE)  # written in place
+    np.multiply(drag, S_v, out=dS_v)
     # d(|v| v)/dv = |v| I + v v^T / |v|, applied to S_v without forming it.
-    dS_v = -k * speed * S_v
     if speed > 0.0:
-        dS_v -= (k / speed) * (v[:, None] * (v @ S_v)[None, :])  # np.outer's products, without its checks
+        dS_v -= (k / speed) * np.multiply.outer(v, v @ S_v)
     dS_v[:, 6] -= speed * v
-    out[27:] = dS_v.ravel()
     return out
 
 
-@dataclass(frozen=True, eq=False)
+class _Nodes:
+    """The RK4 nodes of one flight (state, ``t_ref_s``, step, g), integrated as far as asked and
+    kept, so every span of that flight shares them: node n is the same numbers however far the
+    integration goes (each step depends on the node before it only)."""
+
+    def __init__(self, state: np.ndarray, t_ref_s: float, step_s: float, g: float) -> None:
+        self.state, self.t_ref_s, self.step_s, self.g = state.copy(), t_ref_s, step_s, g
+        self.k = float(state[6])
+        self.y = np.zeros((16, _N))
+        self.dy = np.empty((16, _N))
+        self.y[0, :6] = state[:6]
+        S0 = np.zeros((6, STATE_SIZE))
+        S0[:, :6] = np.eye(6)
+        self.y[0, 6:27] = S0[:3].ravel()
+        self.y[0, 27:] = S0[3:].ravel()
+        self.count = 1  # nodes with their y
+        self.with_dy = 0  # nodes with their dy too
+
+    def same_flight(self, state: np.ndarray, t_ref_s: float, step_s: float, g: float) -> bool:
+        return (t_ref_s, step_s, g) == (self.t_ref_s, self.step_s, self.g) and np.array_equal(state, self.state)
+
+    def ensure(self, count: int) -> None:
+        """Integrate until the first ``count`` nodes have their y and dy."""
+        if count > len(self.y):
+            size = max(count, 2 * len(self.y))
+            self.y = np.concatenate([self.y, np.zeros((size - len(self.y), _N))])
+            self.dy = np.concatenate([self.dy, np.empty((size - len(self.dy), _N))])
+        y, dy, k, g, h = self.y, self.dy, self.k, self.g, self.step_s
+        while self.count < count:
+            n = self.count - 1
+            k1 = dy[n] if self.with_dy > n else _derivative(y[n], k, g)
+            k2 = _derivative(y[n] + 0.5 * h * k1, k, g)
+            k3 = _derivative(y[n] + 0.5 * h * k2, k, g)
+            k4 = _derivative(y[n] + h * k3, k, g)
+            dy[n] = k1
+            y[n + 1] = y[n] + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            self.count += 1
+            self.with_dy = n + 1
+        if self.with_dy < count:
+            dy[count - 1] = _derivative(y[count - 1], k, g)
+            self.with_dy = count
+
+
 class FlightSolution:
     """One integrated flight: the grid ``t_s`` (M,), the augmented state ``y`` (M, 48) at each
-    node and its time derivative ``dy`` (M, 48), from which ``at`` interpolates."""
+    node and its time derivative ``dy`` (M, 48), from which ``at`` interpolates.
 
-    t_s: np.ndarray
-    y: np.ndarray
-    dy: np.ndarray
+    The nodes are integrated as they are first needed (``at``, ``crossing_times``; ``y`` and
+    ``dy`` need them all): a planner that reads the flight only up to the catch region does not
+    integrate it further, and the numbers are the same either way.
+    """
+
+    def __init__(self, nodes: _Nodes, steps: int) -> None:
+        self._nodes = nodes
+        self.t_s = nodes.t_ref_s + nodes.step_s * np.arange(steps + 1)
+
+    @property
+    def y(self) -> np.ndarray:
+        return self._upto(len(self.t_s))[0]
+
+    @property
+    def dy(self) -> np.ndarray:
+        return self._upto(len(self.t_s))[1]
 
     @property
     def t_end_s(self) -> float:
         return float(self.t_s[-1])
+
+    def _upto(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """y and dy of the first ``count`` nodes (at most all of this span's)."""
+        count = min(count, len(self.t_s))
+        self._nodes.ensure(count)
+        return self._nodes.y[:count], self._nodes.dy[:count]
 
     def at(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and their sensitivities at the times ``t_s``.
@@ -94,14 +161,15 @@ class FlightSolution:
         if not np.all(np.isfinite(t)) or np.any(t < lo - slack) or np.any(t > hi + slack):
             raise ValueError(f"FlightSolution.at: times must lie in [{lo:.6f}, {hi:.6f}] s, got {t.min()}..{t.max()}")
         i = np.clip(np.searchsorted(self.t_s, t, side="right") - 1, 0, len(self.t_s) - 2)
+        y_nodes, dy_nodes = self._upto(int(i.max()) + 2)
         h = self.t_s[i + 1] - self.t_s[i]
         s = ((t - self.t_s[i]) / h)[:, None]
         s2, s3 = s * s, s * s * s
         y = (
-            (2 * s3 - 3 * s2 + 1) * self.y[i]
-            + (s3 - 2 * s2 + s) * h[:, None] * self.dy[i]
-            + (-2 * s3 + 3 * s2) * self.y[i + 1]
-            + (s3 - s2) * h[:, None] * self.dy[i + 1]
+            (2 * s3 - 3 * s2 + 1) * y_nodes[i]
+            + (s3 - 2 * s2 + s) * h[:, None] * dy_nodes[i]
+            + (-2 * s3 + 3 * s2) * y_nodes[i + 1]
+            + (s3 - s2) * h[:, None] * dy_nodes[i + 1]
         )
         n = len(t)
         return (
@@ -113,7 +181,12 @@ class FlightSolution:
 
 
 def integrate(
-    state, t_ref_s: float, t_end_s: float, step_s: float = 1.0 / 60.0, g: float = GRAVITY_M_S2
+    state,
+    t_ref_s: float,
+    t_end_s: float,
+    step_s: float = 1.0 / 60.0,
+    g: float = GRAVITY_M_S2,
+    like: FlightSolution | None = None,
 ) -> FlightSolution:
     """RK4 of the drag ODE and its sensitivities from ``t_ref_s`` to (at least) ``t_end_s``.
 
@@ -129,6 +202,9 @@ def integrate(
         Grid step, s.
     g : float
         Gravitational acceleration along world -z, m/s^2.
+    like : FlightSolution, optional
+        An integration of the same flight (``state``, ``t_ref_s``, ``step_s``, ``g``) over any
+        span: its nodes are shared, not integrated again. Ignored when it is another flight.
 
     Returns
     -------
@@ -151,24 +227,9 @@ def integrate(
     if not (np.isfinite(t_ref_s) and np.isfinite(t_end_s)) or t_end_s < t_ref_s:
         raise ValueError(f"integrate: expected t_ref_s <= t_end_s, got {t_ref_s} and {t_end_s}")
     steps = max(1, int(np.ceil((t_end_s - t_ref_s) / step_s - 1e-9)))
-    t = t_ref_s + step_s * np.arange(steps + 1)
-    y = np.zeros((steps + 1, _N))
-    dy = np.empty((steps + 1, _N))
-    y[0, :6] = state[:6]
-    S0 = np.zeros((6, STATE_SIZE))
-    S0[:, :6] = np.eye(6)
-    y[0, 6:27] = S0[:3].ravel()
-    y[0, 27:] = S0[3:].ravel()
-    h = step_s
-    for n in range(steps):
-        k1 = _derivative(y[n], k, g)
-        k2 = _derivative(y[n] + 0.5 * h * k1, k, g)
-        k3 = _derivative(y[n] + 0.5 * h * k2, k, g)
-        k4 = _derivative(y[n] + h * k3, k, g)
-        dy[n] = k1
-        y[n + 1] = y[n] + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    dy[steps] = _derivative(y[steps], k, g)
-    return FlightSolution(t_s=t, y=y, dy=dy)
+    if like is not None and like._nodes.same_flight(state, t_ref_s, step_s, g):
+        return FlightSolution(like._nodes, steps)
+    return FlightSolution(_Nodes(state, t_ref_s, step_s, g), steps)
 
 
 def crossing_times(flight: FlightSolution, planes_x_m) -> np.ndarray:
@@ -186,16 +247,35 @@ def crossing_times(flight: FlightSolution, planes_x_m) -> np.ndarray:
         The first crossing of each plane within the integrated span (s), NaN where there is none.
     """
     planes_x_m = np.atleast_1d(np.asarray(planes_x_m, dtype=float))
-    x_nodes, vx_nodes = flight.y[:, 0], flight.y[:, 3]
+    # The first crossing node j of each plane, on as many nodes as it takes (integrated on demand;
+    # the first crossing among the first nodes is the first among all).
+    j = np.full(len(planes_x_m), -1)
+    count = max(2, min(flight._nodes.count, len(flight.t_s)))
+    while True:
+        y, _ = flight._upto(count)
+        x_nodes, vx_nodes = y[:, 0], y[:, 3]
+        open_ = j < 0
+        crosses = (
+            (x_nodes[None, :-1] > planes_x_m[open_, None])
+            & (x_nodes[None, 1:] <= planes_x_m[open_, None])
+            & (vx_nodes[None, 1:] < 0)
+        )
+        j[open_] = np.where(np.any(crosses, axis=1), np.argmax(crosses, axis=1), -1)
+        if np.all(j >= 0) or count == len(flight.t_s):
+            break
+        # On to where the ball, flying on as now, passes the farthest plane still to cross (all
+        # the span when it is past that plane already or not flying toward it).
+        beyond_m, vx = x_nodes[-1] - np.min(planes_x_m[j < 0]), vx_nodes[-1]
+        if vx < 0 and beyond_m > 0:
+            count = min(len(flight.t_s), count + 1 + int(np.ceil(beyond_m / (-vx * flight._nodes.step_s))))
+        else:
+            count = len(flight.t_s)
     t = np.full(len(planes_x_m), np.nan)
-    for i, x in enumerate(planes_x_m):
-        after = np.nonzero((x_nodes[:-1] > x) & (x_nodes[1:] <= x) & (vx_nodes[1:] < 0))[0]
-        if after.size:
-            j = after[0]
-            s = (x_nodes[j] - x) / (x_nodes[j] - x_nodes[j + 1])
-            t[i] = flight.t_s[j] + s * (flight.t_s[j + 1] - flight.t_s[j])
-    found = np.isfinite(t)
+    found = j >= 0
     if np.any(found):
+        jf = j[found]
+        s = (x_nodes[jf] - planes_x_m[found]) / (x_nodes[jf] - x_nodes[jf + 1])
+        t[found] = flight.t_s[jf] + s * (flight.t_s[jf + 1] - flight.t_s[jf])
         # Newton on the interpolant: the node-wise linear guess is off by ~|a| h^2 / 8 / |v|.
         for _ in range(3):
             p, v, _, _ = flight.at(t[found])

@@ -31,6 +31,7 @@ frame's choice, so the target moves smoothly from frame to frame.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -119,7 +120,7 @@ class CatchCandidate:
 
     @property
     def reachable(self) -> bool:
-        return bool(np.all(np.isfinite(self.q)) and np.isfinite(self.duration_s))
+        return math.isfinite(self.duration_s) and bool(np.isfinite(self.q).all())
 
     def acceptable(self, angle_limit_rad: float) -> bool:
         """Whether the ball comes in within ``angle_limit_rad`` of the approach axis both ways."""
@@ -275,26 +276,12 @@ def candidates(
     unreached = ~np.isfinite(durations)
     miss[unreached], heading[unreached], tilt[unreached] = np.inf, np.pi, np.pi
     sigma_lateral, sigma_t = _uncertainty(T_world_tool, v_catch, cov[index])
+    planes_x, t_planes = planes.tolist(), t_cross.tolist()  # Python floats, as float() of each
+    outcomes = zip(*(a.tolist() for a in (durations, on_time, miss, heading, tilt, sigma_lateral, sigma_t)))
+    poses = zip(index.tolist(), fractions.tolist(), rolls.tolist(), yaws.tolist(), T_world_tool, q, outcomes)
     return [
-        CatchCandidate(
-            x_m=float(planes[i]),
-            tilt_fraction=float(fraction),
-            roll_rad=float(roll),
-            yaw_offset_rad=float(yaw),
-            t_catch_s=float(t_cross[i]),
-            p_world=p[i].copy(),
-            v_world=v[i].copy(),
-            T_world_tool=T_world_tool[n],
-            q=q[n],
-            duration_s=float(durations[n]),
-            on_time=bool(on_time[n]),
-            miss_m=float(miss[n]),
-            heading_error_rad=float(heading[n]),
-            tilt_error_rad=float(tilt[n]),
-            sigma_lateral_m=float(sigma_lateral[n]),
-            sigma_t_s=float(sigma_t[n]),
-        )
-        for n, (i, fraction, roll, yaw) in enumerate(zip(index, fractions, rolls, yaws))
+        CatchCandidate(planes_x[i], fraction, roll, yaw, t_planes[i], p[i].copy(), v[i].copy(), T, q_n, *outcome)
+        for i, fraction, roll, yaw, T, q_n, outcome in poses
     ]
 
 
