@@ -50,7 +50,8 @@ def _derivative(y: np.ndarray, k: float, g: float) -> np.ndarray:
     np.multiply(drag, S_v, out=dS_v)
     # d(|v| v)/dv = |v| I + v v^T / |v|, applied to S_v without forming it.
     if speed > 0.0:
-        dS_v -= (k / speed) * np.multiply.outer(v, v @ S_v)
+        along = np.multiply.outer(v, v @ S_v)
+        dS_v -= np.multiply(along, k / speed, out=along)  # (k / speed) * along
     dS_v[:, 6] -= speed * v
     return out
 
@@ -83,16 +84,15 @@ class _Nodes:
             self.y = np.concatenate([self.y, np.zeros((size - len(self.y), _N))])
             self.dy = np.concatenate([self.dy, np.empty((size - len(self.dy), _N))])
         y, dy, k, g, h = self.y, self.dy, self.k, self.g, self.step_s
-        while self.count < count:
-            n = self.count - 1
+        half_h, sixth_h = 0.5 * h, h / 6.0
+        for n in range(self.count - 1, count - 1):
             k1 = dy[n] if self.with_dy > n else _derivative(y[n], k, g)
-            k2 = _derivative(y[n] + 0.5 * h * k1, k, g)
-            k3 = _derivative(y[n] + 0.5 * h * k2, k, g)
+            k2 = _derivative(y[n] + half_h * k1, k, g)
+            k3 = _derivative(y[n] + half_h * k2, k, g)
             k4 = _derivative(y[n] + h * k3, k, g)
             dy[n] = k1
-            y[n + 1] = y[n] + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            self.count += 1
-            self.with_dy = n + 1
+            y[n + 1] = y[n] + sixth_h * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            self.count, self.with_dy = n + 2, n + 1
         if self.with_dy < count:
             dy[count - 1] = _derivative(y[count - 1], k, g)
             self.with_dy = count
