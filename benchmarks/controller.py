@@ -1,11 +1,20 @@
 """Controller time per frame pair, whole-image search against tracking, on the same frames in one run.
 
     .venv/bin/python benchmarks/controller.py [--throws 20] [--seed 1] [--passes 2] [--json out.json]
-    .venv/bin/python benchmarks/controller.py --recording run.mcap
+    .venv/bin/python benchmarks/controller.py --recording run.mcap [--estimator drag --planner intercept]
 
 Frames: by default seeded throws rendered here by the world's own scene and cameras
 (``world_server.sim.Lab``), every 30 Hz frame until the ball is 0.2 m past the catch plane; with
-``--recording`` the image pairs of an MCAP recording (``catchlab record``) and its calibration.
+``--recording`` the image pairs of an MCAP recording (``catchlab run --record``) and its
+calibration. The drag catcher of the real cell is timed on a recording of it::
+
+    .venv/bin/catchlab run --profile real --estimator drag --planner intercept --throws 20 --record out/real.mcap
+    .venv/bin/python benchmarks/controller.py --recording out/real.mcap --estimator drag --planner intercept
+
+Each recorded frame pair is then planned with the loop latency its trace says the live controller
+assumed (its robot's reports measure it), so on the first pass the replay makes the live run's
+decisions: every command is compared with the recorded one (``recorded_commands_identical``;
+later passes start from a drag prior the first pass taught, and differ).
 
 Every frame pair goes through two ``CatchPlanner``s, one searching each image whole
 (``PlannerConfig(tracking=None)``), one tracking, taking turns at going first. Each decodes its
@@ -23,7 +32,7 @@ import os
 import platform
 import sys
 from collections import defaultdict
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import msgspec
@@ -31,10 +40,22 @@ import numpy as np
 
 import protocol
 from protocol.conventions import CAMERA_IDS, STAGES, projection
-from vision_controller.config import Estimator, Planner, PlannerConfig
+from vision_controller.config import CatchAt, ControllerConfig, Estimator, Learning, Planner, PlannerConfig
 from vision_controller.pipeline import CatchPlanner, StereoRig
 
-Frames = list[list[tuple[float, dict[str, bytes]]]]  # per throw, per frame pair: (t_s, camera id -> encoded Image)
+
+@dataclass(frozen=True)
+class Pair:
+    """One frame pair to replay: its capture time, its encoded ``Image`` per camera id, and from a
+    recording the loop latency the live controller assumed for it and the command it sent."""
+
+    t_s: float
+    images: dict[str, bytes]
+    latency_s: float | None = None
+    command: protocol.JointCommand | None = None
+
+
+Frames = list[list[Pair]]  # per throw, its frame pairs in order
 
 
 class StageTime(msgspec.Struct, forbid_unknown_fields=True):
@@ -60,6 +81,8 @@ class Machine(msgspec.Struct, forbid_unknown_fields=True):
 
 class Result(msgspec.Struct, forbid_unknown_fields=True):
     source: str
+    estimator: str
+    planner: str
     throws: int
     frame_pairs: int
     passes: int
@@ -67,6 +90,8 @@ class Result(msgspec.Struct, forbid_unknown_fields=True):
     tracked: Search
     centroids_identical: bool
     commands_identical: bool
+    # First pass, both planners: every replayed command the recorded one (None: none recorded).
+    recorded_commands_identical: bool | None
     mismatches: list[str]
     machine: Machine
 
@@ -91,7 +116,7 @@ def rendered_throws(n: int, seed: int) -> tuple[StereoRig, Frames]:
                     cam: protocol.encode(protocol.Image.from_pixels("bench", cam, throw_id, k, t_s, lab.render(cam)))
                     for cam in CAMERA_IDS
                 }
-                frames.append((t_s, images))
+                frames.append(Pair(t_s, images))
             throws.append(frames)
     return rig, throws
 
@@ -104,6 +129,8 @@ def recorded_throws(path: Path) -> tuple[StereoRig, Frames]:
 
     infos: dict[str, protocol.CameraInfo] = {}
     pairs: dict[tuple[int, int], tuple[float, dict[str, bytes]]] = {}
+    latency_s: dict[tuple[int, int], float | None] = {}
+    commands: dict[tuple[int, int], protocol.JointCommand] = {}
     with read_messages(path) as stream:
         for recorded in stream:
             message = recorded.message
@@ -112,6 +139,10 @@ def recorded_throws(path: Path) -> tuple[StereoRig, Frames]:
             elif isinstance(message, protocol.Image) and message.camera_id in CAMERA_IDS:
                 pair = pairs.setdefault((message.throw_id, message.frame), (message.t_s, {}))
                 pair[1][message.camera_id] = recorded.payload
+            elif isinstance(message, protocol.ControllerTrace):
+                latency_s[(message.throw_id, message.frame)] = message.latency_s
+            elif isinstance(message, protocol.JointCommand):
+                commands[(message.throw_id, message.frame)] = message
     missing = [cam for cam in CAMERA_IDS if cam not in infos]
     if missing:
         raise SystemExit(f"{path}: no calibration (CameraInfo) for {', '.join(missing)}")
@@ -119,9 +150,18 @@ def recorded_throws(path: Path) -> tuple[StereoRig, Frames]:
         raise SystemExit(f"{path}: no images")
     rig = StereoRig(*CAMERA_IDS, *(projection(infos[cam].K, infos[cam].T_world_camera) for cam in CAMERA_IDS))
     by_throw: dict[int, list] = defaultdict(list)
-    for (throw_id, _), pair in sorted(pairs.items()):
-        by_throw[throw_id].append(pair)
+    for key, (t_s, images) in sorted(pairs.items()):
+        by_throw[key[0]].append(Pair(t_s, images, latency_s.get(key), commands.get(key)))
     return rig, list(by_throw.values())
+
+
+def _same_command(decision, command: protocol.JointCommand) -> bool:
+    """Whether a replayed decision commands exactly what the recorded command did."""
+    return (
+        np.array_equal(decision.q_deg, command.q_deg)
+        and decision.t_arrive_s == command.t_arrive_s
+        and decision.t_close_s == command.t_close_s
+    )
 
 
 def _summary(timings: dict[str, list[float]], windowed: int, images: int) -> Search:
@@ -144,22 +184,26 @@ def measure(rig: StereoRig, throws: Frames, passes: int, config: PlannerConfig, 
     images = 0
     mismatches: list[str] = []
     centroids_identical = commands_identical = True
+    recorded = any(pair.command is not None for frames in throws for pair in frames)
+    recorded_identical = True if recorded else None
     turn = 0
-    for _ in range(passes):
+    for pass_index in range(passes):
         for throw_index, frames in enumerate(throws):
             for planner in planners.values():
                 planner.reset()
-            for frame, (t_s, payloads) in enumerate(frames):
+            for frame, pair in enumerate(frames):
                 order = ("full", "tracked") if turn % 2 == 0 else ("tracked", "full")
                 turn += 1
                 decisions = {}
                 for name in order:
-                    pixels = {cam: protocol.decode(p, expected=protocol.Image).pixels() for cam, p in payloads.items()}
-                    decisions[name] = planners[name].step(t_s, pixels)
+                    pixels = {
+                        cam: protocol.decode(p, expected=protocol.Image).pixels() for cam, p in pair.images.items()
+                    }
+                    decisions[name] = planners[name].step(pair.t_s, pixels, pair.latency_s)
                     for stage, seconds in planners[name].timings.items():
                         timings[name][stage].append(seconds)
                     windowed[name] += sum(decisions[name].window.values())
-                images += len(payloads)
+                images += len(pair.images)
                 full, tracked = decisions["full"], decisions["tracked"]
                 same_uv = full.uv.keys() == tracked.uv.keys() and all(
                     np.array_equal(full.uv[cam], tracked.uv[cam]) for cam in full.uv
@@ -169,9 +213,16 @@ def measure(rig: StereoRig, throws: Frames, passes: int, config: PlannerConfig, 
                 commands_identical &= same_command
                 if not (same_uv and same_command) and len(mismatches) < 20:
                     mismatches.append(f"throw {throw_index} frame {frame}: uv {full.uv} vs {tracked.uv}")
+                if pass_index == 0 and pair.command is not None:
+                    as_recorded = all(_same_command(d, pair.command) for d in decisions.values())
+                    recorded_identical &= as_recorded
+                    if not as_recorded and len(mismatches) < 20:
+                        mismatches.append(f"throw {throw_index} frame {frame}: not the recorded command")
             load_max = max(load_max, os.getloadavg()[0])
     return Result(
         source=source,
+        estimator=config.estimator.value,
+        planner=config.planner.value,
         throws=len(throws),
         frame_pairs=sum(len(frames) for frames in throws),
         passes=passes,
@@ -179,6 +230,7 @@ def measure(rig: StereoRig, throws: Frames, passes: int, config: PlannerConfig, 
         tracked=_summary(timings["tracked"], windowed["tracked"], images),
         centroids_identical=centroids_identical,
         commands_identical=commands_identical,
+        recorded_commands_identical=recorded_identical,
         mismatches=mismatches,
         machine=Machine(
             cpus=os.cpu_count() or 0,
@@ -194,22 +246,25 @@ def measure(rig: StereoRig, throws: Frames, passes: int, config: PlannerConfig, 
 def print_result(result: Result) -> None:
     m = result.machine
     print(
-        f"{result.source}: {result.throws} throws, {result.frame_pairs} frame pairs x {result.passes} passes;"
+        f"{result.source}, {result.estimator} + {result.planner}: {result.throws} throws,"
+        f" {result.frame_pairs} frame pairs x {result.passes} passes;"
         f" {m.cpus} CPUs ({m.processor}), load (1 min) {m.load_1min_before:.2f} before,"
         f" {m.load_1min_max:.2f} at most, {m.load_1min_after:.2f} after"
     )
-    print(f"{'stage':<15}{'full median':>12}{'p99':>9}{'tracked median':>16}{'p99':>9}{'median ratio':>14}")
+    print(f"{'stage':<15}{'full median':>12}{'p99':>10}{'tracked median':>16}{'p99':>10}{'median ratio':>14}")
     for stage in STAGES:
         f, t = result.full.stages.get(stage), result.tracked.stages.get(stage)
         if f is None or t is None:
             continue
         ratio = f.median_ms / t.median_ms if t.median_ms > 0 else float("nan")
-        full, tracked = f"{f.median_ms:>9.3f} ms{f.p99_ms:>6.3f} ms", f"{t.median_ms:>13.3f} ms{t.p99_ms:>6.3f} ms"
+        full, tracked = f"{f.median_ms:>9.3f} ms{f.p99_ms:>7.3f} ms", f"{t.median_ms:>13.3f} ms{t.p99_ms:>7.3f} ms"
         print(f"{stage:<15}{full}{tracked}{ratio:>13.2f}x")
     tracked = result.tracked
     share = tracked.windowed / max(tracked.images, 1)
     print(f"images found in their window: {tracked.windowed} of {tracked.images} ({share:.1%})")
     print(f"centroids identical: {result.centroids_identical}; commands identical: {result.commands_identical}")
+    if result.recorded_commands_identical is not None:
+        print(f"first pass's commands identical to the recording's: {result.recorded_commands_identical}")
     for line in result.mismatches:
         print(f"  mismatch: {line}")
 
@@ -227,7 +282,8 @@ def main(
     print_result(result)
     if json_path is not None:
         json_path.write_bytes(msgspec.json.format(msgspec.json.encode(result)) + b"\n")
-    return 0 if result.centroids_identical and result.commands_identical else 1
+    identical = result.centroids_identical and result.commands_identical
+    return 0 if identical and result.recorded_commands_identical is not False else 1
 
 
 if __name__ == "__main__":
@@ -237,14 +293,28 @@ if __name__ == "__main__":
     parser.add_argument("--passes", type=int, default=2, help="passes over the frames (default 2)")
     parser.add_argument("--recording", type=Path, help="replay this MCAP recording's frames instead")
     parser.add_argument("--json", type=Path, help="write the figures here")
-    defaults = PlannerConfig()
+    defaults = ControllerConfig()
     parser.add_argument("--estimator", choices=[e.value for e in Estimator], default=defaults.estimator.value)
     parser.add_argument("--planner", choices=[p.value for p in Planner], default=defaults.planner.value)
+    parser.add_argument(
+        "--latency-ms",
+        type=float,
+        default=1e3 * defaults.latency_s,
+        help="the loop latency prior, where a recording does not say what the live controller assumed",
+    )
+    parser.add_argument("--catch-at", choices=[c.value for c in CatchAt], default=defaults.catch_at.value)
+    parser.add_argument("--learning", choices=[m.value for m in Learning], default=defaults.learning.value)
     args = parser.parse_args()
     if args.throws < 1 or args.passes < 1:
         parser.error("--throws and --passes must be >= 1")
     try:
-        planner_config = PlannerConfig(estimator=Estimator(args.estimator), planner=Planner(args.planner))
+        planner_config = ControllerConfig(
+            estimator=Estimator(args.estimator),
+            planner=Planner(args.planner),
+            latency_s=args.latency_ms / 1e3,
+            catch_at=CatchAt(args.catch_at),
+            learning=Learning(args.learning),
+        ).planner_config()
     except ValueError as exc:
         parser.error(str(exc))
     sys.exit(main(args.throws, args.seed, args.passes, args.recording, args.json, planner_config))
