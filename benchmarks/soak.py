@@ -4,7 +4,7 @@ their deadline frame) and the distribution of the frame-to-command latency, as t
 them (world_server.timing, docs/report.md ``summary.realtime``).
 
     .venv/bin/python benchmarks/soak.py [--minutes 10] [--profile thesis|real] [--priority N]
-        [--json FILE] [--samples FILE]
+        [--no-probe] [--json FILE] [--samples FILE]
 
 One short run (``--calibration`` throws) measures how long a throw takes on the clock; one run
 then fills the rest of the time, so the soak is one world and one controller running for as long
