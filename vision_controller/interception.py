@@ -187,9 +187,10 @@ def _uncertainty(T_world_tool: np.ndarray, v_world: np.ndarray, cov: np.ndarray)
     lateral = Q @ cov @ Q.transpose(0, 2, 1)
     trace = (lateral[:, 0, 0] + lateral[:, 1, 1]) + lateral[:, 2, 2]
     along_axis = ((axis_row @ cov) @ axis_column)[:, 0, 0]
-    return np.sqrt(np.where(0.0 > trace, 0.0, trace)), np.sqrt(np.where(0.0 > along_axis, 0.0, along_axis)) / np.abs(
-        along
-    )
+    # np.where(0 > x, 0, x): Python's max(x, 0.0), which the one-candidate form took.
+    sigma_lateral_m = np.sqrt(np.where(0.0 > trace, 0.0, trace))
+    sigma_t_s = np.sqrt(np.where(0.0 > along_axis, 0.0, along_axis)) / np.abs(along)
+    return sigma_lateral_m, sigma_t_s
 
 
 def committed(previous: CatchCandidate | None, t_effect_s: float, config: InterceptConfig) -> bool:
