@@ -38,21 +38,18 @@ _N = 6 + 6 * STATE_SIZE  # p, v and their sensitivities, flattened
 def _derivative(y: np.ndarray, k: float, g: float) -> np.ndarray:
     """dy/dt of the augmented state ``y`` (48,): p, v, dp/dstate (3x7), dv/dstate (3x7)."""
     v = y[3:6]
-    S_v = y[27:].reshape(3, STATE_SIZE)
     speed = math.sqrt(v.dot(v))  # v @ v's dot product, correctly rounded root as np.sqrt's
-    drag = -k * speed
-    out = np.empty(_N)
+    # -k |v| times all of y at once: what dv/dt and dS_v/dt start from (the rest is overwritten).
+    out = np.multiply(y, -k * speed)
     out[0:3] = v
-    np.multiply(drag, v, out=out[3:6])
     out[5] -= g
     out[6:27] = y[27:]
-    dS_v = out[27:].reshape(3, STATE_SIZE)  # written in place
-    np.multiply(drag, S_v, out=dS_v)
     # d(|v| v)/dv = |v| I + v v^T / |v|, applied to S_v without forming it.
     if speed > 0.0:
-        along = np.multiply.outer(v, v @ S_v)
-        dS_v -= np.multiply(along, k / speed, out=along)  # (k / speed) * along
-    dS_v[:, 6] -= speed * v
+        along = np.multiply.outer(v, v @ y[27:].reshape(3, STATE_SIZE))
+        along *= k / speed
+        out[27:] -= along.ravel()
+    out[27 + 6 :: STATE_SIZE] -= speed * v  # the k column of dS_v
     return out
 
 
