@@ -211,6 +211,12 @@ class RunSettings:
                     raise ValueError(f"{name} needs the run's traffic in one place: run it with one job, not on Ray")
 
     @property
+    def cell(self) -> CellConfig:
+        """The cell the world will simulate: its profile's, with the window and latency given."""
+        given = {"window": self.window, "latency_s": None if self.latency_ms is None else 1e-3 * self.latency_ms}
+        return CellConfig.for_profile(self.profile, **{k: v for k, v in given.items() if v is not None})
+
+    @property
     def nominal_latency_ms(self) -> float:
         """The loop latency the world will have: ``latency_ms``, else its profile's."""
         if self.latency_ms is not None:
@@ -278,6 +284,7 @@ class RunSettings:
             # The controller knows the cell's nominal latency as a prior (a datasheet figure); it
             # measures the real one from the robot's reports.
             args += ["--latency-ms", _option_value(self.nominal_latency_ms)]
+            args += ["--ready-pose", ",".join(repr(float(q)) for q in self.cell.home_q_deg)]
             if self.estimator is None:
                 args += ["--estimator", _option_value(self.run_estimator)]
             if self.planner is None:

@@ -18,9 +18,9 @@ from world_server.latency import Command
 from world_server.layout import BALL_RADIUS_M
 from world_server.profile import CellConfig, Profile
 from world_server.sim import Lab
-from world_server.throws import Throw
+from world_server.throws import Throw, Window
 
-CELL = CellConfig.for_profile(Profile.REAL)
+CELL = CellConfig.for_profile(Profile.REAL, window=Window.STANDARD)  # the arm waits in the ready pose
 T_ARRIVE = 0.25
 FINGER_SPEED = robot.FINGER_STROKE_M / robot.GRIPPER_STROKE_S
 PERFECT_CLOSE = T_ARRIVE - (robot.FINGER_OPEN_Y_M - BALL_RADIUS_M) / FINGER_SPEED

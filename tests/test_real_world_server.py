@@ -41,7 +41,8 @@ def throw_file(tmp_path_factory):
 def _world(throw_file, clock, process_log):
     port = free_port()
     args = ["--world", WORLD, "--throws-file", str(throw_file), "--seed", str(SEED), "--clock", clock]
-    args += ["--profile", "real", "--listen", endpoint(port), "--command-timeout", "10"]
+    # The standard window's cell: the arm waits in the ready pose the scripted controller commands.
+    args += ["--profile", "real", "--window", "standard", "--listen", endpoint(port), "--command-timeout", "10"]
     return start_module("world_server", *args, log_path=process_log(f"world-{clock}")), port
 
 

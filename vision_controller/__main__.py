@@ -11,7 +11,7 @@ import zenoh
 
 from protocol import transport
 
-from .config import CatchAt, ControllerConfig, Estimator, Learning, Planner
+from .config import READY_Q_DEG, CatchAt, ControllerConfig, Estimator, Learning, Planner
 from .controller import run
 
 
@@ -19,6 +19,16 @@ def _add_choice(parser: argparse.ArgumentParser, flag: str, default: enum.Enum, 
     """An option choosing a member of ``default``'s enum by value, the default named in its help."""
     choices = [m.value for m in type(default)]
     parser.add_argument(flag, choices=choices, default=default.value, help=f"{help} (default: {default.value})")
+
+
+def _joint_angles(text: str) -> tuple[float, ...]:
+    try:
+        q = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 6 comma-separated angles in degrees, got {text!r}") from None
+    if len(q) != 6:
+        raise argparse.ArgumentTypeError(f"expected 6 comma-separated angles in degrees, got {len(q)}: {text!r}")
+    return q
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -71,6 +81,14 @@ def _parser() -> argparse.ArgumentParser:
         "taught and the measured loop latency; per-throw, nothing, so every throw's result is "
         "independent of the throws before it",
     )
+    parser.add_argument(
+        "--ready-pose",
+        type=_joint_angles,
+        default=ControllerConfig.ready_q_deg,
+        metavar="J1,..,J6",
+        help="where the cell's arm waits for a throw, deg: commanded before the first estimate, and "
+        f"every motion plan's start (default: the thesis's ready pose, {','.join(f'{q:g}' for q in READY_Q_DEG)})",
+    )
     parser.add_argument("--log-level", type=str.upper, choices=transport.LOG_LEVELS, default="INFO")
     transport.add_zenoh_arguments(parser, default_listen=None, default_connect=[transport.DEFAULT_ENDPOINT])
     return parser
@@ -89,6 +107,7 @@ def cli(argv: list[str] | None = None) -> int:
             latency_s=1e-3 * args.latency_ms,
             learning=Learning(args.learning),
             catch_at=CatchAt(args.catch_at),
+            ready_q_deg=args.ready_pose,
         )
         config.planner_config()  # a bad combination of options fails here, before any network
     except ValueError as exc:

@@ -14,7 +14,7 @@ from protocol import keys
 from .arm import IRB2000, IRB2000_LIMITS, T_WORLD_BASE, ArmGeometry, ArmLimits
 from .drag_identification import DragFitConfig
 from .features import GreenThreshold
-from .ik_selection import FRONT_NOFLIP, IKBranch
+from .ik_selection import FRONT_NOFLIP, IKBranch, within_limits
 from .interception import InterceptConfig
 from .prediction import CATCH_PLANE_X_M
 from .tracking import TrackerConfig
@@ -117,6 +117,9 @@ class ControllerConfig:
     state_wait_s: float = 0.25  # intercept: how long a frame pair may wait for its robot state
     learning: Learning = Learning.ACROSS_THROWS
     catch_at: CatchAt = CatchAt.REGION
+    # Where the cell's arm waits for a throw (deg), as the cell's set-up says: the pose commanded
+    # before the first estimate and the one every motion plan of a throw starts from.
+    ready_q_deg: tuple[float, ...] = tuple(READY_Q_DEG.tolist())
 
     def __post_init__(self) -> None:
         keys.check_chunk(self.world_id, "world id")
@@ -134,6 +137,9 @@ class ControllerConfig:
             raise ValueError(f"learning must be a Learning, got {self.learning!r}")
         if not self.state_wait_s >= 0:
             raise ValueError(f"state_wait_s must be >= 0, got {self.state_wait_s}")
+        q_rad = np.deg2rad(np.asarray(self.ready_q_deg, dtype=float))
+        if q_rad.shape != (6,) or not within_limits(IRB2000, q_rad):
+            raise ValueError(f"ready pose must be 6 joint angles (deg) in the arm's ranges, got {self.ready_q_deg}")
 
     def planner_config(self) -> PlannerConfig:
         """The pipeline's settings these options select (raises ValueError on a bad combination)."""
@@ -143,6 +149,7 @@ class ControllerConfig:
             # Judged where the ball crosses, not held: follow every estimate, no settling.
             intercept = replace(intercept, x_near_m=x_m, x_far_m=x_m, preferred_x_m=x_m, keep_within_m=0.0)
         return PlannerConfig(
+            ready_q_deg=np.array(self.ready_q_deg, dtype=float),
             estimator=self.estimator,
             planner=self.planner,
             latency_s=self.latency_s,

@@ -78,9 +78,9 @@ class Episode:
         self.drag_k_per_m = draw_drag_k(seed, throw_id, cell.drag_spread) if cell.drag else None
         self.step_index = 0
         self.t_s = 0.0
-        self.q_rad = robot.READY_Q_RAD.copy()
+        self.q_rad = cell.home_q_rad
         self.qd_rad_s = np.zeros(6)
-        self._target = robot.READY_Q_RAD.copy()
+        self._target = cell.home_q_rad
         self._interpolator = JointInterpolator(cell.limits, lab.dt_s, self.q_rad) if cell.interpolator else None
         self.command_frame: int | None = None
         self.command_t_s: float | None = None

@@ -15,12 +15,15 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+import numpy as np
+
+from . import robot
 from .drag import DRAG_CD_SPREAD
 from .interpolator import JointLimits
 from .layout import CAMERA_RATE_HZ
 from .throws import Window
 
-__all__ = ["CellConfig", "Profile", "REAL_LATENCY_S", "REAL_PHYSICS_HZ", "THESIS_PHYSICS_HZ"]
+__all__ = ["HOME_Q_DEG", "CellConfig", "Profile", "REAL_LATENCY_S", "REAL_PHYSICS_HZ", "THESIS_PHYSICS_HZ"]
 
 THESIS_PHYSICS_HZ = 240
 # With the gripper, 32 physics steps per 30 Hz frame: a 7 m/s ball moves 7.3 mm a step, inside
@@ -28,6 +31,14 @@ THESIS_PHYSICS_HZ = 240
 REAL_PHYSICS_HZ = 960
 # Camera exposure to delivery (~1 frame) plus the robot controller's input cycle (docs/lab.md).
 REAL_LATENCY_S = 0.060
+# Where the arm waits for a throw, set up for the cell's catch window: for the standard window the
+# thesis's ready pose (the IK solution at that window's centre); for the extended one, whose
+# crossings spread over a metre each way, the pose joint by joint in the middle (the median) of
+# the best catches of its throws from the ready pose, so the arm has the least way to go to any
+# of them (benchmarks/home_pose.py derives it).
+_EXTENDED_HOME_Q_DEG = np.array([7.4, 35.4, 30.6, -15.6, -89.2, 6.9])
+_EXTENDED_HOME_Q_DEG.setflags(write=False)
+HOME_Q_DEG = {Window.STANDARD: robot.READY_Q_DEG, Window.EXTENDED: _EXTENDED_HOME_Q_DEG}
 
 
 class Profile(Enum):
@@ -80,6 +91,15 @@ class CellConfig:
         else:
             raise ValueError(f"profile must be a Profile, got {profile!r}")
         return dataclasses.replace(base, **overrides)
+
+    @property
+    def home_q_deg(self) -> np.ndarray:
+        """Where the arm stands at each throw's release: the home pose of the cell's window (deg)."""
+        return HOME_Q_DEG[self.window]
+
+    @property
+    def home_q_rad(self) -> np.ndarray:
+        return np.deg2rad(self.home_q_deg)
 
     @property
     def rate_hz(self) -> int:

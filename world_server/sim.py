@@ -81,7 +81,7 @@ class Lab:
         self._free = False  # the ball's state is written from the ghost
         self._touching: list[Contact] = []
         self._frames = FrameRenderer(c, self.ball, self.robot, self.cameras)
-        self.set_joints(robot.READY_Q_RAD)
+        self.set_joints(cell.home_q_rad)
 
     # -- state -----------------------------------------------------------------------------------
 
