@@ -147,12 +147,22 @@ def _residuals(solution: FlightSolution, t_s, P, uv):
     return residual, np.einsum("nij,njk->nik", d_projected, dp), depth
 
 
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a 1-D array, its arithmetic (the middle value, or the two middle values'
+    sum halved; NaN if any is), without its general machinery (a fit takes a few a frame)."""
+    ordered = np.sort(x)
+    half = len(ordered) // 2
+    if len(ordered) == 0 or np.isnan(ordered[-1]):
+        return float("nan")
+    return float(ordered[half]) if len(ordered) % 2 else float((ordered[half - 1] + ordered[half]) / 2)
+
+
 def _scale(norms: np.ndarray, in_front: np.ndarray, config: DragFitConfig) -> float:
     """The robust per-axis pixel sigma: from the median residual norm, scaled up by the degrees of
     freedom left (2 N equations, 7 unknowns; at most 3 times), never below the floor."""
     equations = 2 * int(np.count_nonzero(in_front))
     dof = min(3.0, np.sqrt(equations / max(equations - STATE_SIZE, equations / 9.0)))
-    return max(config.sigma_floor_px, dof * float(np.median(norms[in_front])) / _RAYLEIGH_MEDIAN)
+    return max(config.sigma_floor_px, dof * _median(norms[in_front]) / _RAYLEIGH_MEDIAN)
 
 
 def _weights(norms: np.ndarray, in_front: np.ndarray, sigma: float, config: DragFitConfig) -> np.ndarray:

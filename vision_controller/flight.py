@@ -157,23 +157,29 @@ class FlightSolution:
         slack = 1e-9 * max(1.0, abs(hi))
         if not np.all(np.isfinite(t)) or np.any(t < lo - slack) or np.any(t > hi + slack):
             raise ValueError(f"FlightSolution.at: times must lie in [{lo:.6f}, {hi:.6f}] s, got {t.min()}..{t.max()}")
-        i = np.clip(np.searchsorted(self.t_s, t, side="right") - 1, 0, len(self.t_s) - 2)
-        y_nodes, dy_nodes = self._upto(int(i.max()) + 2)
-        h = self.t_s[i + 1] - self.t_s[i]
-        s = ((t - self.t_s[i]) / h)[:, None]
-        s2, s3 = s * s, s * s * s
-        y = (
-            (2 * s3 - 3 * s2 + 1) * y_nodes[i]
-            + (s3 - 2 * s2 + s) * h[:, None] * dy_nodes[i]
-            + (-2 * s3 + 3 * s2) * y_nodes[i + 1]
-            + (s3 - s2) * h[:, None] * dy_nodes[i + 1]
-        )
+        y = self._interpolate(t)
         n = len(t)
         return (
             y[:, 0:3],
             y[:, 3:6],
             y[:, 6:27].reshape(n, 3, STATE_SIZE),
             y[:, 27:].reshape(n, 3, STATE_SIZE),
+        )
+
+    def _interpolate(self, t: np.ndarray, columns=slice(None)) -> np.ndarray:
+        """The cubic Hermite interpolant of the nodes' ``columns`` of y at the times ``t`` (n,)
+        inside the span; elementwise, so a column is the same numbers whichever are asked."""
+        i = np.clip(np.searchsorted(self.t_s, t, side="right") - 1, 0, len(self.t_s) - 2)
+        y_nodes, dy_nodes = self._upto(int(i.max()) + 2)
+        y_nodes, dy_nodes = y_nodes[:, columns], dy_nodes[:, columns]
+        h = self.t_s[i + 1] - self.t_s[i]
+        s = ((t - self.t_s[i]) / h)[:, None]
+        s2, s3 = s * s, s * s * s
+        return (
+            (2 * s3 - 3 * s2 + 1) * y_nodes[i]
+            + (s3 - 2 * s2 + s) * h[:, None] * dy_nodes[i]
+            + (-2 * s3 + 3 * s2) * y_nodes[i + 1]
+            + (s3 - s2) * h[:, None] * dy_nodes[i + 1]
         )
 
 
@@ -275,6 +281,6 @@ def crossing_times(flight: FlightSolution, planes_x_m) -> np.ndarray:
         t[found] = flight.t_s[jf] + s * (flight.t_s[jf + 1] - flight.t_s[jf])
         # Newton on the interpolant: the node-wise linear guess is off by ~|a| h^2 / 8 / |v|.
         for _ in range(3):
-            p, v, _, _ = flight.at(t[found])
-            t[found] = np.clip(t[found] - (p[:, 0] - planes_x_m[found]) / v[:, 0], flight.t_s[0], flight.t_end_s)
+            x, vx = flight._interpolate(t[found], [0, 3]).T  # at()'s x and vx
+            t[found] = np.clip(t[found] - (x - planes_x_m[found]) / vx, flight.t_s[0], flight.t_end_s)
     return t
