@@ -20,8 +20,7 @@ def test_make_demo_catches_and_prints_a_line_per_throw():
     assert len(lines) == 10
     assert all("miss" in line and "final prediction error" in line and "samples" in line for line in lines)
     caught = re.search(r"^caught +(\d+) ", result.stdout, re.MULTILINE)
-    # The real cell's extended window: about 3 throws in 10 are beyond the arm's limits (docs/catcher.md).
-    assert caught and int(caught.group(1)) >= 6
+    assert caught and int(caught.group(1)) >= 9  # the real cell's extended window (95.5 % of 200 throws)
 
 
 def test_console_scripts_exist_and_document_their_options():
