@@ -5,7 +5,9 @@ Where things are: ``settings`` (typed settings of every command), ``loopback`` (
 ``evaluation`` (a run with its report and figures; sweeps), ``rundata`` (what a run leaves
 behind), ``report`` / ``report_schema`` (the JSON report), ``figures`` (the thesis's figures),
 ``console`` (everything printed), ``processes`` (child processes), ``mcap`` (recordings),
-``net`` (router, PKI, secured configs), ``__main__`` (the command line).
+``net`` (router, PKI, secured configs), ``compare`` (pipelines against conditions), ``shards`` /
+``cluster`` (parallel runs, Ray), ``view`` (the 3-D view), ``procfs`` / ``hiccups`` / ``stalls``
+(what the machine did while a realtime run ran late), ``__main__`` (the command line).
 """
 
 from .loopback import RunFailed, run_loopback
