@@ -7,11 +7,12 @@ from scipy.optimize import brentq
 
 from vision_controller.arm import IRB2000, IRB2000_LIMITS, T_WORLD_BASE
 from vision_controller.arm_motion import CommandedMotion
+from vision_controller.catch_choice import choose
 from vision_controller.config import READY_Q_DEG
 from vision_controller.drag_identification import DragEstimate
-from vision_controller.grasp import approach_pose_world
+from vision_controller.grasp import approach_pose_world, meeting
 from vision_controller.ik_selection import FRONT_NOFLIP, solve, within_limits
-from vision_controller.interception import InterceptConfig, candidates, choose, meeting, still_meets
+from vision_controller.interception import InterceptConfig, candidates, still_meets
 from vision_controller.kinematics import forward
 from world_server.throws import EXTENDED_WINDOW, generate_throws, velocity
 

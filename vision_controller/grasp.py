@@ -1,4 +1,5 @@
-"""How the gripper meets the ball: its pose against the incoming ball, and when to close it.
+"""How the gripper meets the ball: its pose against the incoming ball, where and at which angles
+the ball meets a pose (``meeting``) and how surely, and when to close it.
 
 Beyond the thesis (6.3 always points the gripper along world +x): the ball comes in along -z_tool,
 so the approach axis z_tool is set against the ball's velocity at the catch point; its tilt out of
@@ -20,7 +21,7 @@ import numpy as np
 
 from .arm import GRIPPER, GripperSpec
 
-__all__ = ["approach_pose_world", "approach_poses_world", "close_time"]
+__all__ = ["approach_pose_world", "approach_poses_world", "close_time", "meeting", "meeting_uncertainty", "meetings"]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -123,6 +124,63 @@ def approach_poses_world(p_world, v_world, tilt_fraction, roll_rad, yaw_offset_r
     T_world_tool[:, :3, 2] = z
     T_world_tool[:, :3, 3] = p
     return T_world_tool
+
+
+def meeting(T_world_tool, p_world, v_world) -> tuple[float, float, float]:
+    """How a ball passing ``p_world`` with velocity ``v_world`` meets a gripper at ``T_world_tool``.
+
+    Parameters
+    ----------
+    T_world_tool : array-like, shape (4, 4)
+        The gripper's pose (TCP frame, z the approach axis).
+    p_world, v_world : array-like, shape (3,)
+        A point of the ball's (locally straight) path, m, and its velocity there, m/s.
+
+    Returns
+    -------
+    (miss_m, heading_error_rad, tilt_error_rad)
+        Where the path crosses the palm plane (z_tool = 0), its distance from the TCP; the angles
+        of the incoming direction to the approach axis in the y_tool-z_tool and x_tool-z_tool
+        planes. ``(inf, pi, pi)`` when the ball does not come in along -z_tool.
+    """
+    T = np.asarray(T_world_tool, dtype=float)
+    p, v = (np.asarray(a, dtype=float) for a in (p_world, v_world))
+    return tuple(float(a[0]) for a in meetings(T[None], p[None], v[None]))
+
+
+def meetings(T_world_tool: np.ndarray, p_world: np.ndarray, v_world: np.ndarray):
+    """``meeting`` of n poses (n, 4, 4) and balls (n, 3), as three arrays (n,): the same
+    arithmetic, elementwise and one 3x3 product per pose, so each is bit for bit ``meeting``'s."""
+    R_T = T_world_tool[:, :3, :3].transpose(0, 2, 1)
+    b = (R_T @ (p_world - T_world_tool[:, :3, 3])[:, :, None])[:, :, 0]
+    w = (R_T @ v_world[:, :, None])[:, :, 0]
+    incoming = w[:, 2] < 0.0
+    miss, heading, tilt = np.full(len(w), np.inf), np.full(len(w), np.pi), np.full(len(w), np.pi)
+    b, w = b[incoming], w[incoming]
+    point = b - w * (b[:, 2] / w[:, 2])[:, None]
+    miss[incoming] = np.hypot(point[:, 0], point[:, 1])
+    heading[incoming] = np.abs(np.arctan2(-w[:, 1], -w[:, 2]))
+    tilt[incoming] = np.abs(np.arctan2(-w[:, 0], -w[:, 2]))
+    return miss, heading, tilt
+
+
+def meeting_uncertainty(T_world_tool: np.ndarray, v_world: np.ndarray, cov: np.ndarray):
+    """The 1-sigma lateral (m) and timing (s) uncertainty of meeting the ball with velocity
+    ``v_world`` (n, 3), position covariance ``cov`` (n, 3, 3), at the poses (n, 4, 4): the ball
+    meets the plane through the TCP normal to the approach axis; a position error dp there moves
+    the meeting point by Q dp and its time by -axis.dp / along. Arrays (n,), each product made per
+    pose as for one (the axis a column of the pose), so each is bit for bit that of one."""
+    axis_row = T_world_tool[:, None, :3, 2]  # (n, 1, 3), the column's own strides
+    axis_column = T_world_tool[:, :3, 2][:, :, None]
+    along = (axis_row @ v_world[:, :, None])[:, 0, 0]  # < 0: the ball comes in along -z_tool
+    Q = np.eye(3) - (v_world[:, :, None] * T_world_tool[:, None, :3, 2]) / along[:, None, None]
+    lateral = Q @ cov @ Q.transpose(0, 2, 1)
+    trace = (lateral[:, 0, 0] + lateral[:, 1, 1]) + lateral[:, 2, 2]
+    along_axis = ((axis_row @ cov) @ axis_column)[:, 0, 0]
+    # np.where(0 > x, 0, x): Python's max(x, 0.0), which the one-candidate form took.
+    sigma_lateral_m = np.sqrt(np.where(0.0 > trace, 0.0, trace))
+    sigma_t_s = np.sqrt(np.where(0.0 > along_axis, 0.0, along_axis)) / np.abs(along)
+    return sigma_lateral_m, sigma_t_s
 
 
 def close_time(

@@ -21,18 +21,13 @@ candidate's own (no miss, the tilt it gives up); late, it is the pose the motion
 then: a jerk-limited motion covers its last centimetres slowly, so a late arm may still be only
 millimetres short.
 
-The choice takes the cheapest candidate on time whose angles the gripper takes
-(``angle_limit_rad``); when there is none, the cheapest reachable one. The cost is (in metres,
-each term weighted by its config weight) the predicted miss (0 on time), the angle errors (cheap
-within ``angle_free_rad``, dear beyond), the lateness, the ball's lateral uncertainty there
-(1 sigma, across the approach axis), the distance from the preferred plane and from the previous
-frame's choice, so the target moves smoothly from frame to frame.
+Which candidate to command is ``catch_choice``'s.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -40,11 +35,18 @@ from .arm import IRB2000, T_WORLD_BASE, ArmGeometry
 from .arm_motion import CommandedMotion
 from .drag_identification import DragEstimate
 from .flight import FlightSolution, crossing_times
-from .grasp import approach_poses_world
+from .grasp import approach_poses_world, meeting_uncertainty, meetings
 from .ik_selection import FRONT_NOFLIP, IKBranch, solve_many
 from .kinematics import forward_many
 
-__all__ = ["CatchCandidate", "InterceptConfig", "candidates", "choose", "committed", "meeting", "still_meets"]
+__all__ = [
+    "CandidateTable",
+    "CatchCandidate",
+    "InterceptConfig",
+    "candidate_table",
+    "candidates",
+    "still_meets",
+]
 
 
 @dataclass(frozen=True)
@@ -136,70 +138,70 @@ class CatchCandidate:
         return self.t_catch_s - (t_effect_s + self.duration_s + margin_s)
 
 
-def meeting(T_world_tool, p_world, v_world) -> tuple[float, float, float]:
-    """How a ball passing ``p_world`` with velocity ``v_world`` meets a gripper at ``T_world_tool``.
+@dataclass(frozen=True, eq=False)
+class CandidateTable:
+    """The candidates of one frame as columns, a row per candidate: ``CatchCandidate``'s fields
+    as arrays, shape (n,), ``p_world`` and ``v_world`` (n, 3), ``T_world_tool`` (n, 4, 4), ``q``
+    (n, 6). A planner weighs the rows and makes a ``CatchCandidate`` of the one it takes."""
 
-    Parameters
-    ----------
-    T_world_tool : array-like, shape (4, 4)
-        The gripper's pose (TCP frame, z the approach axis).
-    p_world, v_world : array-like, shape (3,)
-        A point of the ball's (locally straight) path, m, and its velocity there, m/s.
+    x_m: np.ndarray
+    tilt_fraction: np.ndarray
+    roll_rad: np.ndarray
+    yaw_offset_rad: np.ndarray
+    t_catch_s: np.ndarray
+    p_world: np.ndarray
+    v_world: np.ndarray
+    T_world_tool: np.ndarray
+    q: np.ndarray
+    duration_s: np.ndarray
+    on_time: np.ndarray
+    miss_m: np.ndarray
+    heading_error_rad: np.ndarray
+    tilt_error_rad: np.ndarray
+    sigma_lateral_m: np.ndarray
+    sigma_t_s: np.ndarray
 
-    Returns
-    -------
-    (miss_m, heading_error_rad, tilt_error_rad)
-        Where the path crosses the palm plane (z_tool = 0), its distance from the TCP; the angles
-        of the incoming direction to the approach axis in the y_tool-z_tool and x_tool-z_tool
-        planes. ``(inf, pi, pi)`` when the ball does not come in along -z_tool.
-    """
-    T = np.asarray(T_world_tool, dtype=float)
-    p, v = (np.asarray(a, dtype=float) for a in (p_world, v_world))
-    return tuple(float(a[0]) for a in _meetings(T[None], p[None], v[None]))
+    def __len__(self) -> int:
+        return len(self.x_m)
 
+    def _columns(self) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+        """The scalar columns before the arrays, the array columns, the scalar columns after."""
+        head = (self.x_m, self.tilt_fraction, self.roll_rad, self.yaw_offset_rad, self.t_catch_s)
+        tail = (self.duration_s, self.on_time, self.miss_m, self.heading_error_rad, self.tilt_error_rad)
+        return (
+            head,
+            (self.p_world, self.v_world, self.T_world_tool, self.q),
+            (*tail, self.sigma_lateral_m, self.sigma_t_s),
+        )
 
-def _meetings(T_world_tool: np.ndarray, p_world: np.ndarray, v_world: np.ndarray):
-    """``meeting`` of n poses (n, 4, 4) and balls (n, 3), as arrays (n,): the same arithmetic,
-    elementwise and one 3x3 product per pose, so each is bit for bit ``meeting``'s."""
-    R_T = T_world_tool[:, :3, :3].transpose(0, 2, 1)
-    b = (R_T @ (p_world - T_world_tool[:, :3, 3])[:, :, None])[:, :, 0]
-    w = (R_T @ v_world[:, :, None])[:, :, 0]
-    incoming = w[:, 2] < 0.0
-    miss, heading, tilt = np.full(len(w), np.inf), np.full(len(w), np.pi), np.full(len(w), np.pi)
-    b, w = b[incoming], w[incoming]
-    point = b - w * (b[:, 2] / w[:, 2])[:, None]
-    miss[incoming] = np.hypot(point[:, 0], point[:, 1])
-    heading[incoming] = np.abs(np.arctan2(-w[:, 1], -w[:, 2]))
-    tilt[incoming] = np.abs(np.arctan2(-w[:, 0], -w[:, 2]))
-    return miss, heading, tilt
+    def rows(self) -> list[CatchCandidate]:
+        """Every row as a ``CatchCandidate``: Python floats and bools, positions of its own."""
+        head, (p, v, T, q), tail = self._columns()
+        rows = zip(zip(*(c.tolist() for c in head)), p, v, T, q, zip(*(c.tolist() for c in tail)))
+        return [CatchCandidate(*h, p_n.copy(), v_n.copy(), T_n, q_n, *t) for h, p_n, v_n, T_n, q_n, t in rows]
 
+    def row(self, n: int) -> CatchCandidate:
+        """Row ``n`` as a ``CatchCandidate``, the same as ``rows()[n]``."""
+        head, (p, v, T, q), tail = self._columns()
+        return CatchCandidate(
+            *(c[n].item() for c in head), p[n].copy(), v[n].copy(), T[n], q[n], *(c[n].item() for c in tail)
+        )
 
-def _uncertainty(T_world_tool: np.ndarray, v_world: np.ndarray, cov: np.ndarray):
-    """The 1-sigma lateral (m) and timing (s) uncertainty of meeting the ball with velocity
-    ``v_world`` (n, 3), position covariance ``cov`` (n, 3, 3), at the poses (n, 4, 4): the ball
-    meets the plane through the TCP normal to the approach axis; a position error dp there moves
-    the meeting point by Q dp and its time by -axis.dp / along. Arrays (n,), each product made per
-    pose as for one (the axis a column of the pose), so each is bit for bit that of one."""
-    axis_row = T_world_tool[:, None, :3, 2]  # (n, 1, 3), the column's own strides
-    axis_column = T_world_tool[:, :3, 2][:, :, None]
-    along = (axis_row @ v_world[:, :, None])[:, 0, 0]  # < 0: the ball comes in along -z_tool
-    Q = np.eye(3) - (v_world[:, :, None] * T_world_tool[:, None, :3, 2]) / along[:, None, None]
-    lateral = Q @ cov @ Q.transpose(0, 2, 1)
-    trace = (lateral[:, 0, 0] + lateral[:, 1, 1]) + lateral[:, 2, 2]
-    along_axis = ((axis_row @ cov) @ axis_column)[:, 0, 0]
-    # np.where(0 > x, 0, x): Python's max(x, 0.0), which the one-candidate form took.
-    sigma_lateral_m = np.sqrt(np.where(0.0 > trace, 0.0, trace))
-    sigma_t_s = np.sqrt(np.where(0.0 > along_axis, 0.0, along_axis)) / np.abs(along)
-    return sigma_lateral_m, sigma_t_s
-
-
-def committed(previous: CatchCandidate | None, t_effect_s: float, config: InterceptConfig) -> bool:
-    """Whether a command taking effect at ``t_effect_s`` is within ``commit_s`` of the catch of
-    ``previous`` (the last choice): the arm is committed to its plane and tilt."""
-    return previous is not None and previous.t_catch_s - t_effect_s < config.commit_s
+    @classmethod
+    def of(cls, options: list[CatchCandidate]) -> CandidateTable:
+        """The table whose rows are ``options``, the same numbers."""
+        shapes = {"p_world": (3,), "v_world": (3,), "T_world_tool": (4, 4), "q": (6,)}
+        return cls(
+            **{
+                f.name: np.array(
+                    [getattr(c, f.name) for c in options], dtype=bool if f.name == "on_time" else float
+                ).reshape(len(options), *shapes.get(f.name, ()))
+                for f in fields(CatchCandidate)
+            }
+        )
 
 
-def candidates(
+def candidate_table(
     estimate: DragEstimate,
     flight: FlightSolution,
     motion: CommandedMotion,
@@ -210,8 +212,8 @@ def candidates(
     T_world_base: np.ndarray = T_WORLD_BASE,
     branch: IKBranch = FRONT_NOFLIP,
     pose_key: tuple[float, float, float, float] | None = None,
-) -> list[CatchCandidate]:
-    """Every candidate of the catch region the ball reaches after ``t_effect_s``.
+) -> CandidateTable:
+    """Every candidate of the catch region the ball reaches after ``t_effect_s``, as a table.
 
     Parameters
     ----------
@@ -237,21 +239,21 @@ def candidates(
 
     Returns
     -------
-    list of CatchCandidate
-        Ordered by plane, then by tilt fraction as configured; empty when the ball crosses no
+    CandidateTable
+        Rows ordered by plane, then by tilt fraction as configured; none when the ball crosses no
         plane of the region above ``z_min_m`` after ``t_effect_s``.
     """
     planes = config.planes_x_m
     t_cross = crossing_times(flight, planes)
     keep = np.isfinite(t_cross) & (t_cross > t_effect_s)
     if not np.any(keep):
-        return []
+        return CandidateTable.of([])
     planes, t_cross = planes[keep], t_cross[keep]
     p, v, dp, _ = flight.at(t_cross)
     above = (p[:, 2] >= config.z_min_m) & (np.hypot(v[:, 0], v[:, 1]) > 1e-6)
     planes, t_cross, p, v, dp = planes[above], t_cross[above], p[above], v[above], dp[above]
     if len(planes) == 0:
-        return []
+        return CandidateTable.of([])
     cov = estimate.position_covariance(dp)
     options = [(f, r, y) for f in config.tilt_fractions for r in config.rolls_rad for y in config.yaw_offsets_rad]
     index = np.repeat(np.arange(len(planes)), len(options))
@@ -273,75 +275,47 @@ def candidates(
     T_meeting = T_world_tool.copy()
     late = np.isfinite(durations) & ~on_time
     T_meeting[late] = T_world_base @ forward_many(geometry, q_at_catch[late])
-    miss, heading, tilt = _meetings(T_meeting, p_catch, v_catch)
+    miss, heading, tilt = meetings(T_meeting, p_catch, v_catch)
     unreached = ~np.isfinite(durations)
     miss[unreached], heading[unreached], tilt[unreached] = np.inf, np.pi, np.pi
-    sigma_lateral, sigma_t = _uncertainty(T_world_tool, v_catch, cov[index])
-    planes_x, t_planes = planes.tolist(), t_cross.tolist()  # Python floats, as float() of each
-    outcomes = zip(*(a.tolist() for a in (durations, on_time, miss, heading, tilt, sigma_lateral, sigma_t)))
-    poses = zip(index.tolist(), fractions.tolist(), rolls.tolist(), yaws.tolist(), T_world_tool, q, outcomes)
-    return [
-        CatchCandidate(planes_x[i], fraction, roll, yaw, t_planes[i], p[i].copy(), v[i].copy(), T, q_n, *outcome)
-        for i, fraction, roll, yaw, T, q_n, outcome in poses
-    ]
+    sigma_lateral, sigma_t = meeting_uncertainty(T_world_tool, v_catch, cov[index])
+    return CandidateTable(
+        planes[index],
+        fractions,
+        rolls,
+        yaws,
+        t_catch,
+        p_catch,
+        v_catch,
+        T_world_tool,
+        q,
+        durations,
+        on_time,
+        miss,
+        heading,
+        tilt,
+        sigma_lateral,
+        sigma_t,
+    )
 
 
-def choose(
-    options: list[CatchCandidate],
+def candidates(
+    estimate: DragEstimate,
+    flight: FlightSolution,
+    motion: CommandedMotion,
     t_effect_s: float,
-    previous: CatchCandidate | None = None,
+    q_near,
     config: InterceptConfig = InterceptConfig(),
-) -> tuple[CatchCandidate | None, bool]:
-    """The candidate to command, and whether it is on time.
-
-    Parameters
-    ----------
-    options : list of CatchCandidate
-    t_effect_s : float
-        When the command takes effect, s.
-    previous : CatchCandidate, optional
-        Last frame's choice. Within ``commit_s`` of its catch only candidates of its plane and
-        tilt are considered (the arm is committed: switching now would swing it away), otherwise
-        the cost favours staying near it.
-    config : InterceptConfig
-
-    Returns
-    -------
-    (candidate, on_time)
-        The cheapest acceptable candidate on time and True; else the cheapest reachable one and
-        whether it is on time; ``(None, False)`` when none is reachable (or, committed, none of
-        the committed plane).
-    """
-    reachable = [c for c in options if c.reachable]
-    if committed(previous, t_effect_s, config):
-        reachable = [c for c in reachable if c.pose_key == previous.pose_key]
-    if not reachable:
-        return None, False
-
-    def cost(c: CatchCandidate) -> float:
-        angles = (c.heading_error_rad, c.tilt_error_rad)
-        value = (
-            config.weight_miss * c.miss_m
-            + config.weight_angle_m_per_rad * sum(angles)
-            + config.weight_angle_excess_m_per_rad * sum(max(0.0, a - config.angle_free_rad) for a in angles)
-            + config.weight_late_m_per_s * max(0.0, -c.slack_s(t_effect_s, config.margin_s))
-            + config.weight_sigma * c.sigma_lateral_m
-            + config.weight_plane * abs(c.x_m - config.preferred_x_m)
-        )
-        if previous is not None:
-            value += config.weight_previous * (
-                abs(c.x_m - previous.x_m)
-                + 0.1 * abs(c.tilt_fraction - previous.tilt_fraction)
-                + 0.1 * abs(c.roll_rad - previous.roll_rad)
-                + 0.1 * abs(c.yaw_offset_rad - previous.yaw_offset_rad)
-            )
-        return value
-
-    acceptable = [c for c in reachable if c.on_time and c.acceptable(config.angle_limit_rad)]
-    if acceptable:
-        return min(acceptable, key=cost), True
-    best = min(reachable, key=cost)
-    return best, best.on_time
+    geometry: ArmGeometry = IRB2000,
+    T_world_base: np.ndarray = T_WORLD_BASE,
+    branch: IKBranch = FRONT_NOFLIP,
+    pose_key: tuple[float, float, float, float] | None = None,
+) -> list[CatchCandidate]:
+    """``candidate_table``'s rows as a list of ``CatchCandidate`` (the same arguments)."""
+    table = candidate_table(
+        estimate, flight, motion, t_effect_s, q_near, config, geometry, T_world_base, branch, pose_key
+    )
+    return table.rows()
 
 
 def still_meets(
@@ -383,10 +357,10 @@ def still_meets(
         return None
     p, v, dp, _ = flight.at([t_catch])
     T_world_arm = T_world_base @ forward_many(geometry, motion.state_at(t_catch).q[None])
-    miss, heading, tilt = (float(a[0]) for a in _meetings(T_world_arm, p, v))
+    miss, heading, tilt = (float(a[0]) for a in meetings(T_world_arm, p, v))
     if miss > config.keep_within_m or max(heading, tilt) > config.angle_limit_rad:
         return None
-    sigma_lateral, sigma_t = _uncertainty(previous.T_world_tool[None], v, estimate.position_covariance(dp))
+    sigma_lateral, sigma_t = meeting_uncertainty(previous.T_world_tool[None], v, estimate.position_covariance(dp))
     return replace(
         previous,
         t_catch_s=t_catch,

@@ -26,6 +26,7 @@ from protocol.conventions import DecisionStatus
 
 from .arm import GRIPPER, grasp_pose_world
 from .arm_motion import CommandedMotion
+from .catch_choice import choose_row, committed
 from .config import Estimator, Planner, PlannerConfig
 from .decision import Decision
 from .drag_identification import DragEstimate, DragPrior, identify_with_drag
@@ -33,7 +34,7 @@ from .flight import crossing_times
 from .grasp import close_time
 from .identification import ThrowEstimate, identify, identify_from_rays
 from .ik_selection import solve
-from .interception import CatchCandidate, candidates, choose, committed, still_meets
+from .interception import CatchCandidate, candidate_table, still_meets
 from .prediction import Crossing, predict_crossing
 from .tracking import BallTracker, Tracked
 from .triangulation import triangulate
@@ -255,7 +256,7 @@ class CatchPlanner:
             return self._command_intercept(kept, kept.on_time, uv, p_world, estimate, new_target=False)
         # Committed, the choice can only fall on the last one's pose: no other is weighed.
         is_committed = committed(self._choice, self._t_effect_s, cfg.intercept)
-        options = candidates(
+        options = candidate_table(
             drag,
             flight,
             self._motion,
@@ -267,7 +268,8 @@ class CatchPlanner:
             cfg.ik_branch,
             pose_key=self._choice.pose_key if is_committed else None,
         )
-        choice, on_time = choose(options, self._t_effect_s, self._choice, cfg.intercept)
+        row, on_time = choose_row(options, self._t_effect_s, self._choice, cfg.intercept)
+        choice = None if row is None else options.row(row)
         timings["ik"] = time.perf_counter() - mark
         if choice is None:
             previous = self._choice
