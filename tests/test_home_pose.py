@@ -29,11 +29,14 @@ def test_each_throw_starts_with_the_arm_at_rest_in_its_windows_home_pose(window)
             np.testing.assert_array_equal(lab.T_world_tool(), T_world_tool)
 
 
-def test_the_standard_window_waits_in_the_thesis_ready_pose_in_both_profiles():
+def test_the_standard_window_and_the_thesis_lab_wait_in_the_thesis_ready_pose():
     for profile in Profile:
         cell = CellConfig.for_profile(profile, window=Window.STANDARD)
         np.testing.assert_array_equal(cell.home_q_rad, robot.READY_Q_RAD)
-    np.testing.assert_array_equal(CellConfig.for_profile(Profile.THESIS).home_q_rad, robot.READY_Q_RAD)
+    for window in Window:  # the thesis's lab starts every throw from the thesis's start pose
+        np.testing.assert_array_equal(
+            CellConfig.for_profile(Profile.THESIS, window=window).home_q_rad, robot.READY_Q_RAD
+        )
     np.testing.assert_array_equal(robot.READY_Q_DEG, READY_Q_DEG)  # the world's and the controller's
     assert not np.array_equal(HOME_Q_DEG[Window.EXTENDED], READY_Q_DEG)
 
@@ -44,7 +47,7 @@ def test_the_standard_window_waits_in_the_thesis_ready_pose_in_both_profiles():
         (RunSettings(), Window.EXTENDED),
         (RunSettings(window=Window.STANDARD), Window.STANDARD),
         (RunSettings(profile=Profile.THESIS), Window.STANDARD),
-        (RunSettings(profile=Profile.THESIS, window=Window.EXTENDED), Window.EXTENDED),
+        (RunSettings(profile=Profile.THESIS, window=Window.EXTENDED), Window.STANDARD),  # the thesis's start pose
     ],
 )
 def test_the_harness_tells_the_controller_the_worlds_home_pose(settings, window):

@@ -31,8 +31,8 @@ THESIS_PHYSICS_HZ = 240
 REAL_PHYSICS_HZ = 960
 # Camera exposure to delivery (~1 frame) plus the robot controller's input cycle (docs/lab.md).
 REAL_LATENCY_S = 0.060
-# Where the arm waits for a throw, set up for the cell's catch window: for the standard window the
-# thesis's ready pose (the IK solution at that window's centre); for the extended one, whose
+# Where a real cell's arm waits for a throw, set up for its catch window: for the standard window
+# the thesis's ready pose (the IK solution at that window's centre); for the extended one, whose
 # crossings spread over a metre each way, the pose joint by joint in the middle (the median) of
 # the best catches of its throws from the ready pose, so the arm has the least way to go to any
 # of them (benchmarks/home_pose.py derives it).
@@ -55,6 +55,8 @@ class CellConfig:
     with ``limits`` instead of the per-axis speed clamp. ``gripper``: the palm and moving fingers,
     which the ball collides with, and the physical verdict. ``physics_hz``: physics rate, a
     multiple of the camera rate; None picks 960 Hz with the gripper, 240 Hz without.
+    ``home_for_window``: the arm waits for each throw in its window's home pose (``HOME_Q_DEG``),
+    as a cell set up for its work does; else in the thesis's start pose whatever the window.
     """
 
     drag: bool = False
@@ -65,6 +67,7 @@ class CellConfig:
     gripper: bool = False
     window: Window = Window.STANDARD
     physics_hz: int | None = None
+    home_for_window: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.drag_spread) and 0.0 <= self.drag_spread < 1.0):
@@ -85,7 +88,14 @@ class CellConfig:
     def for_profile(cls, profile: Profile, **overrides) -> CellConfig:
         """The profile's defaults with ``overrides`` (field name -> value) applied."""
         if profile is Profile.REAL:
-            base = cls(drag=True, latency_s=REAL_LATENCY_S, interpolator=True, gripper=True, window=Window.EXTENDED)
+            base = cls(
+                drag=True,
+                latency_s=REAL_LATENCY_S,
+                interpolator=True,
+                gripper=True,
+                window=Window.EXTENDED,
+                home_for_window=True,
+            )
         elif profile is Profile.THESIS:
             base = cls()
         else:
@@ -94,8 +104,9 @@ class CellConfig:
 
     @property
     def home_q_deg(self) -> np.ndarray:
-        """Where the arm stands at each throw's release: the home pose of the cell's window (deg)."""
-        return HOME_Q_DEG[self.window]
+        """Where the arm stands at each throw's release (deg): the home pose of the cell's window, or
+        the thesis's start pose."""
+        return HOME_Q_DEG[self.window] if self.home_for_window else robot.READY_Q_DEG
 
     @property
     def home_q_rad(self) -> np.ndarray:
