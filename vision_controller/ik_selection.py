@@ -24,14 +24,14 @@ import numpy as np
 
 from vision_controller.arm import ArmGeometry
 from vision_controller.kinematics import (
-    _COS_SLACK,
-    _R_HOME,
-    _SINGULAR_SIN_Q5,
-    _elbow_psi,
-    _joint_vector,
-    _wrap,
-    _wrist_in_arm_plane,
+    COS_SLACK,
+    R_BASE_TOOL_HOME,
+    SINGULAR_SIN_Q5,
+    elbow_psi,
     inverse,
+    joint_vector,
+    wrap_to_pi,
+    wrist_in_arm_plane,
 )
 
 __all__ = [
@@ -139,11 +139,11 @@ def branch_of(geometry: ArmGeometry, q) -> IKBranch:
     ValueError
         If ``q`` does not have shape (6,).
     """
-    q = _joint_vector(q, "branch_of: q")
-    x, _ = _wrist_in_arm_plane(geometry, q[1], q[2])
+    q = joint_vector(q, "branch_of: q")
+    x, _ = wrist_in_arm_plane(geometry, q[1], q[2])
     return IKBranch(
         front=bool(x >= 0.0),
-        elbow_up=bool(np.sin(q[2] + _elbow_psi(geometry)) >= 0.0),
+        elbow_up=bool(np.sin(q[2] + elbow_psi(geometry)) >= 0.0),
         noflip=bool(np.cos(q[3]) >= 0.0),
     )
 
@@ -189,7 +189,7 @@ def select(
     solutions = np.asarray(solutions, dtype=float)
     if solutions.ndim != 2 or solutions.shape[1] != 6:
         raise ValueError(f"select: expected solutions of shape (n, 6), got shape {solutions.shape}")
-    q_current = _joint_vector(q_current, "select: q_current")
+    q_current = joint_vector(q_current, "select: q_current")
     if len(solutions) == 0:
         return IKResult(None, UNREACHABLE)
     wanted = [q for q in solutions if branch.accepts(branch_of(geometry, q))]
@@ -268,7 +268,7 @@ def solve_many(geometry: ArmGeometry, T_base_tool, q_current, branch: IKBranch =
     T = np.asarray(T_base_tool, dtype=float)
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise ValueError(f"solve_many: expected T_base_tool of shape (n, 4, 4), got shape {T.shape}")
-    q_current = _joint_vector(q_current, "solve_many: q_current")
+    q_current = joint_vector(q_current, "solve_many: q_current")
     if None in (branch.front, branch.elbow_up, branch.noflip):
         raise ValueError(f"solve_many: expected a fully specified branch, got {branch}")
     g = geometry
@@ -281,9 +281,9 @@ def solve_many(geometry: ArmGeometry, T_base_tool, q_current, branch: IKBranch =
         k = np.hypot(g.c3, g.a2)
         dx, dz = r - g.a1, c[:, 2] - g.c1
         cos_phi3 = (dx**2 + dz**2 - g.c2**2 - k**2) / (2.0 * g.c2 * k)
-        cos_phi3 = np.where(np.abs(cos_phi3) > 1.0 + _COS_SLACK, np.nan, np.clip(cos_phi3, -1.0, 1.0))
+        cos_phi3 = np.where(np.abs(cos_phi3) > 1.0 + COS_SLACK, np.nan, np.clip(cos_phi3, -1.0, 1.0))
         phi3 = np.arccos(cos_phi3) * (1.0 if branch.elbow_up else -1.0)
-    q3 = phi3 - _elbow_psi(g)
+    q3 = phi3 - elbow_psi(g)
     q2 = np.arctan2(dx, dz) - np.arctan2(k * np.sin(phi3), g.c2 + k * np.cos(phi3))
     # M = (Rz(q1) Ry(q2 + q3))^T R R_home^T, the wrist's X-Y-X rotation.
     c1, s1 = np.cos(q1), np.sin(q1)
@@ -292,10 +292,10 @@ def solve_many(geometry: ArmGeometry, T_base_tool, q_current, branch: IKBranch =
     R_arm[:, 0, 0], R_arm[:, 0, 1], R_arm[:, 0, 2] = c1 * c23, -s1, c1 * s23
     R_arm[:, 1, 0], R_arm[:, 1, 1], R_arm[:, 1, 2] = s1 * c23, c1, s1 * s23
     R_arm[:, 2, 0], R_arm[:, 2, 2] = -s23, c23
-    M = np.einsum("nji,njk,lk->nil", R_arm, R, _R_HOME)
+    M = np.einsum("nji,njk,lk->nil", R_arm, R, R_BASE_TOOL_HOME)
     s5 = np.hypot(M[:, 1, 0], M[:, 2, 0])
     q5 = np.arctan2(s5, M[:, 0, 0])
-    q4 = np.where(s5 > _SINGULAR_SIN_Q5, np.arctan2(M[:, 1, 0], -M[:, 2, 0]), 0.0)
+    q4 = np.where(s5 > SINGULAR_SIN_Q5, np.arctan2(M[:, 1, 0], -M[:, 2, 0]), 0.0)
     # q6 from N = Ry(q5)^T Rx(q4)^T M: N[2, 1] and N[1, 1] need only rows 1, 2 of Rx(q4)^T M.
     c4, s4 = np.cos(q4), np.sin(q4)
     row1 = c4[:, None] * M[:, 1, :] + s4[:, None] * M[:, 2, :]
@@ -308,7 +308,7 @@ def solve_many(geometry: ArmGeometry, T_base_tool, q_current, branch: IKBranch =
     q4 = np.where(flip, q4 + np.pi, q4)
     q5 = np.where(flip, -q5, q5)
     q6 = np.where(flip, q6 + np.pi, q6)
-    q = _wrap(np.column_stack([q1, q2, q3, q4, q5, q6]))
+    q = wrap_to_pi(np.column_stack([q1, q2, q3, q4, q5, q6]))
     # Per joint, the nearest of q - 2 pi, q, q + 2 pi inside the range.
     lo, hi = np.array(g.q_min), np.array(g.q_max)
     shifted = q[:, :, None] + 2.0 * np.pi * np.array([-1.0, 0.0, 1.0])

@@ -26,16 +26,23 @@ import numpy as np
 from vision_controller.arm import ArmGeometry
 
 __all__ = [
+    "COS_SLACK",
+    "R_BASE_TOOL_HOME",
+    "SINGULAR_SIN_Q5",
+    "elbow_psi",
     "forward",
     "forward_many",
     "inverse",
+    "joint_vector",
+    "wrap_to_pi",
+    "wrist_in_arm_plane",
 ]
 
 # Below this |sin q5| the wrist is taken as singular; setting q4 = 0 there moves the pose by at
 # most ~|sin q5| * pi, far below the 1e-9 round-trip tolerance.
-_SINGULAR_SIN_Q5 = 1e-12
+SINGULAR_SIN_Q5 = 1e-12
 # Rounding slack for the law of cosines at full stretch / full fold.
-_COS_SLACK = 1e-12
+COS_SLACK = 1e-12
 # Joint vectors closer than this (rad) are one solution: at full stretch / fold the two elbow
 # branches coincide.
 _SAME_SOLUTION_RAD = 1e-12
@@ -45,7 +52,7 @@ _ON_AXIS_M = 1e-6
 _ROTATION_TOLERANCE = 1e-6
 
 # R_base_tool at q = 0: tool z along base +x, tool x along base -z.
-_R_HOME = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+R_BASE_TOOL_HOME = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 
 
 def _rx(a: float) -> np.ndarray:
@@ -63,24 +70,25 @@ def _rz(a: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _wrap(q: np.ndarray) -> np.ndarray:
+def wrap_to_pi(q: np.ndarray) -> np.ndarray:
     """Angles into (-pi, pi]."""
     return np.pi - np.mod(np.pi - q, 2.0 * np.pi)
 
 
-def _joint_vector(q, name: str) -> np.ndarray:
+def joint_vector(q, name: str) -> np.ndarray:
+    """``q`` as a float array of 6 joint angles; ValueError naming ``name`` otherwise."""
     q = np.asarray(q, dtype=float)
     if q.shape != (6,):
         raise ValueError(f"{name}: expected 6 joint angles of shape (6,), got shape {q.shape}")
     return q
 
 
-def _elbow_psi(geometry: ArmGeometry) -> float:
+def elbow_psi(geometry: ArmGeometry) -> float:
     """Angle from the upper arm to the elbow-to-wrist-centre vector when q3 = 0."""
     return float(np.arctan2(geometry.c3, geometry.a2))
 
 
-def _wrist_in_arm_plane(geometry: ArmGeometry, q2, q3):
+def wrist_in_arm_plane(geometry: ArmGeometry, q2, q3):
     """(x, z) of the wrist centre in the arm plane (x forward from joint 1's axis, z up); floats,
     or arrays of shape (n,) for arrays of angles."""
     g = geometry
@@ -121,7 +129,7 @@ def forward(geometry: ArmGeometry, q) -> np.ndarray:
     ValueError
         If ``q`` does not have shape (6,).
     """
-    return forward_many(geometry, _joint_vector(q, "forward: q")[None])[0]
+    return forward_many(geometry, joint_vector(q, "forward: q")[None])[0]
 
 
 def forward_many(geometry: ArmGeometry, q) -> np.ndarray:
@@ -147,12 +155,12 @@ def forward_many(geometry: ArmGeometry, q) -> np.ndarray:
     if q.ndim != 2 or q.shape[1] != 6:
         raise ValueError(f"forward_many: expected q of shape (n, 6), got shape {q.shape}")
     g = geometry
-    x, z = _wrist_in_arm_plane(g, q[:, 1], q[:, 2])
+    x, z = wrist_in_arm_plane(g, q[:, 1], q[:, 2])
     R1 = _rotations("z", q[:, 0])
     R_base_tool = R1 @ _rotations("y", q[:, 1] + q[:, 2])
     for axis, angle in (("x", q[:, 3]), ("y", q[:, 4]), ("x", q[:, 5])):
         R_base_tool = R_base_tool @ _rotations(axis, angle)
-    R_base_tool = R_base_tool @ _R_HOME
+    R_base_tool = R_base_tool @ R_BASE_TOOL_HOME
     T_base_tool = np.zeros((len(q), 4, 4))
     T_base_tool[:, 3, 3] = 1.0
     T_base_tool[:, :3, :3] = R_base_tool
@@ -165,7 +173,7 @@ def _wrist_branches(M: np.ndarray) -> list[tuple[float, float, float]]:
     """Both (q4, q5, q6) with Rx(q4) Ry(q5) Rx(q6) = M; q5 >= 0 first."""
     s5 = np.hypot(M[1, 0], M[2, 0])
     q5 = np.arctan2(s5, M[0, 0])
-    q4 = np.arctan2(M[1, 0], -M[2, 0]) if s5 > _SINGULAR_SIN_Q5 else 0.0
+    q4 = np.arctan2(M[1, 0], -M[2, 0]) if s5 > SINGULAR_SIN_Q5 else 0.0
     # q6 from what is left after q4, q5: exact even where q4 is poorly conditioned (small q5).
     N = _ry(q5).T @ _rx(q4).T @ M
     q6 = np.arctan2(N[2, 1], N[1, 1])
@@ -215,28 +223,28 @@ def inverse(geometry: ArmGeometry, T_base_tool, front_only: bool = False) -> np.
         return np.empty((0, 6))
     rho = np.sqrt(rho_sq)
     k = np.hypot(g.c3, g.a2)
-    psi = _elbow_psi(g)
+    psi = elbow_psi(g)
     solutions: list[np.ndarray] = []
     reaches = (rho,) if front_only and rho > _ON_AXIS_M else (rho, -rho)  # front, back
     for r in reaches:
         q1 = np.arctan2(c[1], c[0]) - np.arctan2(g.b, r)
         dx, dz = r - g.a1, c[2] - g.c1
         cos_phi3 = (dx**2 + dz**2 - g.c2**2 - k**2) / (2.0 * g.c2 * k)
-        if abs(cos_phi3) > 1.0 + _COS_SLACK:
+        if abs(cos_phi3) > 1.0 + COS_SLACK:
             continue
         bend = np.arccos(np.clip(cos_phi3, -1.0, 1.0))
         for phi3 in (bend, -bend):
             # phi3 = q3 + psi, the upper arm to elbow-wrist angle; elbow up first.
             q3 = phi3 - psi
             q2 = np.arctan2(dx, dz) - np.arctan2(k * np.sin(phi3), g.c2 + k * np.cos(phi3))
-            M = (_rz(q1) @ _ry(q2 + q3)).T @ R @ _R_HOME.T
+            M = (_rz(q1) @ _ry(q2 + q3)).T @ R @ R_BASE_TOOL_HOME.T
             for q4, q5, q6 in _wrist_branches(M):
-                q = _wrap(np.array([q1, q2, q3, q4, q5, q6]))
+                q = wrap_to_pi(np.array([q1, q2, q3, q4, q5, q6]))
                 # A duplicate of one already found (e.g. the two elbows at full stretch): all of
                 # them compared in one go, the same arithmetic per element as one at a time.
                 if (
                     not solutions
-                    or np.min(np.max(np.abs(_wrap(q - np.array(solutions))), axis=1)) >= _SAME_SOLUTION_RAD
+                    or np.min(np.max(np.abs(wrap_to_pi(q - np.array(solutions))), axis=1)) >= _SAME_SOLUTION_RAD
                 ):
                     solutions.append(q)
     return np.array(solutions).reshape(-1, 6)
