@@ -329,6 +329,7 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
             controller.run()
         finally:
             controller.close()
+            gc.unfreeze()  # so that what the set-up made is freed at exit (ruckig's bindings check)
         log_timing(log, controller.times, controller.intake.latency_s)
         if (latency := controller.feedback.latency).samples:
             log.info("loop latency %.1f ms (%d reports)", 1e3 * latency.value_s, latency.samples)
