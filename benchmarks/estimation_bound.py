@@ -3,41 +3,25 @@
     .venv/bin/python benchmarks/estimation_bound.py [--window standard] [--throws 200] [--seed 1]
         [--sigmas 0 0.5 1 2 4] [--arm-miss-mm 0.9] [--latency-ms 0] [--cutoff-s 0]
 
-The throws are the run's: ``world_server.throws.generate_throws(n, seed, WINDOWS[window])``, as the
-world server draws them. The throw is the vacuum flight of eq. 1-3 with g known, six parameters
-``theta = (x0, y0, z0, vx, vy, vz)`` (release point, m, and velocity, m/s, at t = 0), which in the
-thesis profile is exactly what the world flies (``sim.Lab.release``: Bullet's positions equal eq.
-1-3 at every physics step).
+The throws are the run's (``generate_throws(n, seed, WINDOWS[window])``, as the world draws them),
+each the vacuum flight of eq. 1-3 with g known: ``theta = (x0, y0, z0, vx, vy, vz)`` at t = 0 (m,
+m/s), what the thesis profile's world flies to the bit (``sim.Lab.release``).
 
-Observations are those the world delivers: frame k of a throw is captured at ``t_k = k / 30`` s
-(frame 0 at release); each camera's centroid counts when that camera sees the whole ball (its exact
-image, ``cameras.PinholeCamera.sphere_bounds``, clear of the border pixels: the detector drops a
-blob that touches the border), so one-camera frames count too; and only frames whose command
-still takes effect at or before the physics step in which the ball crosses X = X_P
-(``latency.CommandSchedule.effect_step``, the profile's rate and loop latency; the thesis profile
-has none, so the last frame captured before the crossing is the last that counts). The centroid
-noise is what ``--centroid-noise SIGMA_PX`` does (``world_server.noise``): an independent
-Gaussian (du, dv), sigma per axis, per camera and frame.
+Observations are those the world delivers: frame k at ``t_k = k / 30`` s, each camera's centroid
+when that camera sees the whole ball (``cameras.PinholeCamera.sphere_bounds``, clear of the border
+pixels), up to the last frame whose command takes effect at or before the physics step in which the
+ball crosses X = X_P (``latency.CommandSchedule.effect_step``); each displaced by an independent
+Gaussian (du, dv), sigma per axis, as ``--centroid-noise`` does (``world_server.noise``).
 
-Per throw the Fisher information is ``J = sum_k H_k^T H_k / sigma^2``, ``H_k`` the (2, 6) Jacobian of
-the projected ball centre at ``t_k`` w.r.t. theta (analytic). The crossing ``c = (Y_P, Z_P)``, whose
-time ``t_P = (X_P - x0) / vx`` depends on theta too, has the gradient ``G`` (2, 6); any unbiased
-estimator's crossing has covariance at least ``C = G J^-1 G^T``. With the window's prior
-(``PRIORS``), J gains the information of a Gaussian with the variances of the window's uniform
-draws: ``release`` the release point (+- spread per axis), ``window`` also the flight time and
-the crossing rectangle (the six quantities ``generate_throws`` draws, a one-to-one image of theta),
-the Bayesian (van Trees) bound ``C = G (J + Lambda)^-1 G^T`` evaluated at the true throw.
-
-The expected catch rate of an efficient estimator is the mean over the throws of the probability
-that a 2-D Gaussian error of covariance C (plus, optionally, the arm's own residual: an isotropic
-Gaussian whose median radius is ``--arm-miss-mm``) lies within ``CATCH_RADIUS_M`` of the truth,
-computed by quadrature (``catch_probability``). Printed per sigma: that rate without and with the
-priors, and the median and 95th percentile over the throws of the RMS radial error
-``sqrt(trace C)``.
-
-The bound is on what the centroids say. The world's centroid noise moves the ball's image at
-constant depth, so the images also show its true apparent size; an estimator reading that is not
-bounded here (docs/catcher.md).
+Per throw, ``J = sum_k H_k^T H_k / sigma^2`` (``H_k`` the analytic (2, 6) Jacobian of the projected
+centre w.r.t. theta); the crossing ``c = (Y_P, Z_P)``, its time ``t_P = (X_P - x0) / vx`` included,
+has gradient ``G``, and any unbiased estimator's crossing has covariance at least
+``C = G J^-1 G^T``; with a prior of the window (``PRIORS``: Gaussians with the variances of its
+uniform draws) the van Trees bound ``G (J + Lambda)^-1 G^T``. The expected catch rate is the mean
+over the throws of the probability that a Gaussian error of covariance C (plus the arm's isotropic
+residual, ``--arm-miss-mm`` median) lies within ``CATCH_RADIUS_M`` (``catch_probability``). The
+method and the figures in full: docs/catcher.md, "What any estimator can reach at 2 px". The bound
+is on what the centroids say, not on the ball's apparent size, which the world's noise leaves exact.
 """
 
 from __future__ import annotations
