@@ -7,21 +7,15 @@ The throws are the run's (``generate_throws(n, seed, WINDOWS[window])``, as the 
 each the vacuum flight of eq. 1-3 with g known: ``theta = (x0, y0, z0, vx, vy, vz)`` at t = 0 (m,
 m/s), what the thesis profile's world flies to the bit (``sim.Lab.release``).
 
-Observations are those the world delivers: frame k at ``t_k = k / 30`` s, each camera's centroid
-when that camera sees the whole ball (``cameras.PinholeCamera.sphere_bounds``, clear of the border
-pixels), up to the last frame whose command takes effect at or before the physics step in which the
-ball crosses X = X_P (``latency.CommandSchedule.effect_step``); each displaced by an independent
-Gaussian (du, dv), sigma per axis, as ``--centroid-noise`` does (``world_server.noise``).
-
-Per throw, ``J = sum_k H_k^T H_k / sigma^2`` (``H_k`` the analytic (2, 6) Jacobian of the projected
-centre w.r.t. theta); the crossing ``c = (Y_P, Z_P)``, its time ``t_P = (X_P - x0) / vx`` included,
-has gradient ``G``, and any unbiased estimator's crossing has covariance at least
-``C = G J^-1 G^T``; with a prior of the window (``PRIORS``: Gaussians with the variances of its
-uniform draws) the van Trees bound ``G (J + Lambda)^-1 G^T``. The expected catch rate is the mean
-over the throws of the probability that a Gaussian error of covariance C (plus the arm's isotropic
-residual, ``--arm-miss-mm`` median) lies within ``CATCH_RADIUS_M`` (``catch_probability``). The
-method and the figures in full: docs/catcher.md, "What any estimator can reach at 2 px". The bound
-is on what the centroids say, not on the ball's apparent size, which the world's noise leaves exact.
+Observations: frame k at ``t_k = k / 30`` s, each camera's centroid when it sees the whole ball,
+up to the last frame whose command takes effect by the crossing's physics step, each displaced by
+a Gaussian (du, dv) of sigma per axis, as ``--centroid-noise`` does. Per throw ``J = sum_k H_k^T
+H_k / sigma^2`` (``H_k`` the (2, 6) Jacobian of the projected centre), the crossing ``(Y_P, Z_P)``
+(its time included) of gradient ``G``: any unbiased estimator's crossing covariance is at least
+``G J^-1 G^T`` (with a window prior ``PRIORS``, the van Trees ``G (J + Lambda)^-1 G^T``), and the
+expected catch rate the mean probability that such an error (plus the arm's residual) lies within
+``CATCH_RADIUS_M``. In full: docs/catcher.md, "What any estimator can reach at 2 px". The bound is
+on what the centroids say, not on the ball's apparent size, which the world's noise leaves exact.
 """
 
 from __future__ import annotations
