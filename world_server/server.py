@@ -302,6 +302,7 @@ def run(
             results = server.run(throws)
         finally:
             server.close()
+            gc.unfreeze()  # so that what the set-up made is freed at exit
         stats = server.run_stats(len(results or ()), time.perf_counter() - started)
         log_timing(stats)
         if stats_path is not None:
