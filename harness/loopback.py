@@ -19,6 +19,7 @@ import contextlib
 import json
 import logging
 import queue
+import shutil
 import subprocess
 import tempfile
 import threading
@@ -63,9 +64,28 @@ def run_loopback(
 
     Raises ``RunFailed`` when a process exits early, nothing happens for
     ``settings.stall_timeout_s`` or ``cancel`` is set; ValueError for a throws file that cannot be read.
+    The processes' logs go to ``settings.log_dir``; without one, to a temporary folder that is
+    removed after a run that completed and kept, named in the error, after one that failed.
     """
     expected = settings.expected_throws
-    log_dir = Path(settings.log_dir or tempfile.mkdtemp(prefix="catchlab-"))
+    if settings.log_dir is not None:
+        return _run(settings, expected, Path(settings.log_dir), on_throw, cancel)
+    log_dir = Path(tempfile.mkdtemp(prefix="catchlab-"))
+    try:
+        data = _run(settings, expected, log_dir, on_throw, cancel)
+    except RunFailed as exc:
+        raise RunFailed(f"{exc}\n(the processes' logs: {log_dir})") from exc
+    shutil.rmtree(log_dir, ignore_errors=True)
+    return data
+
+
+def _run(
+    settings: RunSettings,
+    expected: int,
+    log_dir: Path,
+    on_throw: Callable[[ThrowRecord], None] | None,
+    cancel: threading.Event | None,
+) -> RunData:
     log_dir.mkdir(parents=True, exist_ok=True)
     world_id, endpoint = settings.world_id, loopback_endpoint()
     data = RunData(settings=settings.report_settings())

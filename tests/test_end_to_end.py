@@ -1,8 +1,11 @@
 """World server and vision controller as two OS processes over Zenoh on loopback."""
 
-import numpy as np
+import tempfile
 
-from harness import RunSettings, run_loopback
+import numpy as np
+import pytest
+
+from harness import RunFailed, RunSettings, run_loopback
 from vision_controller.config import Estimator
 from world_server.profile import Profile
 
@@ -39,3 +42,15 @@ def test_the_rays_estimator_catches_too(tmp_path):
     )
     assert all(t.caught for t in result.finished)
     assert all(t.final_prediction_error_m < 5e-3 for t in result.finished)
+
+
+def test_a_run_without_a_log_folder_leaves_none_behind_unless_it_fails(tmp_path, monkeypatch):
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    run_loopback(RunSettings(throws=1, seed=2, profile=Profile.THESIS))
+    assert list(tmp_path.iterdir()) == []
+    # A controller refusing its options exits at once: the run fails and keeps the logs, saying where.
+    refused = RunSettings(throws=1, seed=2, profile=Profile.THESIS, controller_args=("--ready-pose", "1,2"))
+    with pytest.raises(RunFailed, match=r"vision controller exited(.|\n)*the processes' logs: .*catchlab-") as failed:
+        run_loopback(refused)
+    (kept,) = tmp_path.iterdir()
+    assert str(kept) in str(failed.value) and "--ready-pose" in (kept / "controller.log").read_text()
