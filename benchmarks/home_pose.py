@@ -35,7 +35,8 @@ def best_catch(throw: Throw, k_per_m: float, q_start_rad: np.ndarray, config: In
     """(slack s, joints rad) of the catch of ``throw`` the arm at rest at ``q_start_rad`` meets
     with the most time to spare (negative: late), or None if no candidate is reachable."""
     state = np.r_[throw.p0, velocity(throw), k_per_m]
-    truth = DragEstimate(0.0, state, np.eye(7) * 1e-12, 0.2, np.ones(8, bool), 0.1)
+    # The true flight as an estimate that is sure of itself (the fit's other fields play no part).
+    truth = DragEstimate(0.0, state, 1e-12 * np.eye(7), sigma_px=0.2, inliers=np.ones(8, bool), residual_rms_px=0.1)
     flight = truth.flight(T_EFFECT_S + 1.2)
     best = None
     for c in candidates(truth, flight, CommandedMotion(q_start_rad), T_EFFECT_S, q_start_rad, config):

@@ -44,13 +44,8 @@ from harness.settings import RunSettings
 from harness.shards import merge_world_stats
 from harness.stalls import command_windows, contrast, frame_windows, intervals, window_sums
 from protocol.conventions import CAMERA_RATE_HZ, Clock
-from vision_controller.config import Estimator, Planner
 from world_server.profile import Profile
 
-_CONTROLLERS = {
-    Profile.THESIS: (Estimator.THESIS, Planner.PLANE),
-    Profile.REAL: (Estimator.DRAG, Planner.INTERCEPT),
-}
 _HISTOGRAM_MS = (0, 2, 4, 6, 8, 10, 15, 20, 33.3, 50, 100, math.inf)
 _ROLES = {"world": "world_server", "controller": "vision_controller"}
 _SAMPLE_S = 0.1
@@ -76,10 +71,8 @@ _PROBE_THRESHOLD_MS = 2.0
 
 
 def _settings(profile: Profile, throws: int, seed: int) -> RunSettings:
-    estimator, planner = _CONTROLLERS[profile]
-    return RunSettings(
-        throws=throws, seed=seed, clock=Clock.REALTIME, profile=profile, estimator=estimator, planner=planner
-    )
+    """A realtime run of the profile with its own pipeline (``RunSettings``' default for it)."""
+    return RunSettings(throws=throws, seed=seed, clock=Clock.REALTIME, profile=profile)
 
 
 def soak(

@@ -36,7 +36,7 @@ import numpy as np
 from harness.evaluation import evaluate
 from harness.rundata import RunData
 from harness.settings import RunSettings
-from vision_controller.config import Estimator, Learning, Planner
+from vision_controller.config import Learning
 from world_server.episode import Episode, ThrowResult
 from world_server.latency import Command
 from world_server.layout import CAMERA_IDS
@@ -50,20 +50,16 @@ TIMING = {"controller_frame_pair_ms", "stage_median_ms", "wall_s", "throws_per_m
 
 @dataclass(frozen=True)
 class Case:
-    """A profile and the controller that goes with it."""
+    """A profile, run with its own pipeline (``RunSettings``: the thesis's in its lab, the drag
+    catcher in the real cell)."""
 
     profile: Profile
-    estimator: Estimator
-    planner: Planner
     # The drag catcher learns across throws unless told not to: per throw, so that --jobs N can
     # give the one-job run's results (docs/speed.md).
     learning: Learning = Learning.PER_THROW
 
 
-CASES = {
-    Profile.THESIS: Case(Profile.THESIS, Estimator.THESIS, Planner.PLANE),
-    Profile.REAL: Case(Profile.REAL, Estimator.DRAG, Planner.INTERCEPT),
-}
+CASES = {profile: Case(profile) for profile in Profile}
 
 
 def run_settings(case: Case, throws: int, seed: int, jobs: int = 1) -> RunSettings:
@@ -71,8 +67,6 @@ def run_settings(case: Case, throws: int, seed: int, jobs: int = 1) -> RunSettin
         throws=throws,
         seed=seed,
         profile=case.profile,
-        estimator=case.estimator,
-        planner=case.planner,
         learning=case.learning,
         jobs=jobs,
     )

@@ -221,7 +221,7 @@ class RunSettings:
         """The loop latency the world will have: ``latency_ms``, else its profile's."""
         if self.latency_ms is not None:
             return float(self.latency_ms)
-        return 1e3 * CellConfig.for_profile(self.profile).latency_s
+        return 1e3 * self.cell.latency_s
 
     @property
     def run_estimator(self) -> Estimator:

@@ -3,10 +3,9 @@
 Stage times are summed over a run: ``physics`` (``Episode.step``), ``render`` (camera frames,
 noise included), ``publish`` (encoding and putting every message) and ``wait`` (lockstep: for the
 answers a step needs; realtime: sleeping until the next frame's slot). Nothing here reads a clock
-of its own: the server hands in the times, and the ledger dates what is late with the clock it is
-given (``time.monotonic`` in the server, the same clock for every process on the machine, so a
-benchmark can lay late frames beside what it saw the machine do), so the accounting is tested with
-made-up ones.
+of its own, so the accounting is tested with made-up times: the server hands the times in, and the
+ledger dates what is late with the clock it is given (the server's is ``time.monotonic``, shared by
+every process on the machine, so a benchmark can lay late frames beside what it saw the machine do).
 
 Realtime keeps two promises, and ``RealtimeLedger`` counts where it breaks them:
 
