@@ -149,7 +149,9 @@ class Cell:
     # -- a hostile peer ----------------------------------------------------------------------------
 
     def put(self, key: str, payload: bytes) -> None:
-        self.session.put(key, payload)
+        # Blocking, as the world's own publishers: a burst of large puts on a loaded machine is
+        # otherwise dropped in transport, and the attack never reaches its target.
+        self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def image(self, cam="cam2", throw_id=ATTACKED, frame=AT_FRAME, world=None, size=SIZE, t_s=None) -> bytes:
         t_s = frame / 30.0 if t_s is None else t_s
