@@ -4,7 +4,7 @@
     .venv/bin/python benchmarks/controller.py --recording run.mcap [--estimator drag --planner intercept]
 
 Frames: by default seeded throws rendered here by the world's own scene and cameras
-(``world_server.sim.Lab``), every 30 Hz frame until the ball is 0.2 m past the catch plane; with
+(``world_server.lab.Lab``), every 30 Hz frame until the ball is 0.2 m past the catch plane; with
 ``--recording`` the image pairs of an MCAP recording (``catchlab run --record``) and its
 calibration. The drag catcher of the real cell is timed on a recording of it::
 
@@ -97,8 +97,8 @@ class Result(msgspec.Struct, forbid_unknown_fields=True):
 
 
 def rendered_throws(n: int, seed: int) -> tuple[StereoRig, Frames]:
-    from world_server.sim import Lab
-    from world_server.throws import generate_throws, position
+    from world_server.cell.throws import generate_throws, position
+    from world_server.lab import Lab
 
     throws: Frames = []
     with Lab() as lab:

@@ -28,9 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol.conventions import projection
-from world_server.cameras import PinholeCamera
-from world_server.latency import CommandSchedule, latency_steps
-from world_server.layout import (
+from world_server.cell.layout import (
     BALL_RADIUS_M,
     CAMERA_IDS,
     CAMERA_K,
@@ -40,8 +38,10 @@ from world_server.layout import (
     GRAVITY_M_S2,
     T_WORLD_CAMERA,
 )
-from world_server.profile import CellConfig, Profile
-from world_server.throws import WINDOWS, CatchWindow, Throw, Window, generate_throws, velocity
+from world_server.cell.profile import CellConfig, Profile
+from world_server.cell.throws import WINDOWS, CatchWindow, Throw, Window, generate_throws, velocity
+from world_server.imaging.cameras import PinholeCamera
+from world_server.robot.command_schedule import CommandSchedule, latency_steps
 
 __all__ = [
     "PRIORS",

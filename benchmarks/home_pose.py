@@ -3,11 +3,11 @@
     .venv/bin/python benchmarks/home_pose.py [--window extended] [--throws 200] [--seed 1]
 
 For each seeded throw of the window, with its true flight (drag coefficient included) and the arm
-at rest in a start pose, the catcher's own candidates (``vision_controller.interception``) give
+at rest in a start pose, the catcher's own candidates (``vision_controller.planning.interception``) give
 the catch the arm reaches with the most time to spare, when its first command takes effect one
 frame plus the real cell's latency after release. The home pose is the median, joint by joint,
 of those catches' joints from the thesis's ready pose; the script prints it and how many throws
-have a catch the arm reaches in time from either pose. ``world_server.profile.HOME_Q_DEG`` holds
+have a catch the arm reaches in time from either pose. ``world_server.cell.profile.HOME_Q_DEG`` holds
 the extended window's, rounded to 0.1 deg (seed 1, 200 throws: 47 of 200 from the ready pose,
 111 from the home pose; the live catcher catches more than either count, as it may meet the ball
 still moving).
@@ -19,14 +19,14 @@ import argparse
 
 import numpy as np
 
-from vision_controller.arm_motion import CommandedMotion
+from vision_controller.arm.motion import CommandedMotion
 from vision_controller.config import READY_Q_DEG
-from vision_controller.drag_identification import DragEstimate
-from vision_controller.interception import InterceptConfig, candidates
-from world_server.drag import draw_drag_k
-from world_server.layout import CAMERA_RATE_HZ
-from world_server.profile import REAL_LATENCY_S, CellConfig, Profile
-from world_server.throws import WINDOWS, Throw, Window, generate_throws, velocity
+from vision_controller.estimation.drag_fit import DragEstimate
+from vision_controller.planning.interception import InterceptConfig, candidates
+from world_server.cell.layout import CAMERA_RATE_HZ
+from world_server.cell.profile import REAL_LATENCY_S, CellConfig, Profile
+from world_server.cell.throws import WINDOWS, Throw, Window, generate_throws, velocity
+from world_server.physics.drag import draw_drag_k
 
 T_EFFECT_S = 1.0 / CAMERA_RATE_HZ + REAL_LATENCY_S  # the first command answers frame 1
 

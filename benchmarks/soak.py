@@ -1,7 +1,7 @@
 """Realtime soak (issue 13): the world on its 30 Hz clock with the controller for a given time; prints
 the overruns (frames published more than 5 ms after their slot), the late commands (taken after
 their deadline frame) and the distribution of the frame-to-command latency, as the world counts
-them (world_server.timing, docs/report.md ``summary.realtime``).
+them (world_server.node.timing, docs/report.md ``summary.realtime``).
 
     .venv/bin/python benchmarks/soak.py [--minutes 10] [--profile thesis|real] [--priority N]
         [--no-probe] [--json FILE] [--samples FILE]
@@ -44,7 +44,7 @@ from harness.settings import RunSettings
 from harness.shards import merge_world_stats
 from harness.stalls import command_windows, contrast, frame_windows, intervals, window_sums
 from protocol.conventions import CAMERA_RATE_HZ, Clock
-from world_server.profile import Profile
+from world_server.cell.profile import Profile
 
 _HISTOGRAM_MS = (0, 2, 4, 6, 8, 10, 15, 20, 33.3, 50, 100, math.inf)
 _ROLES = {"world": "world_server", "controller": "vision_controller"}

@@ -10,7 +10,7 @@ rendered every frame, every physics step simulated, no Zenoh, no controller. The
 applied them, so the bound renders the very frames the run rendered (checked: every throw ends
 exactly as it ended in the run). Issue 13 first measured the bound with the arm held still; that
 figure is printed too ("arm still"), but with the ball-free render kept while the arm stands
-(world_server.sim) a still arm costs little to render, so only the replayed bound does the run's
+(world_server.lab) a still arm costs little to render, so only the replayed bound does the run's
 work. Ratios are given end to end (the run's wall time, processes' start-up included) and steady
 (from the world's first throw to its last, ``serving_s``).
 
@@ -37,12 +37,12 @@ from harness.evaluation import evaluate
 from harness.rundata import RunData
 from harness.settings import RunSettings
 from vision_controller.config import Learning
-from world_server.episode import Episode, ThrowResult
-from world_server.latency import Command
-from world_server.layout import CAMERA_IDS
-from world_server.profile import CellConfig, Profile
-from world_server.sim import Lab
-from world_server.throws import Throw
+from world_server.cell.layout import CAMERA_IDS
+from world_server.cell.profile import CellConfig, Profile
+from world_server.cell.throws import Throw
+from world_server.lab import Lab
+from world_server.robot.command_schedule import Command
+from world_server.task.episode import Episode, ThrowResult
 
 # Timing is all a parallel run may change in a report.
 TIMING = {"controller_frame_pair_ms", "stage_median_ms", "wall_s", "throws_per_minute"}
@@ -229,8 +229,8 @@ def _frames(renderer: str, frames: int, queue) -> None:
 
     import pybullet
 
-    from world_server.cameras import opengl_projection, opengl_view
-    from world_server.throws import generate_throws, position
+    from world_server.cell.throws import generate_throws, position
+    from world_server.imaging.cameras import opengl_projection, opengl_view
 
     if renderer == "egl":
         connect = pybullet.connect

@@ -16,8 +16,8 @@ from pathlib import Path
 import zenoh
 
 from protocol import transport
-from world_server.profile import Profile
-from world_server.throws import Window
+from world_server.cell.profile import Profile
+from world_server.cell.throws import Window
 
 from . import options
 from .compare import CATCHER, THESIS_PIPELINE, VARIED, CompareSettings, Condition, Pipeline, compare, conditions

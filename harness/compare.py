@@ -22,8 +22,8 @@ import numpy as np
 
 from protocol.conventions import CAMERA_RATE_HZ
 from vision_controller.config import Estimator, Planner, PlannerConfig
-from world_server.profile import Profile
-from world_server.throws import Window
+from world_server.cell.profile import Profile
+from world_server.cell.throws import Window
 
 from .evaluation import evaluate
 from .rundata import ThrowRecord

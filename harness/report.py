@@ -198,7 +198,7 @@ def _verdicts(finished: list[dict]) -> dict:
 
 
 def _realtime(world_stats: dict | None) -> dict | None:
-    """How well a realtime world kept its clock (world_server.timing): None in lockstep, or when
+    """How well a realtime world kept its clock (world_server.node.timing): None in lockstep, or when
     the world reported no timing (a run read back from a recording)."""
     if world_stats is None or world_stats.get("realtime") is None:
         return None

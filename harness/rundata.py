@@ -70,7 +70,7 @@ class RunData:
     wall_s: float = 0.0
     settings: dict = field(default_factory=dict)  # how the run was made (throws, seed, clock, noise)
     first_throw: int | None = None  # the throw of the first throw event filed: its images are kept
-    # The world's own account of its time (world_server.server.WorldServer.run_stats), when it
+    # The world's own account of its time (world_server.node.server.WorldServer.run_stats), when it
     # wrote one: per-stage seconds, frame-to-command latencies, realtime overruns.
     world_stats: dict | None = None
     # Messages of a throw whose start event has not come yet (the harness hears the world on

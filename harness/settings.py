@@ -20,8 +20,8 @@ from pathlib import Path
 from protocol import keys
 from protocol.conventions import Clock
 from vision_controller.config import CatchAt, Estimator, Learning, Planner
-from world_server.profile import CellConfig, Profile
-from world_server.throws import Window
+from world_server.cell.profile import CellConfig, Profile
+from world_server.cell.throws import Window
 
 from .view.settings import ViewOutput
 
@@ -260,7 +260,7 @@ class RunSettings:
         """How many throws the run's list holds, any ``throw_slice`` aside."""
         if self.throws_file is None:
             return self.throws
-        from world_server.throws import load_throws
+        from world_server.cell.throws import load_throws
 
         return len(load_throws(self.throws_file))
 

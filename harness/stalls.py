@@ -1,5 +1,5 @@
 """What coincided with a realtime world's late frames and commands: the ``harness.procfs`` samples
-of the machine and the processes laid beside the overruns the world dated (``world_server.timing``).
+of the machine and the processes laid beside the overruns the world dated (``world_server.node.timing``).
 
 Between two samples lies an interval with its counters' differences: CPU steal, iowait and the
 machine's busy time (ms over all CPUs); the time no tick accounted anywhere (``lost_ms``: the

@@ -10,9 +10,8 @@ import sys
 import zenoh
 
 from protocol import transport
-
-from .config import READY_Q_DEG, CatchAt, ControllerConfig, Estimator, Learning, Planner
-from .controller import run
+from vision_controller.config import READY_Q_DEG, CatchAt, ControllerConfig, Estimator, Learning, Planner
+from vision_controller.node.controller import run
 
 
 def _add_choice(parser: argparse.ArgumentParser, flag: str, default: enum.Enum, help: str) -> None:

@@ -10,14 +10,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from protocol import keys
-
-from .arm import IRB2000, IRB2000_LIMITS, T_WORLD_BASE, ArmGeometry, ArmLimits
-from .drag_identification import DragFitConfig
-from .features import GreenThreshold
-from .ik_selection import FRONT_NOFLIP, IKBranch, within_limits
-from .interception import InterceptConfig
-from .prediction import CATCH_PLANE_X_M
-from .tracking import TrackerConfig
+from vision_controller.arm.ik_selection import FRONT_NOFLIP, IKBranch, within_limits
+from vision_controller.arm.model import IRB2000, IRB2000_LIMITS, T_WORLD_BASE, ArmGeometry, ArmLimits
+from vision_controller.estimation.drag_fit import DragFitConfig
+from vision_controller.estimation.prediction import CATCH_PLANE_X_M
+from vision_controller.perception.color import GreenThreshold
+from vision_controller.perception.tracking import TrackerConfig
+from vision_controller.planning.interception import InterceptConfig
 
 __all__ = ["READY_Q_DEG", "CatchAt", "ControllerConfig", "Estimator", "Learning", "Planner", "PlannerConfig"]
 

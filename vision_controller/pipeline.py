@@ -23,21 +23,20 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from protocol.conventions import DecisionStatus
-
-from .arm import GRIPPER, grasp_pose_world
-from .arm_motion import CommandedMotion
-from .catch_choice import choose_row, committed
-from .config import Estimator, Planner, PlannerConfig
-from .decision import Decision
-from .drag_identification import DragEstimate, DragPrior, identify_with_drag
-from .flight import crossing_times
-from .grasp import close_time
-from .identification import ThrowEstimate, identify, identify_from_rays
-from .ik_selection import solve
-from .interception import CatchCandidate, candidate_table, still_meets
-from .prediction import Crossing, predict_crossing
-from .tracking import BallTracker, Tracked
-from .triangulation import triangulate
+from vision_controller.arm.grasp import close_time
+from vision_controller.arm.ik_selection import solve
+from vision_controller.arm.model import GRIPPER, grasp_pose_world
+from vision_controller.arm.motion import CommandedMotion
+from vision_controller.cameras.triangulation import triangulate
+from vision_controller.config import Estimator, Planner, PlannerConfig
+from vision_controller.estimation.drag_fit import DragEstimate, DragPrior, identify_with_drag
+from vision_controller.estimation.flight import crossing_times
+from vision_controller.estimation.prediction import Crossing, predict_crossing
+from vision_controller.estimation.regression import ThrowEstimate, identify, identify_from_rays
+from vision_controller.perception.tracking import BallTracker, Tracked
+from vision_controller.planning.catch_choice import choose_row, committed
+from vision_controller.planning.decision import Decision
+from vision_controller.planning.interception import CatchCandidate, candidate_table, still_meets
 
 __all__ = ["CatchPlanner", "Detected", "StereoRig"]
 

@@ -11,13 +11,12 @@ import zenoh
 
 from protocol import transport
 from protocol.conventions import Clock
-
-from .config import WorldConfig
-from .interpolator import JointLimits
-from .noise import NoiseConfig
-from .profile import CellConfig, Profile
-from .server import run
-from .throws import WINDOWS, Window, generate_throws, load_throws
+from world_server.cell.profile import CellConfig, Profile
+from world_server.cell.throws import WINDOWS, Window, generate_throws, load_throws
+from world_server.imaging.noise import NoiseConfig
+from world_server.node.config import WorldConfig
+from world_server.node.server import run
+from world_server.robot.interpolator import JointLimits
 
 _SWITCH = {"on": True, "off": False}
 

@@ -6,7 +6,7 @@ are up to one frame (33 ms) older than it; in that time a 6 m/s ball flies 0.2 m
 moves centimetres. ``gripper_moment`` carries both forward to the contact time: the ball in free
 flight, the arm with the joint velocities and accelerations the robot reported (the motion of the
 TCP from the arm's kinematics, applied to the reported pose), the fingers at their stroke rate.
-Geometry comes from the world's own numbers (``world_server.robot``): the fingers from its gripper
+Geometry comes from the world's own numbers (``world_server.robot.urdf``): the fingers from its gripper
 constants, the palm and the housing from the collision boxes of its URDF.
 """
 
@@ -21,10 +21,10 @@ from matplotlib.patches import Circle, Polygon, Rectangle
 from scipy.spatial import ConvexHull
 
 import protocol
-from vision_controller.arm import IRB2000
-from vision_controller.kinematics import forward
-from world_server import robot
-from world_server.layout import BALL_RADIUS_M, GRAVITY_M_S2
+from vision_controller.arm.kinematics import forward
+from vision_controller.arm.model import IRB2000
+from world_server.cell.layout import BALL_RADIUS_M, GRAVITY_M_S2
+from world_server.robot import urdf as robot
 
 from ..rundata import ThrowRecord
 from .canvas import TRUE, note

@@ -4,7 +4,7 @@ Sampled where the robot reports, once per camera frame (30 Hz): speeds are ``Rob
 (differences of ``q_deg`` over the frame interval where a run did not report them, the thesis
 profile), accelerations the differences of those speeds over the frame interval, i.e. the mean
 acceleration of each frame, which can never exceed the largest acceleration inside it. The
-limits are the world's own (``world_server.robot``: the axis speeds and the interpolator's
+limits are the world's own (``world_server.robot.urdf``: the axis speeds and the interpolator's
 acceleration assumptions).
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 import protocol
-from world_server import robot
+from world_server.robot import urdf as robot
 
 from ..rundata import ThrowRecord
 from .canvas import figure, legend, note, save
@@ -129,6 +129,6 @@ def joint_motion_figure(record: ThrowRecord, title: str) -> Figure:
         ax.set_xlabel("t (s since release)")
         ax.grid(alpha=0.3)
         legend(ax, loc="center left", bbox_to_anchor=(1.01, 0.5))
-    limits = "limits: the axis speeds and the real cell's interpolator accelerations (world_server.robot)"
+    limits = "limits: the axis speeds and the real cell's interpolator accelerations (world_server.robot.urdf)"
     fig.suptitle(f"{title}\nsampled at the camera frames (30 Hz); {limits}")
     return fig

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.ticker import MaxNLocator
 
-from world_server.layout import CATCH_RADIUS_M
+from world_server.cell.layout import CATCH_RADIUS_M
 
 from ..rundata import RunData
 from .canvas import figure, legend, note, save

@@ -13,8 +13,8 @@ import numpy as np
 from matplotlib.patches import Circle
 
 from protocol.conventions import CAMERA_IDS
-from vision_controller.features import segment_green
-from world_server.layout import CATCH_PLANE_X_M, CATCH_RADIUS_M
+from vision_controller.perception.color import segment_green
+from world_server.cell.layout import CATCH_PLANE_X_M, CATCH_RADIUS_M
 
 from ..rundata import RunData, ThrowRecord
 from .canvas import MEASURED, TRUE, figure, image_axes, image_size, legend, noise_text, note, project_world, save

@@ -3,7 +3,7 @@
 Everything here is static in Rerun (logged once, on no timeline); ``scene`` calls it and then
 moves the arm with each ``RobotState``.
 
-The arm is drawn from the URDF the world itself uses (``world_server.robot``), once the first
+The arm is drawn from the URDF the world itself uses (``world_server.robot.urdf``), once the first
 ``RobotState`` shows which gripper it has: the real cell's, with moving fingers, when the state
 reports ``gripper_closed``; the thesis's rigid one otherwise.
 
@@ -21,9 +21,9 @@ import numpy as np
 import rerun as rr
 
 import protocol
-from world_server import robot
-from world_server.layout import CATCH_PLANE_X_M, T_WORLD_BASE
-from world_server.throws import STANDARD_WINDOW
+from world_server.cell.layout import CATCH_PLANE_X_M, T_WORLD_BASE
+from world_server.cell.throws import STANDARD_WINDOW
+from world_server.robot import urdf as robot
 
 __all__ = [
     "ARM_FRAME_PREFIX",

@@ -31,8 +31,8 @@ import rerun as rr
 
 import protocol
 from protocol.conventions import STAGES, DecisionStatus, project, projection
-from world_server import robot
-from world_server.layout import BALL_RADIUS_M
+from world_server.cell.layout import BALL_RADIUS_M
+from world_server.robot import urdf as robot
 
 from .cell import RERUN_PIXEL_OFFSET, finger_joint_value, log_arm, log_camera, log_cell
 from .trajectory import path_ahead

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from world_server.drag import rk4_step
-from world_server.layout import BALL_RADIUS_M, GRAVITY_M_S2
+from world_server.cell.layout import BALL_RADIUS_M, GRAVITY_M_S2
+from world_server.physics.drag import rk4_step
 
 __all__ = ["DRAG_STEP_S", "PATH_STEP_S", "path_ahead", "positions", "release_state"]
 

@@ -1,0 +1,142 @@
+"""The catcher (estimator drag, planner intercept) through the pipeline, without Zenoh."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from protocol.conventions import DecisionStatus, project, projection
+from vision_controller.arm.kinematics import forward
+from vision_controller.arm.model import GRIPPER, IRB2000, T_WORLD_BASE
+from vision_controller.arm.motion import CommandedMotion
+from vision_controller.config import READY_Q_DEG, Estimator, Planner, PlannerConfig
+from vision_controller.estimation.regression import GRAVITY_M_S2
+from vision_controller.pipeline import CatchPlanner, StereoRig
+from world_server.cell.layout import CAMERA_K, T_WORLD_CAMERA
+from world_server.cell.throws import generate_throws, position, velocity
+from world_server.lab import Lab
+
+P = {cam: projection(CAMERA_K[cam], T_WORLD_CAMERA[cam]) for cam in ("cam2", "cam3")}
+RIG = StereoRig("cam2", "cam3", P["cam2"], P["cam3"])
+CATCHER = PlannerConfig(estimator=Estimator.DRAG, planner=Planner.INTERCEPT, latency_s=0.06)
+
+
+def _flight(throw, k):
+    def f(_, y):
+        v = y[3:]
+        return np.r_[v, -k * np.linalg.norm(v) * v - [0.0, 0.0, GRAVITY_M_S2]]
+
+    return solve_ivp(f, (0.0, 1.2), np.r_[throw.p0, velocity(throw)], rtol=1e-12, atol=1e-12, dense_output=True).sol
+
+
+def _run(planner, flight, frames, latency_s=0.06, seen=lambda k, cam: True):
+    decisions = []
+    for k in range(frames):
+        t = k / 30.0
+        uv = {cam: project(Pc, flight(t)[:3]) for cam, Pc in P.items() if seen(k, cam)}
+        decisions.append(planner.plan(t, uv, latency_s))
+    return decisions
+
+
+def test_the_catcher_moves_from_the_second_frame_pair_and_ends_on_the_ball_facing_it():
+    rng = np.random.default_rng(1)
+    for throw in generate_throws(6, seed=31):
+        flight = _flight(throw, 0.014 * rng.uniform(0.85, 1.15))
+        planner = CatchPlanner(RIG, CATCHER)
+        decisions = _run(planner, flight, 14)
+        assert decisions[0].status is DecisionStatus.COLLECTING_SAMPLES
+        np.testing.assert_array_equal(decisions[0].q_deg, READY_Q_DEG)
+        assert decisions[0].t_arrive_s is None and decisions[0].t_close_s is None
+        assert all(d.status in (DecisionStatus.PREDICTED, DecisionStatus.TOO_LATE) for d in decisions[1:])
+        last = decisions[-1]
+        t_catch = last.crossing.t_P
+        # The commanded pose puts the TCP where the ball will be then (or, the command kept, close
+        # enough), facing the incoming ball within the gripper's tolerance.
+        T_world_tool = T_WORLD_BASE @ forward(IRB2000, np.deg2rad(last.q_deg))
+        p_ball, v_ball = flight(t_catch)[:3], flight(t_catch)[3:]
+        assert np.linalg.norm(T_world_tool[:3, 3] - p_ball) < CATCHER.intercept.keep_within_m + 2e-3
+        angle = np.arccos(-T_world_tool[:3, 2] @ v_ball / np.linalg.norm(v_ball))
+        assert angle < np.deg2rad(25.0)
+        # Arrival asked for just before the ball, the fingers shut just after it lands.
+        assert last.t_arrive_s == pytest.approx(t_catch - CATCHER.intercept.margin_s, abs=5e-3)
+        assert last.t_close_s + GRIPPER.stroke_s == pytest.approx(t_catch + CATCHER.shut_after_s, abs=2e-3)
+        assert last.latency_s == 0.06
+        assert last.drag_k_per_m is not None and last.catch_sigma_m < 5e-3
+
+
+def test_the_catch_is_reached_in_the_replayed_motion_when_the_planner_says_on_time():
+    throw = generate_throws(1, seed=32)[0]
+    flight = _flight(throw, 0.014)
+    planner = CatchPlanner(RIG, CATCHER)
+    decisions = _run(planner, flight, 14)
+    # The motion the robot controller makes of these commands, each taking effect 60 ms late.
+    robot = CommandedMotion(np.deg2rad(READY_Q_DEG))
+    for k, d in enumerate(decisions):
+        robot.command(k / 30.0 + 0.06, np.deg2rad(d.q_deg), d.t_arrive_s)
+    last = decisions[-1]
+    T_world_tool = T_WORLD_BASE @ forward(IRB2000, robot.state_at(last.crossing.t_P).q)
+    miss = np.linalg.norm(T_world_tool[:3, 3] - flight(last.crossing.t_P)[:3])
+    if last.status is DecisionStatus.PREDICTED:
+        assert miss < 5e-3
+    else:
+        assert last.status is DecisionStatus.TOO_LATE and "late" in last.detail
+
+
+def test_lost_frames_keep_the_last_command_with_its_timing():
+    throw = generate_throws(1, seed=33)[0]
+    flight = _flight(throw, 0.014)
+    planner = CatchPlanner(RIG, CATCHER)
+    decisions = _run(planner, flight, 8)
+    lost = planner.plan(8 / 30.0, {}, 0.06)
+    assert lost.status is DecisionStatus.SAMPLE_LOST
+    np.testing.assert_array_equal(lost.q_deg, decisions[-1].q_deg)
+    assert (lost.t_arrive_s, lost.t_close_s) == (decisions[-1].t_arrive_s, decisions[-1].t_close_s)
+
+
+def test_one_camera_frames_keep_it_predicting():
+    throw = generate_throws(1, seed=34)[0]
+    planner = CatchPlanner(RIG, CATCHER)
+    decisions = _run(planner, _flight(throw, 0.014), 12, seen=lambda k, cam: k < 3 or cam == ("cam2", "cam3")[k % 2])
+    assert all(d.status in (DecisionStatus.PREDICTED, DecisionStatus.TOO_LATE) for d in decisions[3:])
+
+
+def test_drag_with_the_plane_planner_catches_at_the_thesis_plane():
+    throw = generate_throws(1, seed=35)[0]
+    flight = _flight(throw, 0.014)
+    planner = CatchPlanner(RIG, dataclasses.replace(CATCHER, planner=Planner.PLANE))
+    last = _run(planner, flight, 14)[-1]
+    assert last.status is DecisionStatus.PREDICTED and last.crossing.X_P == -3.0
+    assert last.t_arrive_s is None and last.t_close_s is None and last.drag_k_per_m is not None
+    t = last.crossing.t_P
+    np.testing.assert_allclose(flight(t)[0], -3.0, atol=1e-6)
+    np.testing.assert_allclose(last.crossing.point, flight(t)[:3], atol=2e-3)
+
+
+def test_on_rendered_frames_it_runs_every_stage():
+    throw = generate_throws(1, seed=36)[0]
+    with Lab() as lab:
+        c2, c3 = lab.cameras["cam2"], lab.cameras["cam3"]
+        rig = StereoRig("cam2", "cam3", projection(c2.K, c2.T_world_camera), projection(c3.K, c3.T_world_camera))
+        planner = CatchPlanner(rig, CATCHER)
+        for k in range(10):
+            lab.place_ball(position(throw, k / 30.0))
+            decision = planner.step(k / 30.0, {cam: lab.render(cam) for cam in ("cam2", "cam3")})
+    assert decision.status in (DecisionStatus.PREDICTED, DecisionStatus.TOO_LATE)
+    assert decision.latency_s == CATCHER.latency_s  # no measurement given: the prior
+    assert decision.drag_k_per_m < 0.014  # a vacuum throw pulls k below the prior
+    assert set(planner.timings) >= {"segmentation", "identification", "prediction", "ik", "frame_pair"}
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"planner": Planner.INTERCEPT}, "planner intercept needs estimator drag"),
+        ({"planner": "intercept"}, "planner must be a Planner"),
+        ({"estimator": Estimator.DRAG, "latency_s": -0.01}, r"latency_s must be in \[0, 1\] s"),
+        ({"estimator": Estimator.DRAG, "drag_first_observations": 3}, "drag_first_observations must be >="),
+    ],
+)
+def test_bad_settings_are_rejected(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PlannerConfig(**kwargs)

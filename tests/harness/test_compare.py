@@ -1,0 +1,100 @@
+"""``catchlab compare``: pipelines side by side on the same throws, condition by condition."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from harness.__main__ import cli
+from harness.compare import (
+    CATCHER,
+    THESIS_PIPELINE,
+    CompareSettings,
+    Condition,
+    Pipeline,
+    compare,
+    conditions,
+    error_by_time_to_catch,
+)
+from harness.console import compare_tables
+from harness.evaluation import evaluate
+from harness.settings import RunSettings
+from vision_controller.config import Estimator, Planner
+from world_server.cell.profile import Profile
+from world_server.cell.throws import Window
+
+
+def test_pipelines_are_named_estimator_plus_planner():
+    assert Pipeline.parse("drag+intercept") == CATCHER
+    assert Pipeline.parse(" thesis+plane ") == THESIS_PIPELINE
+    assert Pipeline.parse("rays+plane") == Pipeline(Estimator.RAYS, Planner.PLANE)
+    for bad in ("drag", "drag+", "kalman+plane", "drag+intercept+x"):
+        with pytest.raises(ValueError, match="expected thesis|rays|drag"):
+            Pipeline.parse(bad)
+
+
+def test_conditions_are_every_combination_in_order():
+    grid = conditions([Profile.THESIS, Profile.REAL], [Window.STANDARD], [0, 2], [0, 0.2])
+    assert len(grid) == 8
+    assert grid[0] == Condition(Profile.THESIS, Window.STANDARD, 0.0, 0.0)
+    assert grid[3].label == "thesis, standard, 2 px, 20 % lost"
+    assert grid[4].label == "real, standard"
+
+
+def test_a_pipeline_the_planner_refuses_is_refused_before_any_run():
+    with pytest.raises(ValueError, match="planner intercept needs estimator drag"):
+        cells = conditions([Profile.THESIS], [Window.STANDARD], [0], [0])
+        CompareSettings(RunSettings(), cells, (Pipeline(Estimator.RAYS, Planner.INTERCEPT),))
+    with pytest.raises(ValueError, match="frame loss not in"):
+        CompareSettings(RunSettings(), (Condition(Profile.REAL, Window.STANDARD, 0.0, 1.0),))
+
+
+def test_prediction_errors_are_binned_by_the_time_left_at_their_frame():
+    throws = [
+        # frames 3 and 9 of a throw crossing at 0.5 s: 0.4 and 0.2 s left
+        {"t_cross_s": 0.5, "predictions": [{"frame": 3, "error_m": 0.03}, {"frame": 9, "error_m": 0.01}]},
+        {"t_cross_s": 0.5, "predictions": [{"frame": 10, "error_m": 0.02}]},  # 0.1667 s left
+        {"t_cross_s": None, "predictions": [{"frame": 1, "error_m": 9.0}]},  # never crossed: left out
+    ]
+    rows = error_by_time_to_catch(throws)
+    assert [r["count"] for r in rows] == [0, 1, 1, 0, 1]
+    assert rows[1]["median_m"] == 0.02 and rows[2]["median_m"] == 0.01 and rows[4]["median_m"] == 0.03
+    assert rows[0]["median_m"] is None and rows[-1]["to_s"] is None and not math.isinf(rows[-2]["to_s"])
+
+
+def test_both_pipelines_run_every_condition_on_the_same_throws(tmp_path):
+    run = RunSettings(throws=2, seed=4)
+    grid = conditions([Profile.THESIS], [Window.STANDARD], [0.0, 1.0], [0.0])
+    result = compare(CompareSettings(run, grid, report=tmp_path / "c.json"))
+    assert [(c.condition.centroid_noise_px, c.pipeline) for c in result.cells] == [
+        (0.0, THESIS_PIPELINE),
+        (0.0, CATCHER),
+        (1.0, THESIS_PIPELINE),
+        (1.0, CATCHER),
+    ]
+    # A cell is the ordinary run of its settings: the same as evaluating them alone.
+    alone = evaluate(RunSettings(throws=2, seed=4, centroid_noise_px=1.0, profile=Profile.THESIS)).summary
+    assert result.cell(grid[1], THESIS_PIPELINE).figures["catch_rate"] == alone["catch_rate"]
+    assert result.cell(grid[1], THESIS_PIPELINE).figures["miss_m"] == alone["miss_m"]
+    document = json.loads((tmp_path / "c.json").read_text())
+    assert document["pipelines"] == ["thesis+plane", "drag+intercept"]
+    assert len(document["cells"]) == 4 and "estimator" not in document["settings"]
+    assert document["cells"][3]["condition"] == {
+        "profile": "thesis",
+        "window": "standard",
+        "centroid_noise_px": 1.0,
+        "drop_frames": 0.0,
+    }
+    tables = compare_tables(result)
+    assert "| thesis, standard, 1 px |" in tables and "drag+intercept: caught" in tables
+
+
+def test_the_command_line_refuses_an_unknown_pipeline_or_profile(capsys):
+    with pytest.raises(SystemExit):
+        cli(["compare", "--pipelines", "drag+fixed"])
+    assert "pipeline 'drag+fixed'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli(["compare", "--profiles", "lab"])
+    assert "comma-separated list of thesis|real" in capsys.readouterr().err

@@ -1,0 +1,286 @@
+"""The ball's flight in air: quadratic drag, integrated with fixed-step RK4 and its sensitivities.
+
+Beyond the thesis (whose ball flies in vacuum, eq. 1-3): a ball in air decelerates along its
+velocity, ``a = g - k |v| v`` with ``g = (0, 0, -9.82)`` m/s^2 and the drag coefficient
+``k = rho Cd A / (2 m)`` (1/m; about 0.014 for the lab's 60 mm, 57 g ball). The ODE has no closed
+form, so it is integrated on a fixed grid with classical RK4, together with its variational
+equations: the sensitivity ``S = d(p, v)(t) / d(p_ref, v_ref, k)`` (6 x 7) follows
+``S' = A(v) S + B(v)`` with ``A = [[0, I], [0, -k (|v| I + v v^T / |v|)]]`` and ``B`` the k column
+``[0; -|v| v]``. A fit then gets its Jacobian exactly from the same integration (no finite
+differences), and a prediction its covariance.
+
+Between grid nodes, every quantity is a cubic Hermite interpolant of the nodes' values and the
+ODE's derivatives there. The flight is smooth on the scale of a grid step (drag changes the
+velocity by under 1 % per 1/30 s), so RK4 and the interpolant stay within micrometres of a tight
+``scipy.integrate.solve_ivp`` solution over a throw (tests/controller/test_flight.py).
+
+The nodes are integrated when first read, and every span of one flight (same state, start, step)
+shares them: a planner asking for a second of flight reads it only until the ball has crossed the
+catch region, and the next frame's fit, starting from this one's state, integrates nothing
+again. Node n is the same numbers however far the integration goes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from vision_controller.estimation.regression import GRAVITY_M_S2
+
+__all__ = ["STATE_SIZE", "FlightSolution", "crossing_times", "integrate"]
+
+STATE_SIZE = 7  # p_ref (3), v_ref (3), k: the parameters a flight depends on
+
+_N = 6 + 6 * STATE_SIZE  # p, v and their sensitivities, flattened
+
+
+def _derivative(y: np.ndarray, k: float, g: float) -> np.ndarray:
+    """dy/dt of the augmented state ``y`` (48,): p, v, dp/dstate (3x7), dv/dstate (3x7)."""
+    v = y[3:6]
+    speed = math.sqrt(v.dot(v))  # v @ v's dot product, correctly rounded root as np.sqrt's
+    # -k |v| times all of y at once: what dv/dt and dS_v/dt start from (the rest is overwritten).
+    out = np.multiply(y, -k * speed)
+    out[0:3] = v
+    out[5] -= g
+    out[6:27] = y[27:]
+    # d(|v| v)/dv = |v| I + v v^T / |v|, applied to S_v without forming it.
+    if speed > 0.0:
+        along = np.multiply.outer(v, v @ y[27:].reshape(3, STATE_SIZE))
+        along *= k / speed
+        out[27:] -= along.ravel()
+    out[27 + 6 :: STATE_SIZE] -= speed * v  # the k column of dS_v
+    return out
+
+
+class _Nodes:
+    """The RK4 nodes of one flight (state, ``t_ref_s``, step, g), integrated as far as asked and
+    kept, so every span of that flight shares them: node n is the same numbers however far the
+    integration goes (each step depends on the node before it only)."""
+
+    def __init__(self, state: np.ndarray, t_ref_s: float, step_s: float, g: float) -> None:
+        self.state, self.t_ref_s, self.step_s, self.g = state.copy(), t_ref_s, step_s, g
+        self.k = float(state[6])
+        self.y = np.zeros((16, _N))
+        self.dy = np.empty((16, _N))
+        self.y[0, :6] = state[:6]
+        S0 = np.zeros((6, STATE_SIZE))
+        S0[:, :6] = np.eye(6)
+        self.y[0, 6:27] = S0[:3].ravel()
+        self.y[0, 27:] = S0[3:].ravel()
+        self.count = 1  # nodes with their y
+        self.with_dy = 0  # nodes with their dy too
+
+    def same_flight(self, state: np.ndarray, t_ref_s: float, step_s: float, g: float) -> bool:
+        return (t_ref_s, step_s, g) == (self.t_ref_s, self.step_s, self.g) and np.array_equal(state, self.state)
+
+    def ensure(self, count: int) -> None:
+        """Integrate until the first ``count`` nodes have their y and dy."""
+        if count > len(self.y):
+            size = max(count, 2 * len(self.y))
+            self.y = np.concatenate([self.y, np.zeros((size - len(self.y), _N))])
+            self.dy = np.concatenate([self.dy, np.empty((size - len(self.dy), _N))])
+        y, dy, k, g, h = self.y, self.dy, self.k, self.g, self.step_s
+        half_h, sixth_h = 0.5 * h, h / 6.0
+        for n in range(self.count - 1, count - 1):
+            k1 = dy[n] if self.with_dy > n else _derivative(y[n], k, g)
+            k2 = _derivative(y[n] + half_h * k1, k, g)
+            k3 = _derivative(y[n] + half_h * k2, k, g)
+            k4 = _derivative(y[n] + h * k3, k, g)
+            dy[n] = k1
+            y[n + 1] = y[n] + sixth_h * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            self.count, self.with_dy = n + 2, n + 1
+        if self.with_dy < count:
+            dy[count - 1] = _derivative(y[count - 1], k, g)
+            self.with_dy = count
+
+
+class FlightSolution:
+    """One integrated flight: the grid ``t_s`` (M,), the augmented state ``y`` (M, 48) at each
+    node and its time derivative ``dy`` (M, 48), from which ``at`` interpolates.
+
+    The nodes are integrated as they are first needed (``at``, ``crossing_times``; ``y`` and
+    ``dy`` need them all): a planner that reads the flight only up to the catch region does not
+    integrate it further, and the numbers are the same either way.
+    """
+
+    def __init__(self, nodes: _Nodes, steps: int) -> None:
+        self._nodes = nodes
+        self.t_s = nodes.t_ref_s + nodes.step_s * np.arange(steps + 1)
+
+    @property
+    def y(self) -> np.ndarray:
+        return self._upto(len(self.t_s))[0]
+
+    @property
+    def dy(self) -> np.ndarray:
+        return self._upto(len(self.t_s))[1]
+
+    @property
+    def t_end_s(self) -> float:
+        return float(self.t_s[-1])
+
+    def _upto(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """y and dy of the first ``count`` nodes (at most all of this span's)."""
+        count = min(count, len(self.t_s))
+        self._nodes.ensure(count)
+        return self._nodes.y[:count], self._nodes.dy[:count]
+
+    def at(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and their sensitivities at the times ``t_s``.
+
+        Parameters
+        ----------
+        t_s : array-like, shape (n,)
+            Times (s) inside the integrated span ``[t_s[0], t_end_s]``.
+
+        Returns
+        -------
+        p_world : ndarray, shape (n, 3)
+            Ball centre, m.
+        v_world : ndarray, shape (n, 3)
+            Ball velocity, m/s.
+        dp_dstate : ndarray, shape (n, 3, 7)
+            d p_world / d (p_ref, v_ref, k).
+        dv_dstate : ndarray, shape (n, 3, 7)
+            d v_world / d (p_ref, v_ref, k).
+
+        Raises
+        ------
+        ValueError
+            If a time lies outside the integrated span or is not finite.
+        """
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        if t.ndim != 1:
+            raise ValueError(f"FlightSolution.at: expected times of shape (n,), got {t.shape}")
+        lo, hi = self.t_s[0], self.t_s[-1]
+        slack = 1e-9 * max(1.0, abs(hi))
+        if not np.all(np.isfinite(t)) or np.any(t < lo - slack) or np.any(t > hi + slack):
+            raise ValueError(f"FlightSolution.at: times must lie in [{lo:.6f}, {hi:.6f}] s, got {t.min()}..{t.max()}")
+        y = self._interpolate(t)
+        n = len(t)
+        return (
+            y[:, 0:3],
+            y[:, 3:6],
+            y[:, 6:27].reshape(n, 3, STATE_SIZE),
+            y[:, 27:].reshape(n, 3, STATE_SIZE),
+        )
+
+    def _interpolate(self, t: np.ndarray, columns=slice(None)) -> np.ndarray:
+        """The cubic Hermite interpolant of the nodes' ``columns`` of y at the times ``t`` (n,)
+        inside the span; elementwise, so a column is the same numbers whichever are asked."""
+        i = np.clip(np.searchsorted(self.t_s, t, side="right") - 1, 0, len(self.t_s) - 2)
+        y_nodes, dy_nodes = self._upto(int(i.max()) + 2)
+        y_nodes, dy_nodes = y_nodes[:, columns], dy_nodes[:, columns]
+        h = self.t_s[i + 1] - self.t_s[i]
+        s = ((t - self.t_s[i]) / h)[:, None]
+        s2, s3 = s * s, s * s * s
+        return (
+            (2 * s3 - 3 * s2 + 1) * y_nodes[i]
+            + (s3 - 2 * s2 + s) * h[:, None] * dy_nodes[i]
+            + (-2 * s3 + 3 * s2) * y_nodes[i + 1]
+            + (s3 - s2) * h[:, None] * dy_nodes[i + 1]
+        )
+
+
+def integrate(
+    state,
+    t_ref_s: float,
+    t_end_s: float,
+    step_s: float = 1.0 / 60.0,
+    g: float = GRAVITY_M_S2,
+    like: FlightSolution | None = None,
+) -> FlightSolution:
+    """RK4 of the drag ODE and its sensitivities from ``t_ref_s`` to (at least) ``t_end_s``.
+
+    Parameters
+    ----------
+    state : array-like, shape (7,)
+        ``(x, y, z, vx, vy, vz, k)``: the ball's position (m) and velocity (m/s) in the world frame
+        at ``t_ref_s``, and the drag coefficient k (1/m, >= 0; 0 is vacuum, eq. 1-3).
+    t_ref_s, t_end_s : float
+        Start and end of the span, s; ``t_end_s >= t_ref_s``. The last node is the first grid
+        node at or after ``t_end_s``.
+    step_s : float
+        Grid step, s.
+    g : float
+        Gravitational acceleration along world -z, m/s^2.
+    like : FlightSolution, optional
+        An integration of the same flight (``state``, ``t_ref_s``, ``step_s``, ``g``) over any
+        span: its nodes are shared, not integrated again. Ignored when it is another flight.
+
+    Returns
+    -------
+    FlightSolution
+
+    Raises
+    ------
+    ValueError
+        If ``state`` is not 7 finite numbers, k is negative, the span is reversed or the step is
+        not positive.
+    """
+    state = np.asarray(state, dtype=float)
+    if state.shape != (STATE_SIZE,) or not np.all(np.isfinite(state)):
+        raise ValueError(f"integrate: expected a finite state of shape (7,), got {state.shape} {state}")
+    k = float(state[6])
+    if k < 0.0:
+        raise ValueError(f"integrate: drag coefficient k must be >= 0, got {k}")
+    if not (np.isfinite(step_s) and step_s > 0.0):
+        raise ValueError(f"integrate: step_s must be > 0, got {step_s}")
+    if not (np.isfinite(t_ref_s) and np.isfinite(t_end_s)) or t_end_s < t_ref_s:
+        raise ValueError(f"integrate: expected t_ref_s <= t_end_s, got {t_ref_s} and {t_end_s}")
+    steps = max(1, int(np.ceil((t_end_s - t_ref_s) / step_s - 1e-9)))
+    if like is not None and like._nodes.same_flight(state, t_ref_s, step_s, g):
+        return FlightSolution(like._nodes, steps)
+    return FlightSolution(_Nodes(state, t_ref_s, step_s, g), steps)
+
+
+def crossing_times(flight: FlightSolution, planes_x_m) -> np.ndarray:
+    """When the ball crosses each plane ``X = x`` while flying toward -x.
+
+    Parameters
+    ----------
+    flight : FlightSolution
+    planes_x_m : array-like, shape (n,)
+        World X of each plane, m.
+
+    Returns
+    -------
+    t_s : ndarray, shape (n,)
+        The first crossing of each plane within the integrated span (s), NaN where there is none.
+    """
+    planes_x_m = np.atleast_1d(np.asarray(planes_x_m, dtype=float))
+    # The first crossing node j of each plane, on as many nodes as it takes (integrated on demand;
+    # the first crossing among the first nodes is the first among all).
+    j = np.full(len(planes_x_m), -1)
+    count = max(2, min(flight._nodes.count, len(flight.t_s)))
+    while True:
+        y, _ = flight._upto(count)
+        x_nodes, vx_nodes = y[:, 0], y[:, 3]
+        open_ = j < 0
+        crosses = (
+            (x_nodes[None, :-1] > planes_x_m[open_, None])
+            & (x_nodes[None, 1:] <= planes_x_m[open_, None])
+            & (vx_nodes[None, 1:] < 0)
+        )
+        j[open_] = np.where(np.any(crosses, axis=1), np.argmax(crosses, axis=1), -1)
+        if np.all(j >= 0) or count == len(flight.t_s):
+            break
+        # On to where the ball, flying on as now, passes the farthest plane still to cross (all
+        # the span when it is past that plane already or not flying toward it).
+        beyond_m, vx = x_nodes[-1] - np.min(planes_x_m[j < 0]), vx_nodes[-1]
+        if vx < 0 and beyond_m > 0:
+            count = min(len(flight.t_s), count + 1 + int(np.ceil(beyond_m / (-vx * flight._nodes.step_s))))
+        else:
+            count = len(flight.t_s)
+    t = np.full(len(planes_x_m), np.nan)
+    found = j >= 0
+    if np.any(found):
+        jf = j[found]
+        s = (x_nodes[jf] - planes_x_m[found]) / (x_nodes[jf] - x_nodes[jf + 1])
+        t[found] = flight.t_s[jf] + s * (flight.t_s[jf + 1] - flight.t_s[jf])
+        # Newton on the interpolant: the node-wise linear guess is off by ~|a| h^2 / 8 / |v|.
+        for _ in range(3):
+            x, vx = flight._interpolate(t[found], [0, 3]).T  # at()'s x and vx
+            t[found] = np.clip(t[found] - (x - planes_x_m[found]) / vx, flight.t_s[0], flight.t_end_s)
+    return t

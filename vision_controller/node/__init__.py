@@ -1,0 +1,32 @@
+"""The controller's Zenoh shell: calibration in, frame pairs in, joint commands out."""
+
+# the process
+# the cameras' calibration from the world
+from .calibration_client import fetch_calibration, rig_from
+from .controller import VisionController, run
+
+# decoded, checked subscriptions into one inbox
+from .intake import Intake, WorldPresence
+
+# commands and traces out
+from .outbox import Outbox
+
+# what the robot's states report back
+from .robot_feedback import RobotFeedback
+
+# the per-frame trace message and stage timings
+from .trace import StageTimes, log_timing, trace_message
+
+__all__ = [
+    "VisionController",
+    "run",
+    "fetch_calibration",
+    "rig_from",
+    "Intake",
+    "WorldPresence",
+    "Outbox",
+    "RobotFeedback",
+    "StageTimes",
+    "log_timing",
+    "trace_message",
+]

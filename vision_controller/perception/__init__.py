@@ -1,0 +1,36 @@
+"""Finding the ball in an image."""
+
+# the colour detector: the green ball's centroid
+from .color import (
+    BallDetection,
+    Blobs,
+    GreenThreshold,
+    PixelBox,
+    ball_detection,
+    detect_ball,
+    find_blobs,
+    green_margin,
+    largest_blob,
+    segment_green,
+)
+
+# the tracking window: look where the ball is predicted
+from .tracking import BallTracker, Tracked, TrackerConfig, detect_ball_in_window, search_window
+
+__all__ = [
+    "BallDetection",
+    "Blobs",
+    "GreenThreshold",
+    "PixelBox",
+    "ball_detection",
+    "detect_ball",
+    "find_blobs",
+    "green_margin",
+    "largest_blob",
+    "segment_green",
+    "BallTracker",
+    "Tracked",
+    "TrackerConfig",
+    "detect_ball_in_window",
+    "search_window",
+]

@@ -1,0 +1,376 @@
+"""Where and when to catch: candidate catch poses along the predicted flight, and the choice.
+
+Beyond the thesis (6.2 always waits in the plane X = -3): the catch may happen anywhere along the
+predicted trajectory inside a catch region in front of the robot. Candidates are the crossings of
+the planes ``X = x`` over the region (the thesis plane is one of them): labelling a catch by its
+plane rather than its time means a better estimate of the ball's speed moves the catch's time,
+not the arm's target. At each crossing the gripper faces the incoming ball (``grasp``), fully or
+with its tilt scaled down. A candidate is
+
+- reachable when the requested IK branch puts the TCP there within the joint ranges;
+- on time when the shortest jerk-limited motion from the state the arm will be in when this
+  command takes effect ends at least ``margin_s`` before the ball arrives (the same ruckig plan
+  the robot controller makes, ``arm_motion``).
+
+Each candidate also says how the ball would meet the gripper if the arm made that motion: where
+the ball's path crosses the palm plane of the gripper's pose at the catch time (``miss_m``, across
+the approach axis) and at which angles to the approach axis it comes in, along the fingers' closing
+direction (``heading_error_rad``, y_tool: the ball grazes a finger) and across it
+(``tilt_error_rad``, x_tool: it only rolls along the paddles). On time, the pose is the
+candidate's own (no miss, the tilt it gives up); late, it is the pose the motion has reached by
+then: a jerk-limited motion covers its last centimetres slowly, so a late arm may still be only
+millimetres short.
+
+Which candidate to command is ``catch_choice``'s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from vision_controller.arm.grasp import approach_poses_world, meeting_uncertainty, meetings
+from vision_controller.arm.ik_selection import FRONT_NOFLIP, IKBranch, solve_many
+from vision_controller.arm.kinematics import forward_many
+from vision_controller.arm.model import IRB2000, T_WORLD_BASE, ArmGeometry
+from vision_controller.arm.motion import CommandedMotion
+from vision_controller.estimation.drag_fit import DragEstimate
+from vision_controller.estimation.flight import FlightSolution, crossing_times
+
+__all__ = [
+    "CandidateTable",
+    "CatchCandidate",
+    "InterceptConfig",
+    "candidate_table",
+    "candidates",
+    "still_meets",
+]
+
+
+@dataclass(frozen=True)
+class InterceptConfig:
+    """The catch region and the weights of the choice (world frame, m, s, m/rad)."""
+
+    x_near_m: float = -3.40  # nearest the robot (its base is at X = -4)
+    x_far_m: float = -2.50
+    x_step_m: float = 0.05
+    z_min_m: float = 0.25  # lower, the gripper comes too close to the floor
+    preferred_x_m: float = -3.0  # thesis 6.2's plane
+    tilt_fractions: tuple[float, ...] = (1.0, 0.75, 0.5)
+    rolls_rad: tuple[float, ...] = (0.0,)
+    yaw_offsets_rad: tuple[float, ...] = (0.0, float(np.deg2rad(10.0)), float(np.deg2rad(-10.0)))
+    margin_s: float = 0.01  # the arm is to be at rest this long before the ball arrives
+    commit_s: float = 0.15  # this close to the catch, stay on the chosen plane and tilt
+    # Keep the last command while the arm, carrying it out, still meets the newest estimate of the
+    # ball this well: chasing every centimetre a noisy estimate moves would keep the arm from
+    # settling, for a ball the gripper takes 30 mm off centre anyway.
+    keep_within_m: float = 0.01
+    # The gripper takes a ball up to ~20 deg off its approach axis either way and ~30 mm off its
+    # centre (measured in the real cell's physics): angles cost little up to angle_free_rad.
+    angle_free_rad: float = float(np.deg2rad(15.0))
+    angle_limit_rad: float = float(np.deg2rad(18.0))  # beyond, a catch on time is no catch
+    weight_miss: float = 1.0
+    weight_angle_m_per_rad: float = 0.02
+    weight_angle_excess_m_per_rad: float = 0.3
+    weight_late_m_per_s: float = 0.5
+    weight_sigma: float = 1.0
+    weight_plane: float = 0.02
+    weight_previous: float = 0.2
+
+    def __post_init__(self) -> None:
+        if not self.x_near_m <= self.x_far_m:  # equal: one plane
+            raise ValueError(f"InterceptConfig: x_near_m {self.x_near_m} must not be above x_far_m {self.x_far_m}")
+        if not self.x_step_m > 0:
+            raise ValueError(f"InterceptConfig.x_step_m must be > 0, got {self.x_step_m}")
+        if not self.tilt_fractions or any(not 0.0 <= f <= 1.0 for f in self.tilt_fractions):
+            raise ValueError(f"InterceptConfig.tilt_fractions must be in [0, 1], got {self.tilt_fractions}")
+        if self.margin_s < 0 or self.commit_s < 0:
+            raise ValueError(f"InterceptConfig: margin_s, commit_s must be >= 0, got {self.margin_s}, {self.commit_s}")
+
+    @property
+    def planes_x_m(self) -> np.ndarray:
+        count = int(round((self.x_far_m - self.x_near_m) / self.x_step_m)) + 1
+        return np.linspace(self.x_near_m, self.x_far_m, count)
+
+
+@dataclass(frozen=True, eq=False)
+class CatchCandidate:
+    """One way to catch: the ball crossing ``X = x_m`` at ``t_catch_s`` (at ``p_world`` with
+    ``v_world``), met by the TCP at ``T_world_tool`` with joints ``q`` (rad; NaN when unreachable)
+    after a shortest motion of ``duration_s`` (inf when unreachable) from the command's effect
+    time; how the ball would meet the gripper after that motion (module docstring); the 1-sigma
+    lateral and timing uncertainty of the meeting."""
+
+    x_m: float
+    tilt_fraction: float
+    roll_rad: float
+    yaw_offset_rad: float
+    t_catch_s: float
+    p_world: np.ndarray
+    v_world: np.ndarray
+    T_world_tool: np.ndarray
+    q: np.ndarray
+    duration_s: float
+    on_time: bool
+    miss_m: float
+    heading_error_rad: float
+    tilt_error_rad: float
+    sigma_lateral_m: float
+    sigma_t_s: float
+
+    @property
+    def reachable(self) -> bool:
+        return math.isfinite(self.duration_s) and bool(np.isfinite(self.q).all())
+
+    def acceptable(self, angle_limit_rad: float) -> bool:
+        """Whether the ball comes in within ``angle_limit_rad`` of the approach axis both ways."""
+        return self.heading_error_rad <= angle_limit_rad and self.tilt_error_rad <= angle_limit_rad
+
+    @property
+    def pose_key(self) -> tuple[float, float, float, float]:
+        """(plane, tilt fraction, roll, yaw offset): which candidate this is, from frame to frame."""
+        return (self.x_m, self.tilt_fraction, self.roll_rad, self.yaw_offset_rad)
+
+    def slack_s(self, t_effect_s: float, margin_s: float) -> float:
+        """Time to spare: the ball's arrival minus the arm's (at the earliest) minus the margin."""
+        return self.t_catch_s - (t_effect_s + self.duration_s + margin_s)
+
+
+@dataclass(frozen=True, eq=False)
+class CandidateTable:
+    """The candidates of one frame as columns, a row per candidate: ``CatchCandidate``'s fields
+    as arrays, shape (n,), ``p_world`` and ``v_world`` (n, 3), ``T_world_tool`` (n, 4, 4), ``q``
+    (n, 6). A planner weighs the rows and makes a ``CatchCandidate`` of the one it takes."""
+
+    x_m: np.ndarray
+    tilt_fraction: np.ndarray
+    roll_rad: np.ndarray
+    yaw_offset_rad: np.ndarray
+    t_catch_s: np.ndarray
+    p_world: np.ndarray
+    v_world: np.ndarray
+    T_world_tool: np.ndarray
+    q: np.ndarray
+    duration_s: np.ndarray
+    on_time: np.ndarray
+    miss_m: np.ndarray
+    heading_error_rad: np.ndarray
+    tilt_error_rad: np.ndarray
+    sigma_lateral_m: np.ndarray
+    sigma_t_s: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.x_m)
+
+    def _columns(self) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+        """The scalar columns before the arrays, the array columns, the scalar columns after."""
+        head = (self.x_m, self.tilt_fraction, self.roll_rad, self.yaw_offset_rad, self.t_catch_s)
+        tail = (self.duration_s, self.on_time, self.miss_m, self.heading_error_rad, self.tilt_error_rad)
+        return (
+            head,
+            (self.p_world, self.v_world, self.T_world_tool, self.q),
+            (*tail, self.sigma_lateral_m, self.sigma_t_s),
+        )
+
+    def rows(self) -> list[CatchCandidate]:
+        """Every row as a ``CatchCandidate``: Python floats and bools, positions of its own."""
+        head, (p, v, T, q), tail = self._columns()
+        rows = zip(zip(*(c.tolist() for c in head)), p, v, T, q, zip(*(c.tolist() for c in tail)))
+        return [CatchCandidate(*h, p_n.copy(), v_n.copy(), T_n, q_n, *t) for h, p_n, v_n, T_n, q_n, t in rows]
+
+    def row(self, n: int) -> CatchCandidate:
+        """Row ``n`` as a ``CatchCandidate``, the same as ``rows()[n]``."""
+        head, (p, v, T, q), tail = self._columns()
+        return CatchCandidate(
+            *(c[n].item() for c in head), p[n].copy(), v[n].copy(), T[n], q[n], *(c[n].item() for c in tail)
+        )
+
+    @classmethod
+    def of(cls, options: list[CatchCandidate]) -> CandidateTable:
+        """The table whose rows are ``options``, the same numbers."""
+        shapes = {"p_world": (3,), "v_world": (3,), "T_world_tool": (4, 4), "q": (6,)}
+        return cls(
+            **{
+                f.name: np.array(
+                    [getattr(c, f.name) for c in options], dtype=bool if f.name == "on_time" else float
+                ).reshape(len(options), *shapes.get(f.name, ()))
+                for f in fields(CatchCandidate)
+            }
+        )
+
+
+def candidate_table(
+    estimate: DragEstimate,
+    flight: FlightSolution,
+    motion: CommandedMotion,
+    t_effect_s: float,
+    q_near,
+    config: InterceptConfig = InterceptConfig(),
+    geometry: ArmGeometry = IRB2000,
+    T_world_base: np.ndarray = T_WORLD_BASE,
+    branch: IKBranch = FRONT_NOFLIP,
+    pose_key: tuple[float, float, float, float] | None = None,
+) -> CandidateTable:
+    """Every candidate of the catch region the ball reaches after ``t_effect_s``, as a table.
+
+    Parameters
+    ----------
+    estimate : DragEstimate
+        The throw, for the covariance.
+    flight : FlightSolution
+        ``estimate``'s trajectory, integrated far enough to cross the region.
+    motion : CommandedMotion
+        The arm's motion under the commands sent so far.
+    t_effect_s : float
+        When the command being planned takes effect, s.
+    q_near : array-like, shape (6,)
+        Joints (rad) the IK solutions should be nearest to (the last target).
+    config : InterceptConfig
+    geometry : ArmGeometry
+    T_world_base : array-like, shape (4, 4)
+        The robot base's pose in the world.
+    branch : IKBranch
+        The IK branch to solve on (fully specified).
+    pose_key : tuple, optional
+        Only the candidates of this ``CatchCandidate.pose_key`` (all that ``choose`` considers
+        when committed to a choice of that pose), each the same as among all.
+
+    Returns
+    -------
+    CandidateTable
+        Rows ordered by plane, then by tilt fraction as configured; none when the ball crosses no
+        plane of the region above ``z_min_m`` after ``t_effect_s``.
+    """
+    planes = config.planes_x_m
+    t_cross = crossing_times(flight, planes)
+    keep = np.isfinite(t_cross) & (t_cross > t_effect_s)
+    if not np.any(keep):
+        return CandidateTable.of([])
+    planes, t_cross = planes[keep], t_cross[keep]
+    p, v, dp, _ = flight.at(t_cross)
+    above = (p[:, 2] >= config.z_min_m) & (np.hypot(v[:, 0], v[:, 1]) > 1e-6)
+    planes, t_cross, p, v, dp = planes[above], t_cross[above], p[above], v[above], dp[above]
+    if len(planes) == 0:
+        return CandidateTable.of([])
+    cov = estimate.position_covariance(dp)
+    options = [(f, r, y) for f in config.tilt_fractions for r in config.rolls_rad for y in config.yaw_offsets_rad]
+    index = np.repeat(np.arange(len(planes)), len(options))
+    fractions, rolls, yaws = (np.tile([o[j] for o in options], len(planes)) for j in range(3))
+    T_world_tool = approach_poses_world(p[index], v[index], fractions, rolls, yaws)
+    q = solve_many(geometry, np.linalg.inv(T_world_base) @ T_world_tool, q_near, branch)
+    if pose_key is not None:  # the rest cannot be chosen: none of their motions is planned
+        rows = np.flatnonzero(
+            (planes[index] == pose_key[0]) & (fractions == pose_key[1]) & (rolls == pose_key[2]) & (yaws == pose_key[3])
+        )
+        index, fractions, rolls, yaws, T_world_tool, q = (
+            a[rows] for a in (index, fractions, rolls, yaws, T_world_tool, q)
+        )
+    t_catch, p_catch, v_catch = t_cross[index], p[index], v[index]
+    durations, q_at_catch = motion.reach(t_effect_s, q, t_catch)
+    on_time = t_effect_s + durations + config.margin_s <= t_catch
+    # The ball meets the candidate's own pose when the arm is on time, else the pose the motion
+    # has reached by then; no motion, no meeting.
+    T_meeting = T_world_tool.copy()
+    late = np.isfinite(durations) & ~on_time
+    T_meeting[late] = T_world_base @ forward_many(geometry, q_at_catch[late])
+    miss, heading, tilt = meetings(T_meeting, p_catch, v_catch)
+    unreached = ~np.isfinite(durations)
+    miss[unreached], heading[unreached], tilt[unreached] = np.inf, np.pi, np.pi
+    sigma_lateral, sigma_t = meeting_uncertainty(T_world_tool, v_catch, cov[index])
+    return CandidateTable(
+        planes[index],
+        fractions,
+        rolls,
+        yaws,
+        t_catch,
+        p_catch,
+        v_catch,
+        T_world_tool,
+        q,
+        durations,
+        on_time,
+        miss,
+        heading,
+        tilt,
+        sigma_lateral,
+        sigma_t,
+    )
+
+
+def candidates(
+    estimate: DragEstimate,
+    flight: FlightSolution,
+    motion: CommandedMotion,
+    t_effect_s: float,
+    q_near,
+    config: InterceptConfig = InterceptConfig(),
+    geometry: ArmGeometry = IRB2000,
+    T_world_base: np.ndarray = T_WORLD_BASE,
+    branch: IKBranch = FRONT_NOFLIP,
+    pose_key: tuple[float, float, float, float] | None = None,
+) -> list[CatchCandidate]:
+    """``candidate_table``'s rows as a list of ``CatchCandidate`` (the same arguments)."""
+    table = candidate_table(
+        estimate, flight, motion, t_effect_s, q_near, config, geometry, T_world_base, branch, pose_key
+    )
+    return table.rows()
+
+
+def still_meets(
+    previous: CatchCandidate,
+    estimate: DragEstimate,
+    flight: FlightSolution,
+    motion: CommandedMotion,
+    t_effect_s: float,
+    config: InterceptConfig = InterceptConfig(),
+    geometry: ArmGeometry = IRB2000,
+    T_world_base: np.ndarray = T_WORLD_BASE,
+) -> CatchCandidate | None:
+    """The last choice judged again on a newer estimate, if keeping its command still catches.
+
+    Parameters
+    ----------
+    previous : CatchCandidate
+        The choice last commanded (the motion's last command goes to its joints).
+    estimate, flight : DragEstimate, FlightSolution
+        The newer estimate and its trajectory.
+    motion : CommandedMotion
+        The arm's motion under the commands sent so far.
+    t_effect_s : float
+        When a command sent now would take effect, s.
+    config : InterceptConfig
+    geometry : ArmGeometry
+    T_world_base : array-like, shape (4, 4)
+
+    Returns
+    -------
+    CatchCandidate or None
+        ``previous`` with the ball's new crossing of its plane, and how the arm, where that
+        motion has it then, meets the ball; None when the ball no longer crosses the plane after
+        ``t_effect_s``, or would meet the gripper more than ``keep_within_m`` off its centre or
+        beyond ``angle_limit_rad``.
+    """
+    t_catch = float(crossing_times(flight, [previous.x_m])[0])
+    if not np.isfinite(t_catch) or t_catch <= t_effect_s:
+        return None
+    p, v, dp, _ = flight.at([t_catch])
+    T_world_arm = T_world_base @ forward_many(geometry, motion.state_at(t_catch).q[None])
+    miss, heading, tilt = (float(a[0]) for a in meetings(T_world_arm, p, v))
+    if miss > config.keep_within_m or max(heading, tilt) > config.angle_limit_rad:
+        return None
+    sigma_lateral, sigma_t = meeting_uncertainty(previous.T_world_tool[None], v, estimate.position_covariance(dp))
+    return replace(
+        previous,
+        t_catch_s=t_catch,
+        p_world=p[0],
+        v_world=v[0],
+        duration_s=max(0.0, motion.arrival_s() - t_effect_s),
+        on_time=bool(motion.arrival_s() + config.margin_s <= t_catch),
+        miss_m=miss,
+        heading_error_rad=heading,
+        tilt_error_rad=tilt,
+        sigma_lateral_m=float(sigma_lateral[0]),
+        sigma_t_s=float(sigma_t[0]),
+    )

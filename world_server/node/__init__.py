@@ -1,0 +1,39 @@
+"""The world's Zenoh shell: server, publishing, command intake, journal, run stats, timing."""
+
+# the world server's settings
+# joint commands off the wire, checked
+from .command_intake import accept_command
+from .config import WorldConfig
+
+# what the world reports of a throw and a run
+from .journal import end_event, end_line, joints_text, log_timing
+
+# what the world puts on the wire
+from .publishing import WorldPublisher
+
+# the run's counters
+from .run_stats import RunStats
+
+# the process
+from .server import WorldServer, run
+
+# where the wall time goes; realtime keeping
+from .timing import LATE_FRAME_S, STAGES, RealtimeLedger, StageTimes, deadline_tick
+
+__all__ = [
+    "WorldConfig",
+    "LATE_FRAME_S",
+    "STAGES",
+    "RealtimeLedger",
+    "StageTimes",
+    "deadline_tick",
+    "RunStats",
+    "accept_command",
+    "end_event",
+    "end_line",
+    "joints_text",
+    "log_timing",
+    "WorldPublisher",
+    "WorldServer",
+    "run",
+]

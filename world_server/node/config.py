@@ -1,0 +1,46 @@
+"""The world server's settings: its id and clock, how long it waits for whom, noise and the cell."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from protocol import keys
+from protocol.conventions import Clock
+from world_server.cell.profile import CellConfig
+from world_server.imaging.noise import NoiseConfig
+
+__all__ = ["WorldConfig"]
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    world_id: str = "lab"
+    clock: Clock = Clock.LOCKSTEP
+    command_timeout_s: float = 2.0  # lockstep: wait this long for the answer to a frame
+    controller_timeout_s: float = 60.0  # wait this long for a controller to appear (or return)
+    command_watchdog_s: float = 0.25  # realtime: hold the robot still when commands stop coming
+    max_flight_s: float = 3.0
+    noise: NoiseConfig = NoiseConfig()
+    cell: CellConfig = CellConfig()
+    seed: int = 0  # of the per-throw drag coefficients
+    first_throw_id: int = 0  # the id of the first throw served (a shard of a longer list)
+    # Begin the first throw only once an observer's token is there too (keys.ROLE_OBSERVER), within
+    # controller_timeout_s: a follower started alongside must not miss the run's first messages.
+    await_observer: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.clock, Clock):
+            raise ValueError(f"clock must be a Clock, got {self.clock!r}")
+        keys.check_chunk(self.world_id, "world id")
+        for name in ("command_timeout_s", "controller_timeout_s", "command_watchdog_s", "max_flight_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        noise = self.noise
+        for name in ("centroid_sigma_px", "pixel_sigma"):
+            if not math.isfinite(getattr(noise, name)):
+                raise ValueError(f"noise {name} must be finite, got {getattr(noise, name)!r}")
+        for name, seed in (("seed", self.seed), ("noise seed", noise.seed), ("first throw id", self.first_throw_id)):
+            if seed < 0:
+                raise ValueError(f"{name} must be >= 0, got {seed}")

@@ -1,0 +1,160 @@
+"""What the world server puts on the wire: the camera infos (put once, then served on query), each
+frame tick's ground truth, robot state and camera images, and each throw's start and end events."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import zenoh
+
+import protocol
+from protocol import keys, transport
+from protocol.conventions import Clock, pack_send_time
+from protocol.guard import Rejections
+from world_server.cell.layout import CAMERA_IDS
+from world_server.cell.profile import CellConfig
+from world_server.imaging.noise import FrameNoise
+from world_server.lab import Lab
+from world_server.node.config import WorldConfig
+from world_server.node.journal import end_event, end_line
+from world_server.node.run_stats import RunStats
+from world_server.task.episode import Episode, ThrowResult
+
+__all__ = ["WorldPublisher"]
+
+log = logging.getLogger("world_server")
+
+
+class WorldPublisher:
+    """The world's publishers and its camera-info queryable on one session.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        The open session; ``close`` undeclares the queryable.
+    lab : Lab
+        The scene whose state and frames go out.
+    config : WorldConfig
+        The world's id, clock (lockstep blocks when congested, realtime drops) and cell.
+    stats : RunStats
+        Where render times, dropped frames, stage times and each frame's put time are counted.
+    rejections : Rejections
+        The commands rejected so far, reported in every robot state.
+    """
+
+    def __init__(
+        self, session: zenoh.Session, lab: Lab, config: WorldConfig, stats: RunStats, rejections: Rejections
+    ) -> None:
+        self.session = session
+        self.lab = lab
+        self.config = config
+        self.stats = stats
+        self.rejections = rejections
+        # The thesis's lab publishes exactly what it always did; any real-cell part adds its fields.
+        self._real_fields = config.cell != CellConfig(window=config.cell.window)
+        w = config.world_id
+        self._infos = {
+            cam: protocol.CameraInfo(
+                world_id=w,
+                camera_id=cam,
+                width=c.width,
+                height=c.height,
+                K=c.K,
+                T_world_camera=c.T_world_camera,
+            )
+            for cam, c in lab.cameras.items()
+        }
+        block = config.clock is Clock.LOCKSTEP  # lockstep must lose nothing; realtime drops when congested
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self._pub_image = {
+            cam: session.declare_publisher(keys.camera_image(w, cam), congestion_control=cc) for cam in CAMERA_IDS
+        }
+        self._pub_state = session.declare_publisher(keys.robot_state(w), congestion_control=cc)
+        self._pub_truth = session.declare_publisher(keys.truth(w), congestion_control=cc)
+        # Realtime drops even events rather than block: a blocked put behind a dead link would
+        # freeze the clock (and the robot watchdog) until the link's lease runs out.
+        self._pub_event = session.declare_publisher(keys.throw_event(w), congestion_control=cc)
+        self._info_queryable = transport.serve_camera_infos(session, w, self._infos)
+
+    def put_camera_infos(self) -> None:
+        """Put every camera's info once (peers that join later query it)."""
+        w = self.config.world_id
+        for cam, info in self._infos.items():
+            self.session.put(keys.camera_info(w, cam), protocol.encode(info))
+
+    def publish_start(self, throw_id: int, **params) -> None:
+        """The throw's start event, with its release parameters ``params``."""
+        self._pub_event.put(protocol.encode(protocol.ThrowEvent(throw_id=throw_id, event="start", t_s=0.0, **params)))
+
+    def publish_tick(self, throw_id: int, frame: int, episode: Episode, noise: FrameNoise) -> bool:
+        """Publish truth, robot state and the camera frames of one tick; False if a frame was lost."""
+        lab, w, t_s = self.lab, self.config.world_id, episode.t_s
+        tick_started, render_s = time.perf_counter(), 0.0
+        T_world_tool = lab.T_world_tool()
+        self._pub_truth.put(
+            protocol.encode(
+                protocol.GroundTruth(
+                    throw_id=throw_id,
+                    frame=frame,
+                    t_s=t_s,
+                    ball_world=lab.ball_world(),
+                    tcp_world=T_world_tool[:3, 3],
+                    drag_k_per_m=episode.drag_k_per_m,
+                )
+            )
+        )
+        real = {}
+        if self._real_fields:
+            real = dict(
+                qd_deg_s=np.rad2deg(episode.qd_rad_s),
+                command_frame=episode.command_frame,
+                command_t_s=episode.command_t_s,
+                on_time=episode.on_time,
+                gripper_closed=lab.gripper_closed() if self.config.cell.gripper else None,
+            )
+        self._pub_state.put(
+            protocol.encode(
+                protocol.RobotState(
+                    throw_id=throw_id,
+                    frame=frame,
+                    t_s=t_s,
+                    q_deg=np.rad2deg(episode.q_rad),
+                    T_world_tool=T_world_tool,
+                    commands_rejected=self.rejections.total(),
+                    commands_timed_out=self.stats.command_timeouts,
+                    **real,
+                )
+            )
+        )
+        complete = True
+        for cam in CAMERA_IDS:
+            dropped, shift_px = noise.draw()
+            started = time.perf_counter()
+            pixels = noise.pixels(lab.render(cam, shift_px))
+            self.stats.render_s.append(time.perf_counter() - started)
+            render_s += self.stats.render_s[-1]
+            if dropped:
+                complete = False
+                self.stats.frames_dropped += 1
+                continue
+            image = protocol.Image.from_pixels(w, cam, throw_id, frame, t_s, pixels)
+            payload = protocol.encode(image)
+            # Set before the put: the answer may come back before the put returns.
+            self.stats.published[(throw_id, frame)] = time.monotonic()
+            # The wall-clock send time rides along as a Zenoh attachment (outside the message),
+            # so a receiver on a host with the same clock can measure the transport latency.
+            self._pub_image[cam].put(payload, attachment=pack_send_time())
+        if not complete:
+            self.stats.published.pop((throw_id, frame), None)  # answered only at the next frame
+        self.stats.stages.add("render", render_s)
+        self.stats.stages.add("publish", time.perf_counter() - tick_started - render_s)
+        return complete
+
+    def publish_end(self, throw_id: int, outcome: ThrowResult, episode: Episode, **params) -> None:
+        self._pub_event.put(protocol.encode(end_event(throw_id, outcome, **params)))
+        log.info("%s", end_line(throw_id, outcome, episode))
+
+    def close(self) -> None:
+        self._info_queryable.undeclare()

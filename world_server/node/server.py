@@ -1,0 +1,325 @@
+"""The world server's Zenoh shell: publishes frames, truth and events; executes joint commands.
+
+Everything physical lives in ``episode`` (and the modules it drives); this module moves bytes and
+keeps time. What goes out is built in ``publishing``, what comes in is checked in
+``command_intake``, and the run's account is kept in ``run_stats``.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import logging
+import queue
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from protocol import keys
+from protocol.conventions import Clock
+from protocol.guard import Inbox, RateLimitedLog, Rejections
+from world_server.cell.layout import CAMERA_RATE_HZ
+from world_server.cell.throws import Throw
+from world_server.imaging.noise import FrameNoise
+from world_server.lab import Lab
+from world_server.node.command_intake import accept_command
+from world_server.node.config import WorldConfig
+from world_server.node.journal import joints_text, log_timing
+from world_server.node.publishing import WorldPublisher
+from world_server.node.run_stats import RunStats
+from world_server.node.timing import deadline_tick
+from world_server.robot.command_schedule import Command
+from world_server.task.episode import Episode, ThrowResult
+
+__all__ = ["WorldServer", "run"]
+
+log = logging.getLogger("world_server")
+
+
+# Valid commands waiting for the simulation: lockstep needs the few that take effect next, realtime
+# the latest; a peer flooding commands pushes out only the oldest.
+_ANSWER_CAPACITY = 64
+
+
+class WorldServer:
+    def __init__(self, session: zenoh.Session, lab: Lab, config: WorldConfig, stop: threading.Event):
+        self.session = session
+        self.lab = lab
+        self.config = config
+        self.stop = stop
+        self.stats = RunStats()
+        self.rejections = Rejections(RateLimitedLog(log))
+        self._answers: Inbox[Command] = Inbox(_ANSWER_CAPACITY)
+        # (throw id, frame) being published: a command for a later one answers nothing that exists.
+        self._current = (-1, -1)
+        w = config.world_id
+        self._publisher = WorldPublisher(session, lab, config, self.stats, self.rejections)
+        self._command_sub = session.declare_subscriber(keys.robot_command(w), self._on_command)
+        self._controller_alive = threading.Event()
+        self._controller_watch = session.liveliness().declare_subscriber(
+            keys.liveliness(w, keys.ROLE_CONTROLLER), self._on_controller_token, history=True
+        )
+        self._observer_present = threading.Event()
+        self._observer_watch = (
+            session.liveliness().declare_subscriber(
+                keys.liveliness(w, keys.ROLE_OBSERVER), self._on_observer_token, history=True
+            )
+            if config.await_observer
+            else None
+        )
+        self._last_command_wall = 0.0
+        self._token = session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_WORLD))
+        self._publisher.put_camera_infos()
+
+    # -- Zenoh callbacks (Zenoh's threads) -------------------------------------------------------
+
+    def _on_controller_token(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            if not self._controller_alive.is_set():
+                log.info("controller present")
+            self._controller_alive.set()
+        else:
+            log.warning("controller lost: holding the robot still")
+            self._controller_alive.clear()
+
+    def _on_observer_token(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._observer_present.set()
+
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        cmd = accept_command(sample.payload.to_bytes(), self._current, self.rejections)
+        if cmd is None:
+            return
+        key, published = (cmd.throw_id, cmd.frame), self.stats.published
+        if key in published and key not in self.stats.answered:
+            self.stats.answered.add(key)
+            self.stats.frame_to_command_s.append(time.monotonic() - published[key])
+        self._answers.put(Command(cmd.throw_id, cmd.frame, np.deg2rad(cmd.q_deg), cmd.t_arrive_s, cmd.t_close_s))
+
+    # -- the run ---------------------------------------------------------------------------------
+
+    def wait_for_controller(self) -> bool:
+        """A throw needs a controller listening from its first frame (and lockstep, to be
+        deterministic, needs it from the first throw on)."""
+        if self._controller_alive.is_set():
+            return True
+        log.info("waiting for a controller (%s)", keys.liveliness(self.config.world_id, keys.ROLE_CONTROLLER))
+        deadline = time.monotonic() + self.config.controller_timeout_s
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            if self._controller_alive.wait(0.1):
+                return True
+        return False
+
+    def wait_for_observer(self) -> bool:
+        """With ``await_observer``: an observer's token has been seen (once is enough)."""
+        if self._observer_watch is None or self._observer_present.is_set():
+            return True
+        log.info("waiting for an observer (%s)", keys.liveliness(self.config.world_id, keys.ROLE_OBSERVER))
+        deadline = time.monotonic() + self.config.controller_timeout_s
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            if self._observer_present.wait(0.1):
+                return True
+        if not self.stop.is_set():
+            log.error("no observer within %.0f s", self.config.controller_timeout_s)
+        return False
+
+    def run(self, throws: list[Throw]) -> list[ThrowResult] | None:
+        """Serve the throws; None when a controller (or the awaited observer) did not appear in time."""
+        if not self.wait_for_observer():
+            return None if not self.stop.is_set() else []
+        results = []
+        for throw_id, throw in enumerate(throws, start=self.config.first_throw_id):
+            if self.stop.is_set():
+                break
+            if not self.wait_for_controller():
+                return None if not self.stop.is_set() else results
+            if self.stats.first_start is None:
+                self.stats.first_start = time.perf_counter()
+            result = self._run_throw(throw_id, throw)
+            self.stats.last_end = time.perf_counter()
+            if result is None:
+                break
+            results.append(result)
+        return results
+
+    def _run_throw(self, throw_id: int, throw: Throw) -> ThrowResult | None:
+        lab, cfg = self.lab, self.config
+        episode = Episode(lab, cfg.cell, throw_id, throw, cfg.seed, cfg.max_flight_s)
+        self._drain_answers()
+        stages, started = self.stats.stages, time.perf_counter()
+        self.stats.published, self.stats.answered = {}, set()  # new objects: the callback may hold the old
+        params = dict(x0=throw.x0, y0=throw.y0, z0=throw.z0, v0=throw.v0, theta=throw.theta, phi=throw.phi)
+        self._publisher.publish_start(throw_id, **params)
+        stages.add("publish", time.perf_counter() - started)
+        log.info("throw %d started: %s", throw_id, throw.as_degrees_dict())
+
+        wall_start = time.monotonic()
+        noise = FrameNoise(cfg.noise, throw_id)
+        frame, outcome = 0, None
+        self._last_command_wall = time.monotonic()
+        holding = False
+        while outcome is None:
+            if self.stop.is_set():
+                return None
+            if not self._controller_alive.is_set():
+                episode.hold()
+                outcome = episode.end("controller_lost")
+                break
+            stages.ticks += 1
+            if episode.streaming:
+                stages.frames += 1
+                episode.frames += 1
+                self._current = (throw_id, frame)
+                if cfg.clock is Clock.REALTIME:
+                    self.stats.realtime.frame_started(time.monotonic() - (wall_start + frame / CAMERA_RATE_HZ))
+                complete = self._publisher.publish_tick(throw_id, frame, episode, noise)
+                # With a camera frame lost the controller answers only once the next frame shows
+                # the pair will stay incomplete: waiting would time out, and taking whatever answer
+                # happens to be queued would make the run depend on timing. The robot keeps its
+                # last command; the late answer is passed over.
+                if cfg.clock is Clock.LOCKSTEP and complete:
+                    episode.schedule.expect(frame)
+            if cfg.clock is Clock.REALTIME:
+                self._take_latest(episode, frame)
+                # No frames go out during the grip test after the first contact: no commands are due.
+                silent = episode.streaming and time.monotonic() - self._last_command_wall > cfg.command_watchdog_s
+                if silent and not holding:
+                    log.warning(
+                        "throw %d frame %d: no command for %.2f s, holding the robot still at %s deg",
+                        throw_id,
+                        frame,
+                        cfg.command_watchdog_s,
+                        joints_text(episode.q_rad),
+                    )
+                    episode.hold()  # commands stopped: stand still, do not coast
+                holding = silent
+            for _ in range(cfg.cell.steps_per_frame):
+                if cfg.clock is Clock.LOCKSTEP:
+                    started = time.perf_counter()
+                    self._await_due(episode)
+                    stages.add("wait", time.perf_counter() - started)
+                started = time.perf_counter()
+                outcome = episode.step()
+                stages.add("physics", time.perf_counter() - started)
+                if outcome is not None:
+                    break
+            frame += 1
+            if cfg.clock is Clock.REALTIME:
+                started = time.perf_counter()
+                self.stop.wait(max(0.0, wall_start + frame / CAMERA_RATE_HZ - time.monotonic()))
+                stages.add("wait", time.perf_counter() - started)
+
+        self.stats.commands_late += episode.schedule.late
+        started = time.perf_counter()
+        self._publisher.publish_end(throw_id, outcome, episode, **params)
+        stages.add("publish", time.perf_counter() - started)
+        return outcome
+
+    def _await_due(self, episode: Episode) -> None:
+        """Lockstep: before simulating the next step, have every answer that takes effect there."""
+        while (frame := episode.schedule.missing_before(episode.step_index)) is not None:
+            if not self._await_answer(episode, frame):
+                self.stats.answers_missed += 1
+                episode.schedule.give_up(frame)
+
+    def _await_answer(self, episode: Episode, frame: int) -> bool:
+        """Wait for the answer to ``frame``, scheduling other awaited answers that come first;
+        False when it did not come (timeout, counted; or the run is stopping)."""
+        deadline = time.monotonic() + self.config.command_timeout_s
+        while not self.stop.is_set() and self._controller_alive.is_set():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self.stats.command_timeouts += 1
+                log.warning(
+                    "no command for throw %d frame %d within %.1f s: holding the last one",
+                    episode.throw_id,
+                    frame,
+                    self.config.command_timeout_s,
+                )
+                return False
+            try:
+                answer = self._answers.get(timeout=min(remaining, 0.1))
+            except queue.Empty:
+                continue
+            if answer.throw_id != episode.throw_id or not episode.schedule.is_expected(answer.frame):
+                continue  # a stale answer, or one to a frame not delivered whole: passed over
+            self._last_command_wall = time.monotonic()
+            episode.submit(answer)
+            if answer.frame == frame:
+                return True
+        return False
+
+    def _take_latest(self, episode: Episode, tick: int) -> None:
+        schedule = episode.schedule
+        for answer in self._drain_answers():
+            if answer.throw_id == episode.throw_id:
+                self._last_command_wall = time.monotonic()
+                deadline = deadline_tick(answer.frame, schedule.effect_step(answer.frame), schedule.steps_per_frame)
+                self.stats.realtime.command_taken(tick, deadline)
+                episode.submit(answer)
+
+    def _drain_answers(self) -> list[Command]:
+        return self._answers.drain()
+
+    def run_stats(self, throws: int, wall_s: float) -> dict:
+        """The run's timing as plain JSON values: per-stage seconds, every frame-to-command
+        latency (s), the realtime ledger (None in lockstep) and the render cache's use."""
+        realtime = self.config.clock is Clock.REALTIME
+        return self.stats.as_dict(throws, wall_s, realtime, self.lab.render_cache_stats())
+
+    def close(self) -> None:
+        self._token.undeclare()
+        self._controller_watch.undeclare()
+        if self._observer_watch is not None:
+            self._observer_watch.undeclare()
+        self._command_sub.undeclare()
+        self._publisher.close()
+        self.rejections.flush()
+        if dropped := sum(self._answers.dropped().values()):
+            log.warning("%d valid commands dropped unused: more came than the world could take", dropped)
+
+
+def run(
+    zenoh_config: zenoh.Config,
+    config: WorldConfig,
+    throws: list[Throw],
+    stop: threading.Event,
+    stats_path: Path | None = None,
+) -> int:
+    """Serve ``throws``; return the process exit code. With ``stats_path``, the run's timing
+    (``run_stats``) is written there as JSON at the end."""
+    with zenoh.open(zenoh_config) as session, Lab(config.cell) as lab:
+        server = WorldServer(session, lab, config, stop)
+        # The set-up's objects live as long as the process: collections need not walk them again
+        # (a full collection over them can hold a realtime frame back by tens of ms).
+        gc.freeze()
+        started = time.perf_counter()
+        try:
+            results = server.run(throws)
+        finally:
+            server.close()
+            gc.unfreeze()  # so that what the set-up made is freed at exit
+        stats = server.run_stats(len(results or ()), time.perf_counter() - started)
+        log_timing(stats)
+        if stats_path is not None:
+            Path(stats_path).write_text(json.dumps(stats) + "\n")
+        if results is None:
+            log.error("no controller (or awaited observer) within %.0f s", config.controller_timeout_s)
+            return 2
+        caught = sum(r.caught for r in results)
+        render_ms = 1e3 * np.median(server.stats.render_s) if server.stats.render_s else float("nan")
+        log.info(
+            "done: %d/%d throws caught; commands rejected %s, timed out %d%s; frames dropped %d; "
+            "render median %.2f ms/frame",
+            caught,
+            len(results),
+            server.rejections.counts() or 0,
+            server.stats.command_timeouts,
+            f", late {server.stats.commands_late}" if server.stats.commands_late else "",
+            server.stats.frames_dropped,
+            render_ms,
+        )
+    return 0

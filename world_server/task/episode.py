@@ -1,0 +1,214 @@
+"""One throw in the lab, step by step: commands in (with their latency), arm and gripper driven,
+physics stepped, the throw judged. No Zenoh here: the server feeds it, and tests script it.
+
+Time is kept as the thesis profile always kept it, ``t_s`` summed step by step (its runs stay
+bit-for-bit); the command schedule works in whole step indices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import world_server.robot.urdf as robot
+from world_server.cell.layout import BALL_RADIUS_M, CATCH_PLANE_X_M, CATCH_RADIUS_M
+from world_server.cell.profile import CellConfig
+from world_server.cell.throws import Throw
+from world_server.lab import Lab
+from world_server.physics.drag import draw_drag_k
+from world_server.robot.command_schedule import Command, CommandSchedule, latency_steps
+from world_server.robot.interpolator import JointInterpolator
+from world_server.robot.servo import step_toward
+from world_server.task.judge import GraspJudge, GraspVerdict, PlaneCrossing, find_crossing
+
+__all__ = ["Episode", "ThrowResult"]
+
+
+@dataclass(frozen=True)
+class ThrowResult:
+    """How a throw ended. ``reason``: "crossed" (the ball's contact-free path reached the catch
+    plane), "ground", "timeout" or "controller_lost"; ``frames`` the camera frames published;
+    ``grasp`` the physical verdict (gripper on), None without the gripper."""
+
+    throw_id: int
+    reason: str
+    frames: int
+    crossing: PlaneCrossing | None
+    grasp: GraspVerdict | None = None
+
+    @property
+    def caught_geometric(self) -> bool:
+        """The thesis's verdict: ball centre within ``CATCH_RADIUS_M`` of the grasp point at the plane."""
+        return self.crossing is not None and self.crossing.miss_m <= CATCH_RADIUS_M
+
+    @property
+    def caught(self) -> bool:
+        """The physical verdict with the gripper, else the geometric one."""
+        return self.grasp.caught if self.grasp is not None else self.caught_geometric
+
+
+class Episode:
+    """One throw from release to verdict.
+
+    Parameters
+    ----------
+    lab : Lab
+        The scene, built with the same ``cell``.
+    cell : CellConfig
+        What is simulated.
+    throw_id : int
+        The throw's index (seeds its drag).
+    throw : Throw
+        Release state.
+    seed : int
+        Seed of the per-throw drag coefficients.
+    max_flight_s : float
+        The throw ends (timeout) at this simulated time.
+    """
+
+    def __init__(
+        self, lab: Lab, cell: CellConfig, throw_id: int, throw: Throw, seed: int = 0, max_flight_s: float = 3.0
+    ) -> None:
+        if lab.cell != cell:
+            raise ValueError("the lab was built for another cell configuration")
+        self.lab, self.cell, self.throw_id = lab, cell, throw_id
+        self.max_flight_s = max_flight_s
+        self.schedule = CommandSchedule(cell.steps_per_frame, latency_steps(cell.latency_s, lab.dt_s))
+        self.drag_k_per_m = draw_drag_k(seed, throw_id, cell.drag_spread) if cell.drag else None
+        self.step_index = 0
+        self.t_s = 0.0
+        self.q_rad = cell.home_q_rad
+        self.qd_rad_s = np.zeros(6)
+        self._target = cell.home_q_rad
+        self._interpolator = JointInterpolator(cell.limits, lab.dt_s, self.q_rad) if cell.interpolator else None
+        self.command_frame: int | None = None
+        self.command_t_s: float | None = None
+        self._close_at_s: float | None = None
+        self._closing = False
+        self.judge = GraspJudge() if cell.gripper else None
+        self.crossing: PlaneCrossing | None = None
+        self.grasp: GraspVerdict | None = None
+        self.result: ThrowResult | None = None
+        self.frames = 0  # frames published so far (the server counts them in)
+
+        lab.set_joints(self.q_rad)
+        if cell.gripper:
+            lab.open_gripper()
+        lab.release(throw, self.drag_k_per_m)
+        self._ball = lab.ball_world()
+        self._tcp = lab.T_world_tool()[:3, 3]
+        self._ghost = lab.ghost_world()
+
+    # -- what the world publishes --------------------------------------------------------------
+
+    @property
+    def streaming(self) -> bool:
+        """Whether camera frames still go out: until the throw ends, and with the gripper only
+        until the ball first touches something (the rest is the grip test, which nothing steers)."""
+        return self.result is None and (self.judge is None or not self.judge.touched_anything)
+
+    @property
+    def on_time(self) -> bool | None:
+        return None if self._interpolator is None else self._interpolator.on_time
+
+    @property
+    def degraded_plans(self) -> int:
+        """Re-plans the interpolator could not time-synchronise (``JointInterpolator.degraded``)."""
+        return 0 if self._interpolator is None else self._interpolator.degraded
+
+    # -- commands ------------------------------------------------------------------------------
+
+    def submit(self, command: Command) -> int:
+        """Schedule a command received now (before step ``step_index``); returns its effect step."""
+        return self.schedule.add(command, self.step_index)
+
+    def hold(self) -> None:
+        """Stop the arm where it is (commands ceased or the controller left)."""
+        if self._interpolator is not None:
+            self._interpolator.hold()
+        else:
+            self._target = self.q_rad.copy()
+
+    def _apply(self, command: Command) -> None:
+        if command.q_rad is None:
+            return  # rejected: it answers its frame and changes nothing
+        if self._interpolator is not None:
+            duration = None if command.t_arrive_s is None else command.t_arrive_s - self.t_s
+            self._interpolator.set_target(command.q_rad, duration)
+        else:
+            self._target = command.q_rad
+        self.command_frame, self.command_t_s = command.frame, self.t_s
+        if not self._closing:
+            self._close_at_s = command.t_close_s
+
+    # -- simulation ----------------------------------------------------------------------------
+
+    def end(self, reason: str) -> ThrowResult:
+        """End the throw now, undecided (e.g. the controller left)."""
+        self.result = ThrowResult(self.throw_id, reason, self.frames, None)
+        return self.result
+
+    def step(self) -> ThrowResult | None:
+        """Simulate one physics step; the result once the throw has ended."""
+        lab, cell = self.lab, self.cell
+        for command in self.schedule.due(self.step_index):
+            self._apply(command)
+        if cell.gripper and not self._closing and self._close_at_s is not None and self.t_s >= self._close_at_s:
+            lab.close_gripper()
+            self._closing = True
+        q = self.q_rad
+        if self._interpolator is not None:
+            self._interpolator.step()
+            q_next, qd_next = self._interpolator.q_rad, self._interpolator.qd_rad_s
+        else:
+            q_next = step_toward(q, self._target, cell.limits.velocity_rad_s, lab.dt_s)
+            qd_next = (q_next - q) / lab.dt_s
+        if cell.gripper:
+            lab.drive_joints(q, (q_next - q) / lab.dt_s)
+        lab.step()
+        lab.set_joints(q_next, qd_next if cell.gripper else None)
+        self.q_rad, self.qd_rad_s = q_next, qd_next
+        self.step_index += 1
+        t_next, ball_next, T_world_tool = self.t_s + lab.dt_s, lab.ball_world(), lab.T_world_tool()
+        tcp_next = T_world_tool[:3, 3]
+        if self.judge is None:
+            self._judge_geometric(t_next, ball_next, tcp_next)
+        else:
+            self._judge_physical(t_next, ball_next, T_world_tool)
+        self.t_s, self._ball, self._tcp = t_next, ball_next, tcp_next
+        return self.result
+
+    def _judge_geometric(self, t_next: float, ball_next: np.ndarray, tcp_next: np.ndarray) -> None:
+        """The thesis's lab: the throw ends where the ball crosses the plane (or lands)."""
+        crossing = find_crossing(self.t_s, t_next, self._ball, ball_next, self._tcp, tcp_next, CATCH_PLANE_X_M)
+        if crossing is not None:
+            self.result = ThrowResult(self.throw_id, "crossed", self.frames, crossing)
+        elif ball_next[2] <= BALL_RADIUS_M + 1e-3:
+            self.result = ThrowResult(self.throw_id, "ground", self.frames, None)
+        elif t_next >= self.max_flight_s:
+            self.result = ThrowResult(self.throw_id, "timeout", self.frames, None)
+
+    def _judge_physical(self, t_next: float, ball_next: np.ndarray, T_world_tool: np.ndarray) -> None:
+        """The real cell: the geometric verdict from the contact-free path, the physical one from
+        the contacts; the throw ends when both are known."""
+        lab = self.lab
+        ghost_next = lab.ghost_world()
+        tcp_next = T_world_tool[:3, 3]
+        if self.crossing is None:
+            self.crossing = find_crossing(
+                self.t_s, t_next, self._ghost, ghost_next, self._tcp, tcp_next, CATCH_PLANE_X_M
+            )
+        ghost_landed = ghost_next[2] <= BALL_RADIUS_M
+        receding = float((ghost_next - tcp_next) @ (ghost_next - self._ghost)) > 0.0
+        self._ghost = ghost_next
+        p_tool = T_world_tool[:3, :3].T @ (ball_next - tcp_next)
+        finger_y = robot.FINGER_OPEN_Y_M - lab.finger_stroke_m()
+        if self.grasp is None:
+            self.grasp = self.judge.update(t_next, lab.touching, p_tool, finger_y, self.crossing is not None, receding)
+        timed_out = t_next >= self.max_flight_s
+        if self.grasp is None and timed_out:
+            self.grasp = self.judge.timeout(self.crossing is not None)
+        if self.grasp is not None and (self.crossing is not None or ghost_landed or timed_out):
+            reason = "crossed" if self.crossing is not None else "ground" if ghost_landed else "timeout"
+            self.result = ThrowResult(self.throw_id, reason, self.frames, self.crossing, self.grasp)
