@@ -1,5 +1,5 @@
-"""Lens distortion against OpenCV: points where ``cv2.projectPoints`` puts them, a checkerboard's
-corners remapped from the wide ideal render to where OpenCV predicts within 0.1 px."""
+"""Lens distortion against OpenCV: points where ``cv2.projectPoints`` puts them; spots and a
+checkerboard's corners, remapped from the wide ideal render, where OpenCV predicts within 0.1 px."""
 
 import cv2
 import numpy as np
@@ -45,7 +45,8 @@ def test_a_strong_lens_moves_the_corners_by_many_pixels():
 
 def _checkerboard(size: tuple[int, int], origin: np.ndarray, square_px: float, supersampling: int = 8) -> np.ndarray:
     """An ideal render of a black-and-white checkerboard aligned with the pixel grid, box-filtered
-    over each pixel as a sensor integrates it; its corners are at origin + square_px * (i, j)."""
+    over each pixel as a sensor integrates it; its corners are at origin + square_px * (i, j), which
+    the samples resolve exactly when origin is a multiple of 1 / supersampling."""
     w, h = size
     offsets = (np.arange(supersampling) + 0.5) / supersampling - 0.5
     u = (np.arange(w)[:, None] + offsets[None, :]).reshape(-1) - origin[0]
@@ -60,8 +61,10 @@ def _checkerboard(size: tuple[int, int], origin: np.ndarray, square_px: float, s
 def test_remapped_checker_corners_land_where_opencv_predicts(cam, dist_coeffs):
     K = CAMERA_K[cam]
     remap = lens_remap(K, dist_coeffs, CAMERA_SIZE)
-    square_px, origin = 24.0, np.array([3.3, 5.7])
-    render = _checkerboard(remap.render_size, origin, square_px)
+    square_px, origin = 24.0, np.array([3.25, 5.625])
+    # Blurred as a lens blurs (sigma 1 px, an assumption): bilinear resampling of a pixel-sharp edge
+    # moves it by up to ~0.1 px by itself, the geometry aside (docs/cameras.md).
+    render = cv2.GaussianBlur(_checkerboard(remap.render_size, origin, square_px), (0, 0), 1.0)
     image = distort_image(render, remap)
     assert image.shape == (CAMERA_SIZE[1], CAMERA_SIZE[0])
     # Every inner corner of the render, in the real camera's ideal pixels (render_K shifts them).
@@ -76,11 +79,46 @@ def test_remapped_checker_corners_land_where_opencv_predicts(cam, dist_coeffs):
     start = (expected[inside] + 0.5).astype(np.float32).reshape(-1, 1, 2)
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
     found = cv2.cornerSubPix(image, start, (4, 4), (-1, -1), criteria).reshape(-1, 2)
-    assert np.abs(found - expected[inside]).max() < 0.1
+    assert np.linalg.norm(found - expected[inside], axis=1).max() < 0.1
+
+
+def _peak(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """The sub-pixel maximum near ``uv`` of a smooth spot: a quadratic fitted to the log of the 3x3
+    pixels around the brightest pixel (exact for a sampled Gaussian, sheared or not)."""
+    u0, v0 = np.round(uv).astype(int)
+    window = image[v0 - 2 : v0 + 3, u0 - 2 : u0 + 3]
+    dv, du = np.unravel_index(np.argmax(window), window.shape)
+    u0, v0 = u0 + du - 2, v0 + dv - 2
+    dx, dy = np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0])
+    A = np.column_stack([dx.ravel() ** 2, dy.ravel() ** 2, (dx * dy).ravel(), dx.ravel(), dy.ravel(), np.ones(9)])
+    c = np.linalg.lstsq(A, np.log(image[v0 - 1 : v0 + 2, u0 - 1 : u0 + 2]).ravel(), rcond=None)[0]
+    hessian = np.array([[2 * c[0], c[2]], [c[2], 2 * c[1]]])
+    return np.array([u0, v0]) + np.linalg.solve(hessian, -c[3:5])
+
+
+@pytest.mark.parametrize("cam", sorted(CAMERA_K))
+@pytest.mark.parametrize("dist_coeffs", LENSES)
+def test_remapped_spots_peak_where_opencv_predicts(cam, dist_coeffs):
+    K = CAMERA_K[cam]
+    remap = lens_remap(K, dist_coeffs, CAMERA_SIZE)
+    (w, h), rng = remap.render_size, np.random.default_rng(5)
+    grid = np.stack(np.meshgrid(np.arange(10.0, w - 10, 16), np.arange(10.0, h - 10, 16)), axis=-1).reshape(-1, 2)
+    spots = grid + rng.uniform(-0.5, 0.5, grid.shape)
+    render = np.full((h, w), 1.0, np.float32)
+    for p in spots:  # Gaussian spots of sigma 2 px, 16 px apart: each one's peak is unmoved by the others
+        u0, v0 = int(p[0]) - 8, int(p[1]) - 8
+        u, v = np.meshgrid(np.arange(u0, u0 + 17), np.arange(v0, v0 + 17))
+        render[v0 : v0 + 17, u0 : u0 + 17] += 200 * np.exp(-((u - p[0]) ** 2 + (v - p[1]) ** 2) / 8.0)
+    image = distort_image(render, remap)
+    expected = _project_cv(spots - remap.render_K[:2, 2] + K[:2, 2], K, dist_coeffs)
+    inside = np.all((expected > 4) & (expected < np.array(CAMERA_SIZE) - 5), axis=1)
+    assert inside.sum() > 200
+    errors = np.array([np.linalg.norm(_peak(image, uv) - uv) for uv in expected[inside]])
+    assert errors.max() < 0.1 and np.median(errors) < 0.02
 
 
 def test_the_render_covers_every_ray_of_the_frame():
-    for cam, K in CAMERA_K.items():
+    for K in CAMERA_K.values():
         remap = lens_remap(K, LENSES[0], CAMERA_SIZE)
         w, h = remap.render_size
         assert w > CAMERA_SIZE[0] and h > CAMERA_SIZE[1]
