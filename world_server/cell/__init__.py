@@ -1,6 +1,8 @@
 """The cell as numbers: layout, profiles, throws and windows."""
 
 # where the robot, the cameras and the catch plane are
+# the cell as built: the drawing plus one build's seeded errors, and its lenses
+from .as_built import DEFAULT_CELL_SEED, AsBuiltCell, BuildTolerance, CameraError, build_cell, rotation_from_vector
 from .layout import (
     BALL_RADIUS_M,
     BALL_RGBA,
@@ -67,4 +69,10 @@ __all__ = [
     "REAL_LATENCY_S",
     "REAL_PHYSICS_HZ",
     "THESIS_PHYSICS_HZ",
+    "DEFAULT_CELL_SEED",
+    "AsBuiltCell",
+    "BuildTolerance",
+    "CameraError",
+    "build_cell",
+    "rotation_from_vector",
 ]

@@ -1,13 +1,25 @@
-"""The lab's cameras: pinhole models, rendering, measurement noise."""
+"""The lab's cameras: pinhole models, rendering, measurement noise, and the real-camera model."""
 
 # pinhole cameras through PyBullet's renderer
 from .cameras import PinholeCamera, opengl_projection, opengl_view
+
+# Brown-Conrady lens distortion of points and of frames
+from .distortion import LensRemap, distort_image, distort_normalized, distort_pixels, lens_remap, undistort_pixels
+
+# exposure blur from sub-frame renders
+from .exposure import average_subframes, smear_length_px, subframe_count, subframe_instants
 
 # measurement noise on what the cameras deliver
 from .noise import FrameNoise, NoiseConfig, add_pixel_noise
 
 # a camera's frame over a cached still background
 from .rendering import BALL_SUPERSAMPLING, FrameRenderer, ball_confined
+
+# a colour sensor as the EMVA 1288 linear model
+from .sensor import SensorConfig, ShotNoise, demosaic, expose, mosaic, sensor_image, sensor_rng, standard_normal
+
+# free-running shutters and the host's stamps
+from .shutter import CameraClock, ShutterConfig, draw_clocks, stamp_rng
 
 __all__ = [
     "PinholeCamera",
@@ -19,4 +31,26 @@ __all__ = [
     "FrameNoise",
     "NoiseConfig",
     "add_pixel_noise",
+    "SensorConfig",
+    "ShotNoise",
+    "demosaic",
+    "expose",
+    "mosaic",
+    "sensor_image",
+    "sensor_rng",
+    "standard_normal",
+    "LensRemap",
+    "distort_image",
+    "distort_normalized",
+    "distort_pixels",
+    "lens_remap",
+    "undistort_pixels",
+    "average_subframes",
+    "smear_length_px",
+    "subframe_count",
+    "subframe_instants",
+    "CameraClock",
+    "ShutterConfig",
+    "draw_clocks",
+    "stamp_rng",
 ]
