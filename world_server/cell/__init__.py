@@ -1,8 +1,9 @@
-"""The cell as numbers: layout, profiles, throws and windows."""
+"""The cell as numbers: layout, profiles, throws and windows, and the cell as built."""
 
-# where the robot, the cameras and the catch plane are
 # the cell as built: the drawing plus one build's seeded errors, and its lenses
 from .as_built import DEFAULT_CELL_SEED, AsBuiltCell, BuildTolerance, CameraError, build_cell, rotation_from_vector
+
+# where the robot, the cameras and the catch plane are
 from .layout import (
     BALL_RADIUS_M,
     BALL_RGBA,
