@@ -1,7 +1,25 @@
-"""The cell as numbers: layout, profiles, throws and windows, and the cell as built."""
+"""The cell as numbers: layout, profiles, throws and windows; the cell as built and its clutter."""
 
 # the cell as built: the drawing plus one build's seeded errors, and its lenses
 from .as_built import DEFAULT_CELL_SEED, AsBuiltCell, BuildTolerance, CameraError, build_cell, rotation_from_vector
+
+# a lab, not a void: textures, a bench with a green object, a swinging cable, each throw's light
+from .clutter import (
+    BENCH,
+    CABLE,
+    GREEN_OBJECT,
+    SURFACES,
+    Box,
+    Cylinder,
+    Lighting,
+    LightingConfig,
+    Surface,
+    SwingingCable,
+    TextureKind,
+    cable_for_throw,
+    texture,
+    throw_lighting,
+)
 
 # where the robot, the cameras and the catch plane are
 from .layout import (
@@ -76,4 +94,18 @@ __all__ = [
     "CameraError",
     "build_cell",
     "rotation_from_vector",
+    "BENCH",
+    "CABLE",
+    "GREEN_OBJECT",
+    "SURFACES",
+    "Box",
+    "Cylinder",
+    "Lighting",
+    "LightingConfig",
+    "Surface",
+    "SwingingCable",
+    "TextureKind",
+    "cable_for_throw",
+    "texture",
+    "throw_lighting",
 ]
