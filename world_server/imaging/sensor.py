@@ -7,6 +7,7 @@ demosaiced again. The model, its defaults and their sources: docs/cameras.md.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum, auto
 from functools import cache
@@ -105,7 +106,16 @@ def _normal_quantiles() -> np.ndarray:
 
 def standard_normal(shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
     """Independent standard normal float32 draws of ``shape``, quantised to 2^16 equiprobable values."""
-    return np.take(_normal_quantiles(), rng.integers(0, 65536, shape, dtype=np.uint16))
+    n = math.prod(shape)
+    words = rng.bit_generator.random_raw(-(-n // 4)).view(np.uint16)[:n]  # four 16-bit draws per 64-bit word
+    return np.take(_normal_quantiles(), words).reshape(shape)
+
+
+def _levels(irradiance: np.ndarray) -> np.ndarray:
+    """The irradiance at the render's resolution, 8-bit levels (C-contiguous uint8)."""
+    if irradiance.dtype != np.uint8:
+        irradiance = np.clip(np.rint(irradiance), 0, 255).astype(np.uint8)
+    return np.ascontiguousarray(irradiance)
 
 
 def expose(
@@ -114,12 +124,13 @@ def expose(
     """One exposure of a raw (single-channel) sensor: digital numbers y of each pixel, uint8.
 
     mu_y = mu_y.dark + K eta mu_p and sigma_y^2 = K^2 (sigma_d^2 + eta mu_p) + 1/12 (EMVA 1288),
-    the electrons clipped at the full well and the output at 0..255.
+    the electrons clipped at the full well and the output at 0..255. The irradiance is read in the
+    render's 256 levels, so each level's mean and spread are looked up, not computed per pixel.
 
     Parameters
     ----------
     irradiance : array-like, shape (H, W)
-        Relative irradiance per pixel (render values, 0..255, uint8 or float).
+        Relative irradiance per pixel (render values, 0..255; a float image is rounded to them).
     config : SensorConfig
     exposure_s : float
         Exposure time, s.
@@ -138,20 +149,21 @@ def expose(
         raise ValueError(f"expected a raw (H, W) irradiance image, got shape {irradiance.shape}")
     if exposure_s <= 0 or lighting <= 0:
         raise ValueError(f"exposure and lighting must be > 0, got exposure_s={exposure_s}, lighting={lighting}")
-    mu_e = config.mean_electrons(irradiance, exposure_s, lighting)
+    levels = _levels(irradiance)
+    mu_e = config.mean_electrons(np.arange(256), exposure_s, lighting).astype(np.float64)
+    K = config.gain_dn_per_e
+    offset = config.black_level_dn + 0.5  # + 0.5, then truncation: rounding, 1/12 DN^2 of quantisation noise
     if config.shot_noise is ShotNoise.POISSON:
-        electrons = rng.poisson(mu_e).astype(np.float32)
-        electrons += np.float32(config.dark_noise_e) * standard_normal(mu_e.shape, rng)
+        y = rng.poisson(cv2.LUT(levels, mu_e)).astype(np.float32)
+        y += np.float32(config.dark_noise_e) * standard_normal(levels.shape, rng)
+        y *= np.float32(K)
+        y += np.float32(offset)
     else:
-        electrons = standard_normal(mu_e.shape, rng)
-        electrons *= cv2.sqrt(mu_e + np.float32(config.dark_noise_e**2))
-        electrons += mu_e
-    np.clip(electrons, None, np.float32(config.full_well_e), out=electrons)
-    # Rounding to the nearest DN adds the uniform quantisation noise of 1/12 DN^2.
-    y = electrons
-    y *= np.float32(config.gain_dn_per_e)
-    y += np.float32(config.black_level_dn + 0.5)
-    np.clip(y, 0.0, 255.99, out=y)
+        y = standard_normal(levels.shape, rng)
+        y *= cv2.LUT(levels, (K * np.sqrt(mu_e + config.dark_noise_e**2)).astype(np.float32))
+        y += cv2.LUT(levels, (K * mu_e + offset).astype(np.float32))
+    # The well saturates (electrons beyond it are lost), then the 8-bit output does.
+    np.clip(y, 0.0, min(K * config.full_well_e + offset, 255.99), out=y)
     return y.astype(np.uint8)
 
 
