@@ -1,17 +1,23 @@
 """Lens distortion against OpenCV: points where ``cv2.projectPoints`` puts them; spots and a
-checkerboard's corners, remapped from the wide ideal render, where OpenCV predicts within 0.1 px."""
+checkerboard's corners, remapped from the wide ideal render, where OpenCV predicts within 0.1 px;
+a ball rendered wide by PyBullet where its distorted image is predicted."""
 
 import cv2
 import numpy as np
+import pybullet
 import pytest
 
-from world_server.cell.layout import CAMERA_K, CAMERA_SIZE
+from world_server.cell.as_built import build_cell
+from world_server.cell.layout import BALL_RADIUS_M, CAMERA_IDS, CAMERA_K, CAMERA_SIZE
+from world_server.imaging.cameras import PinholeCamera
 from world_server.imaging.distortion import (
     distort_image,
     distort_pixels,
     lens_remap,
     undistort_pixels,
 )
+from world_server.imaging.rendering import BALL_SUPERSAMPLING
+from world_server.lab import Lab
 
 # Published small industrial lenses (docs/cameras.md): the strongest and a milder one.
 LENSES = [
@@ -141,3 +147,30 @@ def test_bad_inputs_are_rejected():
         distort_image(np.zeros((240, 320, 3), np.uint8), remap)
     with pytest.raises(ValueError, match="did not converge"):
         undistort_pixels(np.array([[2000.0, 2000.0]]), K, [-1.5, 0.0, 0.0, 0.0, 0.0])
+
+
+def _ball_centroid(image: np.ndarray) -> np.ndarray:
+    """The green ball's centroid (u, v), weighted by how much greener than red and blue a pixel is."""
+    rgb = image.astype(float)
+    weight = np.clip(rgb[..., 1] - np.maximum(rgb[..., 0], rgb[..., 2]) - 50.0, 0.0, None)
+    v, u = np.indices(weight.shape)
+    return np.array([(u * weight).sum(), (v * weight).sum()]) / weight.sum()
+
+
+def test_a_ball_rendered_wide_by_pybullet_lands_where_its_distorted_image_is_predicted():
+    cell = build_cell(1)
+    with Lab() as lab:
+        for cam in CAMERA_IDS:
+            K, dist_coeffs = cell.K[cam], cell.dist_coeffs[cam]
+            remap = lens_remap(K, dist_coeffs, CAMERA_SIZE)
+            wide = PinholeCamera(cam, remap.render_K, cell.T_world_camera[cam], *remap.render_size)
+            for ball in ([-1.0, 0.3, 1.4], [-2.0, -0.2, 0.9], [-0.5, -0.2, 1.2]):
+                lab.place_ball(np.array(ball))
+                render = wide.render(pybullet, lab._client)
+                region = wide.region_around(np.array(ball), BALL_RADIUS_M)
+                wide.render_supersampled(pybullet, lab._client, render, region, BALL_SUPERSAMPLING)
+                # The blob's own centroid, carried through the lens: the sphere's perspective offset
+                # (up to ~0.4 px here between centroid and projected centre) cancels.
+                ideal = _ball_centroid(render) - remap.render_K[:2, 2] + K[:2, 2]
+                found = _ball_centroid(distort_image(render, remap))
+                assert np.linalg.norm(found - distort_pixels(ideal, K, dist_coeffs)) < 0.1
