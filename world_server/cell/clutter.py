@@ -205,8 +205,8 @@ def texture(kind: TextureKind, cell_seed: int, size: tuple[int, int] = (512, 512
     """A surface's texture, an (H, W, 3) RGB uint8 image of ``size`` = (width, height), seeded by the
     cell (the room is built once): greys with a warm tint, never green.
 
-    CONCRETE: mottled grey at three scales, dark speckles and the seams of 1 m slabs (at 512 px per
-    5 m, an assumption); PLASTER: off-white with a faint mottle and the joints of wall panels.
+    CONCRETE: mottled grey at three scales, dark speckles and seams every fifth of the texture (1 m
+    slabs when it spans 5 m); PLASTER: off-white with a faint mottle and the joints of wall panels.
     """
     w, h = size
     if w < 16 or h < 16:

@@ -86,7 +86,7 @@ class SensorConfig:
         """mu_e = eta mu_p, the mean electrons of render values ``irradiance`` (0..255), before the
         well saturates."""
         scale = self.quantum_efficiency * self.photons_per_s_white * exposure_s * lighting / 255.0
-        return np.asarray(irradiance, dtype=np.float32) * np.float32(scale)
+        return np.asarray(irradiance, dtype=float) * scale
 
 
 def sensor_rng(seed: int, throw_id: int, camera_index: int, frame: int) -> np.random.Generator:
@@ -97,7 +97,8 @@ def sensor_rng(seed: int, throw_id: int, camera_index: int, frame: int) -> np.ra
 @cache
 def _normal_quantiles() -> np.ndarray:
     # 2^16 equiprobable standard normal quantiles, rescaled to unit variance (the tails beyond 4.3
-    # sigma are cut): indexed by uniform 16-bit integers they draw normals ~8x faster than numpy's.
+    # sigma are cut): indexed by uniform 16-bit integers they draw normals several times faster
+    # than numpy's ziggurat.
     p = (np.arange(65536) + 0.5) / 65536
     dist = NormalDist()
     z = np.array([dist.inv_cdf(x) for x in p])
@@ -150,7 +151,7 @@ def expose(
     if exposure_s <= 0 or lighting <= 0:
         raise ValueError(f"exposure and lighting must be > 0, got exposure_s={exposure_s}, lighting={lighting}")
     levels = _levels(irradiance)
-    mu_e = config.mean_electrons(np.arange(256), exposure_s, lighting).astype(np.float64)
+    mu_e = config.mean_electrons(np.arange(256), exposure_s, lighting)
     K = config.gain_dn_per_e
     offset = config.black_level_dn + 0.5  # + 0.5, then truncation: rounding, 1/12 DN^2 of quantisation noise
     if config.shot_noise is ShotNoise.POISSON:
