@@ -4,7 +4,13 @@ instants and count; the rejections."""
 import numpy as np
 import pytest
 
-from world_server.imaging.exposure import average_subframes, smear_length_px, subframe_count, subframe_instants
+from world_server.imaging.exposure import (
+    average_subframes,
+    smear_length_px,
+    subframe_count,
+    subframe_instants,
+    sweep_region,
+)
 
 RADIUS_PX = 4.0
 
@@ -63,6 +69,13 @@ def test_subframes_sample_the_middles_of_equal_slices():
     assert subframe_count(7.3) == 8
     assert subframe_count(30.0) == 8
     assert subframe_count(0.0) == 1
+
+
+def test_the_sweep_region_holds_every_box():
+    assert sweep_region((10, 20, 30, 40), None, (25, 5, 35, 38)) == (10, 5, 35, 40)
+    assert sweep_region((1, 2, 3, 4)) == (1, 2, 3, 4)
+    assert sweep_region(None, None) is None
+    assert sweep_region() is None
 
 
 def test_a_still_scene_is_unchanged_by_the_average():

@@ -7,7 +7,7 @@ from .cameras import PinholeCamera, opengl_projection, opengl_view
 from .distortion import LensRemap, distort_image, distort_normalized, distort_pixels, lens_remap, undistort_pixels
 
 # exposure blur from sub-frame renders
-from .exposure import average_subframes, smear_length_px, subframe_count, subframe_instants
+from .exposure import average_subframes, smear_length_px, subframe_count, subframe_instants, sweep_region
 
 # measurement noise on what the cameras deliver
 from .noise import FrameNoise, NoiseConfig, add_pixel_noise
@@ -49,6 +49,7 @@ __all__ = [
     "smear_length_px",
     "subframe_count",
     "subframe_instants",
+    "sweep_region",
     "CameraClock",
     "ShutterConfig",
     "draw_clocks",

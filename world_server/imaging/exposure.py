@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["average_subframes", "smear_length_px", "subframe_count", "subframe_instants"]
+__all__ = ["average_subframes", "smear_length_px", "subframe_count", "subframe_instants", "sweep_region"]
 
 
 def subframe_instants(t_mid_s: float, exposure_s: float, count: int) -> np.ndarray:
@@ -39,6 +39,17 @@ def subframe_count(smear_px: float, max_step_px: float = 1.0, max_count: int = 8
     if max_step_px <= 0 or max_count < 1:
         raise ValueError(f"need max_step_px > 0 and max_count >= 1, got {max_step_px}, {max_count}")
     return int(min(max(math.ceil(smear_px / max_step_px), 1), max_count))
+
+
+def sweep_region(*regions) -> tuple[int, int, int, int] | None:
+    """The smallest pixel box (u0, v0, u1, v1), half-open, holding every given box (a patch that holds
+    the ball at each sub-frame: its boxes at the exposure's opening and closing); None boxes (out of
+    view) are skipped, and None comes back when all are."""
+    boxes = [r for r in regions if r is not None]
+    if not boxes:
+        return None
+    u0, v0, u1, v1 = zip(*boxes, strict=True)
+    return min(u0), min(v0), max(u1), max(v1)
 
 
 def average_subframes(render_at: Callable[[float], np.ndarray], instants_s: np.ndarray) -> np.ndarray:
