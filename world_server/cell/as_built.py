@@ -65,7 +65,7 @@ class BuildTolerance:
                 raise ValueError(f"{name} must be (low, high) with low <= high, got {(low, high)}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CameraError:
     """One camera's build error: ``T_world_camera_true = T_world_camera_nominal @ T_nominal_true``
     with ``T_nominal_true = [rotation_from_vector(rotation_rad) | offset_m]``."""
