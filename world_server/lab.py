@@ -1,21 +1,5 @@
-"""The PyBullet lab (thesis chapter 3): ground, arm, ball and the two cameras, headless.
-
-The arm is driven kinematically: after each physics step its joints are set to the servo's angles,
-so what it shows is exactly the commanded motion (the thesis's robot was position-controlled too).
-
-Without the gripper (the thesis profile) the ball does not collide with the arm: catching is judged
-geometrically at the catch plane, as in the thesis, and a grazing finger must not knock the ball
-off the path being judged. With it (``CellConfig.gripper``) the ball collides with the ground, the
-arm, the palm and the fingers; each step the arm's joints are also given the velocity that carries
-them to the next step's angles (and velocity motors hold it through the step), so a contact sees
-the links moving as they do. The fingers are position motors of limited force and speed.
-
-With drag on, the world integrates the ball's free flight itself (``drag.rk4_step``) and writes
-each step's state into Bullet until a contact acts on the ball; from then on Bullet's contact
-dynamics carry it, with drag applied as an external force. The contact-free path (the "ghost") is
-integrated on to the end of the throw, for the thesis-style geometric verdict.
-
-The bodies are built by ``scene``; the camera frames are rendered by ``rendering``.
+"""The PyBullet lab: ground, arm, ball and the two cameras, headless, stepped at the physics rate.
+How it drives the arm, flies the ball and steps contacts: docs/lab.md ("The lab's stepping").
 """
 
 from __future__ import annotations
@@ -31,7 +15,7 @@ from world_server.cell.throws import Throw, velocity
 from world_server.imaging.cameras import PinholeCamera
 from world_server.imaging.rendering import FrameRenderer
 from world_server.physics.contacts import BallContacts, Contact
-from world_server.physics.drag import BALL_MASS_KG, rk4_step
+from world_server.physics.drag import BALL_MASS_KG, rk4_flight
 
 __all__ = ["Lab", "PHYSICS_HZ", "make_cameras"]
 
@@ -77,8 +61,14 @@ class Lab:
             for link in range(-1, pybullet.getNumJoints(self.robot, physicsClientId=c)):
                 pybullet.setCollisionFilterPair(self.robot, self.ball, link, -1, 0, physicsClientId=c)
         self._ghost: list[np.ndarray] | None = None  # contact-free (position, velocity)
+        self._ahead: tuple[np.ndarray, np.ndarray] | None = None  # the ghost's next steps, integrated
+        self._ahead_i = 0
         self._drag_k: float | None = None
         self._free = False  # the ball's state is written from the ghost
+        self._stale = False  # free and far: Bullet's ball not yet written from the ghost
+        self._far_left = 0  # steps the ball cannot touch anything in
+        self._drive: tuple[np.ndarray, np.ndarray] | None = None  # joint motion for the next step
+        self._closing = False
         self._touching: list[Contact] = []
         self._frames = FrameRenderer(c, self.ball, self.robot, self.cameras)
         self.set_joints(cell.home_q_rad)
@@ -87,19 +77,28 @@ class Lab:
 
     def set_joints(self, q_rad: np.ndarray, qd_rad_s: np.ndarray | None = None) -> None:
         """Put the arm's joints at ``q_rad`` (moving at ``qd_rad_s``; default at rest)."""
-        qd = np.zeros(len(self._joints)) if qd_rad_s is None else qd_rad_s
-        for j, q, v in zip(self._joints, q_rad, qd):
-            pybullet.resetJointState(self.robot, j, float(q), float(v), physicsClientId=self._client)
+        qd = [[0.0]] * len(self._joints) if qd_rad_s is None else [[float(v)] for v in qd_rad_s]
+        pybullet.resetJointStatesMultiDof(
+            self.robot, self._joints, [[float(q)] for q in q_rad], qd, physicsClientId=self._client
+        )
 
     def drive_joints(self, q_rad: np.ndarray, qd_rad_s: np.ndarray) -> None:
         """Put the joints at ``q_rad`` moving at ``qd_rad_s``, and hold that velocity through the
-        next step (so the links carry their motion into any contact)."""
-        self.set_joints(q_rad, qd_rad_s)
+        next step (so the links carry their motion into any contact). Applied when the next step
+        simulates contacts; a step in which the ball is far from everything needs no arm dynamics."""
+        self._drive = (np.asarray(q_rad, dtype=float), np.asarray(qd_rad_s, dtype=float))
+
+    def _apply_drive(self) -> None:
+        if self._drive is None:
+            return
+        q, qd = self._drive
+        self._drive = None
+        self.set_joints(q, qd)
         pybullet.setJointMotorControlArray(
             self.robot,
             self._joints,
             pybullet.VELOCITY_CONTROL,
-            targetVelocities=[float(v) for v in qd_rad_s],
+            targetVelocities=qd.tolist(),
             forces=[_ARM_MOTOR_FORCE] * len(self._joints),
             physicsClientId=self._client,
         )
@@ -123,14 +122,22 @@ class Lab:
 
     def open_gripper(self) -> None:
         """Open the fingers at once (between throws) and hold them open."""
-        for j in self._fingers:
-            pybullet.resetJointState(self.robot, j, 0.0, 0.0, physicsClientId=self._client)
+        self._hold_fingers_open()
         self._drive_fingers(0.0)
+        self._closing = False
+
+    def _hold_fingers_open(self) -> None:
+        if self._fingers:
+            n = len(self._fingers)
+            pybullet.resetJointStatesMultiDof(
+                self.robot, self._fingers, [[0.0]] * n, [[0.0]] * n, physicsClientId=self._client
+            )
 
     def close_gripper(self) -> None:
         """Start closing: each finger moves in at the stroke speed until it meets the ball (and
         then presses with the grip force) or the closed stop."""
         self._drive_fingers(robot.FINGER_STROKE_M)
+        self._closing = True
 
     def finger_stroke_m(self) -> float:
         """How far the fingers have moved in from open (mean of the two), m; 0 without gripper."""
@@ -153,12 +160,24 @@ class Lab:
         return pose
 
     def ball_world(self) -> np.ndarray:
+        if self._stale:
+            return self._ghost[0].copy()
         pos, _ = pybullet.getBasePositionAndOrientation(self.ball, physicsClientId=self._client)
         return np.array(pos)
 
     def ball_velocity(self) -> np.ndarray:
+        if self._stale:
+            return self._ghost[1].copy()
         v, _ = pybullet.getBaseVelocity(self.ball, physicsClientId=self._client)
         return np.array(v)
+
+    def _sync_ball(self) -> None:
+        """Write the free ball's state (the ghost's) into Bullet, if steps far from everything left it out."""
+        if self._stale:
+            p, v = self._ghost
+            pybullet.resetBasePositionAndOrientation(self.ball, p.tolist(), [0, 0, 0, 1], physicsClientId=self._client)
+            pybullet.resetBaseVelocity(self.ball, v.tolist(), [0, 0, 0], physicsClientId=self._client)
+            self._stale = False
 
     def ghost_world(self) -> np.ndarray | None:
         """Where the ball would be had nothing touched it (drag or gripper on), else None."""
@@ -171,6 +190,7 @@ class Lab:
         )
         pybullet.resetBaseVelocity(self.ball, [0, 0, 0], [0, 0, 0], physicsClientId=self._client)
         self._ghost, self._drag_k, self._free, self._touching = None, None, False, []
+        self._ahead, self._ahead_i, self._stale, self._far_left = None, 0, False, 0
 
     def release(self, throw: Throw, drag_k_per_m: float | None = None) -> None:
         """Start a throw at t = 0, in vacuum or (``drag_k_per_m``) with drag ``a = g - k |v| v``.
@@ -193,12 +213,30 @@ class Lab:
             pybullet.resetBaseVelocity(self.ball, self._ghost[1].tolist(), [0, 0, 0], physicsClientId=self._client)
 
     def step(self) -> None:
-        """One physics step (and the ghost's), then the ball's contacts (``touching``); with the
-        gripper, in substeps while the ball may reach a surface (``contacts.BallContacts.substeps``)."""
+        """One physics step (and the ghost's), then the ball's contacts (``touching``).
+
+        While the ball flies free and cannot reach any surface within the next camera frame's steps
+        (``contacts.BallContacts.clear_of``), a step is the ghost's RK4 step alone (Bullet steps only
+        to move closing fingers); otherwise Bullet steps it, with the gripper in substeps while the
+        ball may reach a surface (``contacts.BallContacts.substeps``)."""
         c = self._client
         if self._ghost is None:
+            self._apply_drive()
             pybullet.stepSimulation(physicsClientId=c)
             return
+        if self._free and self._far_left == 0:
+            self._far_left = self._steps_clear()
+        if self._far_left > 0:
+            self._far_left -= 1
+            if self._closing:  # nothing to touch, but the fingers move under their motors
+                self._apply_drive()
+                pybullet.stepSimulation(physicsClientId=c)
+            self._drive = None
+            self._advance_ghost()
+            self._stale, self._touching = True, []
+            return
+        self._sync_ball()
+        self._apply_drive()
         k = self._drag_k or 0.0
         v_before = self.ball_velocity()
         substeps = self._contacts.substeps(self.ball_world(), v_before, self.dt_s) if self.cell.gripper else 1
@@ -218,7 +256,9 @@ class Lab:
         if substeps > 1:
             pybullet.setTimeStep(self.dt_s, physicsClientId=c)
         self._touching = list(touching.values())
-        self._ghost = list(rk4_step(self._ghost[0], self._ghost[1], k, self.dt_s))
+        self._advance_ghost()
+        if not self._closing and not self._touching:
+            self._hold_fingers_open()  # exactly open: the motor holding them lets them creep
         if self._free:
             if self._touching:
                 self._free = False  # a contact acted on the ball this step: Bullet's state stands
@@ -226,6 +266,27 @@ class Lab:
                 p, v = self._ghost
                 pybullet.resetBasePositionAndOrientation(self.ball, p.tolist(), [0, 0, 0, 1], physicsClientId=c)
                 pybullet.resetBaseVelocity(self.ball, v.tolist(), [0, 0, 0], physicsClientId=c)
+
+    def _integrate_ahead(self) -> None:
+        """Integrate the ghost's next camera frame of steps when the last is used up."""
+        if self._ahead is None or self._ahead_i == len(self._ahead[0]):
+            p, v = self._ghost
+            self._ahead, self._ahead_i = rk4_flight(p, v, self._drag_k or 0.0, self.dt_s, self.cell.steps_per_frame), 0
+
+    def _advance_ghost(self) -> None:
+        self._integrate_ahead()
+        self._ghost = [self._ahead[0][self._ahead_i], self._ahead[1][self._ahead_i]]
+        self._ahead_i += 1
+
+    def _steps_clear(self) -> int:
+        """How many of the next steps the free ball cannot touch anything in: the rest of the
+        ghost's integrated frame if it is clear of every surface all along, else 0."""
+        self._integrate_ahead()
+        self._sync_ball()
+        path = self._ahead[0][self._ahead_i :]
+        if self._contacts.clear_of(self._ghost[0], path, self.dt_s, self.cell.gripper):
+            return len(path)
+        return 0
 
     @property
     def touching(self) -> list[Contact]:
@@ -252,6 +313,7 @@ class Lab:
         while the arm stands where it stood at an earlier frame the rest is that frame's ball-free
         render again, pixel for pixel; ``cached=False`` renders it afresh (``render_cache_stats``)."""
         camera = self.cameras[camera_id]
+        self._sync_ball()
         if ball_shift_px is None or not np.any(ball_shift_px):
             return self._frames.render(camera, self.ball_world(), cached)
         c = self._client

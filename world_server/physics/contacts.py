@@ -1,10 +1,5 @@
-"""The ball's contacts in the lab (issue 11, part 4): materials, what the ball touched in a step,
-and how finely to step when it is about to touch something.
-
-Bullet makes no speculative contacts for these bodies, so a ball enters a surface by up to one
-step's travel before the contact acts (5.8 mm at 7 m/s and 960 Hz, and the penetration recovery
-adds energy). ``BallContacts.substeps`` therefore cuts a step in which the ball may reach a surface
-into substeps of at most ``MAX_TRAVEL_M`` of relative travel. Sources of the materials: docs/lab.md.
+"""The ball's contacts in the lab: materials, what the ball touched in a step, whether it can touch
+anything soon, and how finely to step when it may. Why and sources: docs/lab.md ("Contacts").
 """
 
 from __future__ import annotations
@@ -97,6 +92,7 @@ class BallContacts:
         it overlaps, one ``Contact`` per link, with the ball's speed relative to that surface
         before the step (``v_ball_before``, m/s)."""
         found = {}
+        motion = _LinkMotion(self._client, self._robot)
         for point in pybullet.getContactPoints(bodyA=self._ball, physicsClientId=self._client):
             body, link, position, distance, force = point[2], point[4], point[6], point[8], point[9]
             if force <= 0.0 and distance >= 0.0:
@@ -104,26 +100,59 @@ class BallContacts:
             name = GROUND if body == self._ground else self._link_names[link]
             if name in found:
                 continue
-            v_surface = np.zeros(3) if body == self._ground else self.point_velocity(link, np.array(position))
-            found[name] = Contact(name, float(np.linalg.norm(v_ball_before - v_surface)))
+            v_surface = (0.0, 0.0, 0.0) if body == self._ground else motion.point_velocity(link, position)
+            found[name] = Contact(name, _distance(v_ball_before, v_surface))
         return list(found.values())
 
     def point_velocity(self, link: int, p_world: np.ndarray) -> np.ndarray:
         """Velocity (m/s, world) of the robot's material point at ``p_world`` on ``link``."""
-        if link == -1:
-            return np.zeros(3)
-        state = pybullet.getLinkState(self._robot, link, computeLinkVelocity=1, physicsClientId=self._client)
-        v_com, w, p_com = np.array(state[6]), np.array(state[7]), np.array(state[0])
-        return v_com + np.cross(w, p_world - p_com)
+        return np.array(_LinkMotion(self._client, self._robot).point_velocity(link, p_world))
+
+    def clear_of(self, p_ball: np.ndarray, path_world: np.ndarray, dt_s: float, robot_too: bool = True) -> bool:
+        """Whether the ball, in Bullet at ``p_ball`` now and then along ``path_world`` (shape (n, 3),
+        its positions after each of the next n steps of ``dt_s``), cannot touch the floor or (with
+        ``robot_too``) the robot, wherever the robot moves meanwhile, in those steps."""
+        if np.min(path_world[:, 2]) - BALL_RADIUS_M < _NEAR_M or p_ball[2] - BALL_RADIUS_M < _NEAR_M:
+            return False
+        if not robot_too:
+            return True
+        travel = float(np.max(np.linalg.norm(path_world - p_ball, axis=1)))
+        reach = travel + _ARM_SURFACE_SPEED_M_S * len(path_world) * dt_s + _NEAR_M
+        return not pybullet.getClosestPoints(self._ball, self._robot, reach, physicsClientId=self._client)
 
     def substeps(self, p_ball: np.ndarray, v_ball: np.ndarray, dt_s: float) -> int:
         """How many substeps the next step of ``dt_s`` needs so that the ball (at ``p_ball``, moving
         at ``v_ball``) travels at most ``MAX_TRAVEL_M`` toward any surface it may reach in it."""
         fastest = abs(v_ball[2]) if p_ball[2] - BALL_RADIUS_M < abs(v_ball[2]) * dt_s + _NEAR_M else 0.0
-        reach = (np.linalg.norm(v_ball) + _ARM_SURFACE_SPEED_M_S) * dt_s + _NEAR_M
+        reach = (math.sqrt(float(v_ball @ v_ball)) + _ARM_SURFACE_SPEED_M_S) * dt_s + _NEAR_M
+        motion = _LinkMotion(self._client, self._robot)
         for point in pybullet.getClosestPoints(self._ball, self._robot, reach, physicsClientId=self._client):
-            link, position, distance = point[4], np.array(point[6]), point[8]
-            speed = float(np.linalg.norm(v_ball - self.point_velocity(link, position)))
+            link, position, distance = point[4], point[6], point[8]
+            speed = _distance(v_ball, motion.point_velocity(link, position))
             if distance < speed * dt_s + _NEAR_M:
                 fastest = max(fastest, speed)
         return min(MAX_SUBSTEPS, max(1, math.ceil(fastest * dt_s / MAX_TRAVEL_M)))
+
+
+def _distance(a, b) -> float:
+    return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
+
+
+class _LinkMotion:
+    """The robot's link velocities as they are now, each asked of Bullet once."""
+
+    def __init__(self, client: int, robot_body: int) -> None:
+        self._client, self._robot = client, robot_body
+        self._links: dict[int, tuple] = {}
+
+    def point_velocity(self, link: int, p_world) -> tuple[float, float, float]:
+        """``v_com + w x (p - p_com)`` of ``link`` (m/s, world); the fixed base is still."""
+        if link == -1:
+            return (0.0, 0.0, 0.0)
+        state = self._links.get(link)
+        if state is None:
+            state = pybullet.getLinkState(self._robot, link, computeLinkVelocity=1, physicsClientId=self._client)
+            self._links[link] = state
+        (cx, cy, cz), (vx, vy, vz), (wx, wy, wz) = state[0], state[6], state[7]
+        rx, ry, rz = p_world[0] - cx, p_world[1] - cy, p_world[2] - cz
+        return (vx + wy * rz - wz * ry, vy + wz * rx - wx * rz, vz + wx * ry - wy * rx)

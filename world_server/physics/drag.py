@@ -1,11 +1,5 @@
-"""The ball in air: quadratic drag ``a = g - k |v| v`` and its integration (issue 11, part 1).
-
-``k = rho Cd A / (2 m)`` (1/m) with the ball's cross-section ``A = pi r^2``. Each throw draws its
-own drag coefficient around the nominal one (seeded), so a catcher must estimate it. The world
-integrates the ball's free flight itself with classic RK4 at the physics rate and writes the state
-into Bullet, which takes over once anything touches the ball (``sim.Lab``); RK4's local error at
-these step sizes is ~1e-13 m, far below the 0.5 mm the tests allow against a tight reference.
-Sources and assumptions of the constants: ``docs/lab.md``.
+"""The ball in air: quadratic drag ``a = g - k |v| v``, each throw's drag coefficient, and the RK4
+integration of its free flight. Derivation, accuracy and sources: docs/lab.md ("The ball in air").
 """
 
 from __future__ import annotations
@@ -24,6 +18,7 @@ __all__ = [
     "acceleration",
     "draw_drag_k",
     "drag_k_per_m",
+    "rk4_flight",
     "rk4_step",
 ]
 
@@ -92,10 +87,60 @@ def acceleration(v_world: np.ndarray, k_per_m: float, g: float = GRAVITY_M_S2) -
     return a
 
 
+def rk4_flight(
+    p_world: np.ndarray, v_world: np.ndarray, k_per_m: float, dt_s: float, steps: int, g: float = GRAVITY_M_S2
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ball's free flight over ``steps`` classic RK4 steps of ``dt_s``, in one call.
+
+    Parameters
+    ----------
+    p_world, v_world : array-like, shape (3,)
+        Position (m) and velocity (m/s) now.
+    k_per_m : float
+        Drag coefficient (1/m).
+    dt_s : float
+        Step (s); negative integrates backwards.
+    steps : int
+        How many steps.
+    g : float
+        Gravity (m/s^2).
+
+    Returns
+    -------
+    p_world, v_world : ndarray, shape (steps, 3)
+        The state after each step. Exact (to rounding) in vacuum, where the motion is a polynomial.
+    """
+    # Plain floats: for a 3-vector, numpy's per-call overhead is most of the cost of a step.
+    x, y, z = (float(c) for c in p_world)
+    u, v, w = (float(c) for c in v_world)
+    k, h, half = float(k_per_m), float(dt_s), 0.5 * float(dt_s)
+    out = np.empty((steps, 6))
+    for n in range(steps):
+        s1 = k * math.sqrt(u * u + v * v + w * w)
+        a1u, a1v, a1w = -s1 * u, -s1 * v, -s1 * w - g
+        u2, v2, w2 = u + half * a1u, v + half * a1v, w + half * a1w
+        s2 = k * math.sqrt(u2 * u2 + v2 * v2 + w2 * w2)
+        a2u, a2v, a2w = -s2 * u2, -s2 * v2, -s2 * w2 - g
+        u3, v3, w3 = u + half * a2u, v + half * a2v, w + half * a2w
+        s3 = k * math.sqrt(u3 * u3 + v3 * v3 + w3 * w3)
+        a3u, a3v, a3w = -s3 * u3, -s3 * v3, -s3 * w3 - g
+        u4, v4, w4 = u + h * a3u, v + h * a3v, w + h * a3w
+        s4 = k * math.sqrt(u4 * u4 + v4 * v4 + w4 * w4)
+        a4u, a4v, a4w = -s4 * u4, -s4 * v4, -s4 * w4 - g
+        x += h / 6.0 * (u + 2.0 * u2 + 2.0 * u3 + u4)
+        y += h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+        z += h / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4)
+        u += h / 6.0 * (a1u + 2.0 * a2u + 2.0 * a3u + a4u)
+        v += h / 6.0 * (a1v + 2.0 * a2v + 2.0 * a3v + a4v)
+        w += h / 6.0 * (a1w + 2.0 * a2w + 2.0 * a3w + a4w)
+        out[n] = x, y, z, u, v, w
+    return out[:, :3], out[:, 3:]
+
+
 def rk4_step(
     p_world: np.ndarray, v_world: np.ndarray, k_per_m: float, dt_s: float, g: float = GRAVITY_M_S2
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The ball's (position, velocity) after ``dt_s`` of free flight, by one classic RK4 step.
+    """The ball's (position, velocity) after ``dt_s`` of free flight: one step of ``rk4_flight``.
 
     Parameters
     ----------
@@ -111,17 +156,7 @@ def rk4_step(
     Returns
     -------
     p_world, v_world : ndarray, shape (3,)
-        The state ``dt_s`` later. Exact (to rounding) in vacuum, where the motion is a polynomial.
+        The state ``dt_s`` later.
     """
-    p = np.asarray(p_world, dtype=float)
-    v = np.asarray(v_world, dtype=float)
-    a1 = acceleration(v, k_per_m, g)
-    v2 = v + 0.5 * dt_s * a1
-    a2 = acceleration(v2, k_per_m, g)
-    v3 = v + 0.5 * dt_s * a2
-    a3 = acceleration(v3, k_per_m, g)
-    v4 = v + dt_s * a3
-    a4 = acceleration(v4, k_per_m, g)
-    p_next = p + dt_s / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-    v_next = v + dt_s / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    return p_next, v_next
+    p, v = rk4_flight(p_world, v_world, k_per_m, dt_s, 1, g)
+    return p[0], v[0]
