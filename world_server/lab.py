@@ -4,6 +4,8 @@ How it drives the arm, flies the ball and steps contacts: docs/lab.md ("The lab'
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pybullet
 
@@ -17,11 +19,12 @@ from world_server.imaging.rendering import FrameRenderer
 from world_server.physics.contacts import BallContacts, Contact
 from world_server.physics.drag import BALL_MASS_KG, rk4_flight
 
-__all__ = ["Lab", "PHYSICS_HZ", "make_cameras"]
+__all__ = ["Lab", "PHYSICS_HZ", "REST_SPEED_M_S", "make_cameras"]
 
 PHYSICS_HZ = THESIS_PHYSICS_HZ
 # Big enough that no ball contact slows a driven joint noticeably (they are reset every step).
 _ARM_MOTOR_FORCE = 1e6
+REST_SPEED_M_S = 1e-3  # a ball and fingers slower than this on every axis are at rest
 
 
 def make_cameras() -> dict[str, PinholeCamera]:
@@ -69,6 +72,8 @@ class Lab:
         self._far_left = 0  # steps the ball cannot touch anything in
         self._drive: tuple[np.ndarray, np.ndarray] | None = None  # joint motion for the next step
         self._closing = False
+        self._posed: tuple[list, list] | None = None  # joint state not yet written (pose_joints)
+        self.last_step_clear = False  # the last step was one of the ghost's alone
         self._touching: list[Contact] = []
         self._frames = FrameRenderer(c, self.ball, self.robot, self.cameras)
         self.set_joints(cell.home_q_rad)
@@ -77,10 +82,20 @@ class Lab:
 
     def set_joints(self, q_rad: np.ndarray, qd_rad_s: np.ndarray | None = None) -> None:
         """Put the arm's joints at ``q_rad`` (moving at ``qd_rad_s``; default at rest)."""
+        self.pose_joints(q_rad, qd_rad_s)
+        self._write_joints()
+
+    def pose_joints(self, q_rad: np.ndarray, qd_rad_s: np.ndarray | None = None) -> None:
+        """``set_joints``, written into Bullet only when the lab next steps, renders or reads the
+        arm (a step of the ghost alone leaves the arm unwritten)."""
         qd = [[0.0]] * len(self._joints) if qd_rad_s is None else [[float(v)] for v in qd_rad_s]
-        pybullet.resetJointStatesMultiDof(
-            self.robot, self._joints, [[float(q)] for q in q_rad], qd, physicsClientId=self._client
-        )
+        self._posed = ([[float(q)] for q in q_rad], qd)
+
+    def _write_joints(self) -> None:
+        if self._posed is not None:
+            q, qd = self._posed
+            self._posed = None
+            pybullet.resetJointStatesMultiDof(self.robot, self._joints, q, qd, physicsClientId=self._client)
 
     def drive_joints(self, q_rad: np.ndarray, qd_rad_s: np.ndarray) -> None:
         """Put the joints at ``q_rad`` moving at ``qd_rad_s``, and hold that velocity through the
@@ -93,7 +108,7 @@ class Lab:
             return
         q, qd = self._drive
         self._drive = None
-        self.set_joints(q, qd)
+        self.set_joints(q, qd)  # over any posed state: the step starts here
         pybullet.setJointMotorControlArray(
             self.robot,
             self._joints,
@@ -144,13 +159,14 @@ class Lab:
         if not self._fingers:
             return 0.0
         states = pybullet.getJointStates(self.robot, self._fingers, physicsClientId=self._client)
-        return float(np.mean([s[0] for s in states]))
+        return sum(s[0] for s in states) / len(states)
 
     def gripper_closed(self) -> float:
         """The finger stroke, 0 open .. 1 closed."""
         return float(np.clip(self.finger_stroke_m() / robot.FINGER_STROKE_M, 0.0, 1.0))
 
     def T_world_tool(self) -> np.ndarray:
+        self._write_joints()
         state = pybullet.getLinkState(
             self.robot, self._tcp_link, computeForwardKinematics=True, physicsClientId=self._client
         )
@@ -220,8 +236,10 @@ class Lab:
         to move closing fingers); otherwise Bullet steps it, with the gripper in substeps while the
         ball may reach a surface (``contacts.BallContacts.substeps``)."""
         c = self._client
+        self.last_step_clear = False
         if self._ghost is None:
             self._apply_drive()
+            self._write_joints()
             pybullet.stepSimulation(physicsClientId=c)
             return
         if self._free and self._far_left == 0:
@@ -230,12 +248,14 @@ class Lab:
             self._far_left -= 1
             if self._closing:  # nothing to touch, but the fingers move under their motors
                 self._apply_drive()
+                self._write_joints()
                 pybullet.stepSimulation(physicsClientId=c)
             self._drive = None
             self._advance_ghost()
-            self._stale, self._touching = True, []
+            self._stale, self._touching, self.last_step_clear = True, [], True
             return
         self._sync_ball()
+        self._write_joints()
         self._apply_drive()
         k = self._drag_k or 0.0
         v_before = self.ball_velocity()
@@ -245,10 +265,11 @@ class Lab:
         touching: dict[str, Contact] = {}
         for _ in range(substeps):
             if self._drag_k is not None and not self._free:
-                v = self.ball_velocity()
-                force = -BALL_MASS_KG * k * np.linalg.norm(v) * v
+                (vx, vy, vz), _ = pybullet.getBaseVelocity(self.ball, physicsClientId=c)
+                p, _ = pybullet.getBasePositionAndOrientation(self.ball, physicsClientId=c)
+                f = -BALL_MASS_KG * k * math.sqrt(vx * vx + vy * vy + vz * vz)
                 pybullet.applyExternalForce(
-                    self.ball, -1, force.tolist(), self.ball_world().tolist(), pybullet.WORLD_FRAME, physicsClientId=c
+                    self.ball, -1, (f * vx, f * vy, f * vz), p, pybullet.WORLD_FRAME, physicsClientId=c
                 )
             pybullet.stepSimulation(physicsClientId=c)
             for contact in self._contacts.touching(v_before):
@@ -267,6 +288,21 @@ class Lab:
                 pybullet.resetBasePositionAndOrientation(self.ball, p.tolist(), [0, 0, 0, 1], physicsClientId=c)
                 pybullet.resetBaseVelocity(self.ball, v.tolist(), [0, 0, 0], physicsClientId=c)
 
+    def at_rest(self) -> bool:
+        """Whether the ball, off its free flight, and the fingers move slower than ``REST_SPEED_M_S``."""
+        if self._free or self._ghost is None:
+            return False
+        c = self._client
+        v, _ = pybullet.getBaseVelocity(self.ball, physicsClientId=c)
+        fingers = pybullet.getJointStates(self.robot, self._fingers, physicsClientId=c) if self._fingers else []
+        return max(map(abs, v)) < REST_SPEED_M_S and all(abs(s[1]) < REST_SPEED_M_S for s in fingers)
+
+    def step_at_rest(self) -> None:
+        """One step of a scene at rest (``at_rest``, the arm still, nothing commanded to change),
+        left as it is: only the ghost moves; ``touching`` stays what it was."""
+        self._drive = None
+        self._advance_ghost()
+
     def _integrate_ahead(self) -> None:
         """Integrate the ghost's next camera frame of steps when the last is used up."""
         if self._ahead is None or self._ahead_i == len(self._ahead[0]):
@@ -283,6 +319,7 @@ class Lab:
         ghost's integrated frame if it is clear of every surface all along, else 0."""
         self._integrate_ahead()
         self._sync_ball()
+        self._write_joints()
         path = self._ahead[0][self._ahead_i :]
         if self._contacts.clear_of(self._ghost[0], path, self.dt_s, self.cell.gripper):
             return len(path)
@@ -314,6 +351,7 @@ class Lab:
         render again, pixel for pixel; ``cached=False`` renders it afresh (``render_cache_stats``)."""
         camera = self.cameras[camera_id]
         self._sync_ball()
+        self._write_joints()
         if ball_shift_px is None or not np.any(ball_shift_px):
             return self._frames.render(camera, self.ball_world(), cached)
         c = self._client

@@ -22,7 +22,10 @@ from world_server.robot.interpolator import JointInterpolator
 from world_server.robot.servo import step_toward
 from world_server.task.judge import GraspJudge, GraspVerdict, PlaneCrossing, find_crossing
 
-__all__ = ["Episode", "ThrowResult"]
+__all__ = ["REST_S", "Episode", "ThrowResult"]
+
+REST_S = 0.05  # a grasp scene at rest this long is left as it is until something is commanded
+_STILL_RAD_S = 1e-9  # an arm joint slower than this stands still
 
 
 @dataclass(frozen=True)
@@ -91,6 +94,9 @@ class Episode:
         self.grasp: GraspVerdict | None = None
         self.result: ThrowResult | None = None
         self.frames = 0  # frames published so far (the server counts them in)
+        self._rest_steps = 0  # steps the grasp scene has been at rest (REST_S)
+        self._touched: frozenset[str] = frozenset()
+        self._T_world_tool = lab.T_world_tool()
 
         lab.set_joints(self.q_rad)
         if cell.gripper:
@@ -164,20 +170,72 @@ class Episode:
         else:
             q_next = step_toward(q, self._target, cell.limits.velocity_rad_s, lab.dt_s)
             qd_next = (q_next - q) / lab.dt_s
+        still = cell.gripper and float(np.max(np.abs(qd_next))) < _STILL_RAD_S
+        if still and (self._closing or self._close_at_s is None) and self._rest_steps >= round(REST_S / lab.dt_s):
+            lab.step_at_rest()  # the arm's creep below _STILL_RAD_S is not simulated either
+            self.step_index += 1
+            t_next = self.t_s + lab.dt_s
+            self._judge_physical(t_next, self._ball, self._T_world_tool)
+            self.t_s = t_next
+            return self.result
         if cell.gripper:
             lab.drive_joints(q, (q_next - q) / lab.dt_s)
-        lab.step()
-        lab.set_joints(q_next, qd_next if cell.gripper else None)
+            lab.step()
+            lab.pose_joints(q_next, qd_next)
+        else:
+            lab.step()
+            lab.set_joints(q_next)
+        qd = self.qd_rad_s
         self.q_rad, self.qd_rad_s = q_next, qd_next
         self.step_index += 1
+        if lab.last_step_clear:  # nothing can have touched the ball: only the plane crossing to watch
+            self._judge_clear(self.t_s + lab.dt_s, q, qd)
+            return self.result
+        if self._tcp is None:  # last step was the ghost's alone: the grasp point then, if needed
+            self._tcp = self._tcp_at(q, qd) if self._ghost_crosses(lab.ghost_world()) else self._tcp
         t_next, ball_next, T_world_tool = self.t_s + lab.dt_s, lab.ball_world(), lab.T_world_tool()
         tcp_next = T_world_tool[:3, 3]
         if self.judge is None:
             self._judge_geometric(t_next, ball_next, tcp_next)
         else:
             self._judge_physical(t_next, ball_next, T_world_tool)
+            touched = frozenset(c.link for c in lab.touching)
+            at_rest = still and touched == self._touched and lab.at_rest()
+            self._rest_steps, self._touched, self._T_world_tool = (
+                self._rest_steps + 1 if at_rest else 0,
+                touched,
+                T_world_tool,
+            )
         self.t_s, self._ball, self._tcp = t_next, ball_next, tcp_next
         return self.result
+
+    def _ghost_crosses(self, ghost_next: np.ndarray) -> bool:
+        return self.crossing is None and self._ghost[0] > CATCH_PLANE_X_M >= ghost_next[0]
+
+    def _tcp_at(self, q_rad: np.ndarray, qd_rad_s: np.ndarray) -> np.ndarray:
+        """The grasp point with the arm at ``q_rad``; the arm is posed back where it is now."""
+        lab = self.lab
+        lab.set_joints(q_rad, qd_rad_s)
+        tcp = lab.T_world_tool()[:3, 3]
+        lab.pose_joints(self.q_rad, self.qd_rad_s)
+        return tcp
+
+    def _judge_clear(self, t_next: float, q_rad: np.ndarray, qd_rad_s: np.ndarray) -> None:
+        """``_judge_physical`` for a step in which the ball flew free and clear of every surface:
+        the grasp point is needed only if the ghost crossed the catch plane."""
+        ghost_next = self.lab.ghost_world()
+        if self._ghost_crosses(ghost_next):
+            tcp = self._tcp if self._tcp is not None else self._tcp_at(q_rad, qd_rad_s)
+            tcp_next = self.lab.T_world_tool()[:3, 3]
+            self.crossing = find_crossing(self.t_s, t_next, self._ghost, ghost_next, tcp, tcp_next, CATCH_PLANE_X_M)
+            self._tcp = tcp_next
+        else:
+            self._tcp = None
+        self._ghost, self._ball, self.t_s = ghost_next, ghost_next, t_next
+        if t_next >= self.max_flight_s:
+            self.grasp = self.judge.timeout(self.crossing is not None)
+            reason = "crossed" if self.crossing is not None else "timeout"
+            self.result = ThrowResult(self.throw_id, reason, self.frames, self.crossing, self.grasp)
 
     def _judge_geometric(self, t_next: float, ball_next: np.ndarray, tcp_next: np.ndarray) -> None:
         """The thesis's lab: the throw ends where the ball crosses the plane (or lands)."""
