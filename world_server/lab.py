@@ -255,8 +255,8 @@ class Lab:
             self._stale, self._touching, self.last_step_clear = True, [], True
             return
         self._sync_ball()
-        self._write_joints()
         self._apply_drive()
+        self._write_joints()
         k = self._drag_k or 0.0
         v_before = self.ball_velocity()
         substeps = self._contacts.substeps(self.ball_world(), v_before, self.dt_s) if self.cell.gripper else 1

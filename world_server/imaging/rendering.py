@@ -1,9 +1,5 @@
-"""A lab camera's frame: the ball's neighbourhood supersampled over a ball-free render of the cell,
-kept per arm pose and used again while the arm stands where it stood (``sim.Lab.render``).
-
-Nothing outside the ball's patch depends on the ball (TinyRenderer draws no shadows here), so a kept
-ball-free render is the same frame there, pixel for pixel, as long as every pixel TinyRenderer could
-fill with the ball lies inside the patch (``ball_confined``).
+"""A lab camera's frame: the ball's neighbourhood supersampled over a ball-free render of the cell kept
+per arm pose (``ball_confined`` says when that is exact). Why it is exact: docs/lab.md ("Camera frames").
 """
 
 from __future__ import annotations

@@ -1,7 +1,5 @@
-"""The lab's bodies in a PyBullet client (thesis chapter 3): the ground, the ball and the arm loaded
-from its URDF (``robot``), and where the arm's joints, links and fingers are.
-
-``sim.Lab`` builds its scene from these, in this order, and keeps the ids they return.
+"""The lab's bodies in a PyBullet client: the ground, the ball and the arm from its URDF, and where
+the arm's joints, links and fingers are (``world_server.lab.Lab`` builds its scene from these).
 """
 
 from __future__ import annotations

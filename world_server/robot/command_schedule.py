@@ -1,12 +1,5 @@
-"""Loop latency in simulated time (issue 11, part 2): when each joint command takes effect.
-
-The command answering frame k (captured at t_k) takes effect at t_k + L, at the first physics step
-at or after that instant, and never before. In lockstep the world must have answer k before it
-simulates that step, and waits for it there (so with L of a frame period or more it has already
-rendered frame k+1 while the controller thinks); the run stays deterministic because every answer
-lands on its own step. In realtime a command is applied at its effect step if it came in time, and
-at once, counted as late, if that step has already been simulated. Times are physics step indices
-here (step n starts at t = n dt), so equal times compare exactly.
+"""Loop latency in simulated time: when each joint command takes effect, in physics step indices.
+Lockstep and realtime rules: docs/lab.md ("Loop latency").
 """
 
 from __future__ import annotations

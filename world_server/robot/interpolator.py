@@ -1,12 +1,5 @@
-"""The robot controller's interpolator (issue 11, part 3): jerk-limited point-to-point joint motion.
-
-An industrial robot controller does not jump to a new joint target: it plans a time-synchronised
-(all axes start and arrive together), jerk-limited motion from the axes' current position,
-velocity and acceleration, and re-plans whenever a new target arrives. This is that, with the
-online trajectory generator ``ruckig`` stepped at the physics rate. A command may ask to arrive at
-a given time (``JointCommand.t_arrive_s``): ruckig's minimum duration stretches the motion to end
-then when it can; when even the fastest motion arrives later, it moves as fast as it can and
-``on_time`` says so.
+"""The robot controller's interpolator: jerk-limited, time-synchronised point-to-point joint motion
+(ruckig), re-planned at each new target. How it plans and falls back: docs/lab.md ("The arm's motion").
 """
 
 from __future__ import annotations

@@ -1,19 +1,5 @@
-"""The world's arm: an ASEA/ABB IRB 2000-class 6-axis arm with a 300 mm gripper, as a URDF.
-
-Kinematically an ortho-parallel arm with a spherical wrist (Brandstötter, Angerer, Hofbaur 2014),
-built in the ABB home pose: upper arm vertical, forearm horizontal along base +x, joints 2, 3 and 5
-positive tilting forward / down (about +y), joints 4 and 6 about the forearm axis / tool z, joint 1
-about base +z. The URDF's ``base_link`` frame is the robot base frame (on the floor, on joint 1's
-axis); ``tool0`` is the flange with z out of it and x along base -z at home, ``tcp`` the grasp point
-``TOOL_LENGTH_M`` along tool0 z. Sources of the numbers: ``docs/robot.md``.
-
-Two grippers: the thesis's (one rigid link with fixed fingers, judged geometrically) and the real
-cell's (issue 11): a palm and two finger paddles on prismatic joints, which the ball collides with.
-Both put the grasp point ``tcp`` at the same place. The real gripper's numbers are defined in the
-tool (TCP) frame, z the approach axis (the ball comes in along -z); sources in ``docs/lab.md``.
-
-Shapes are primitives, coloured ABB orange, grey and near-black. Never green: the cameras find
-the ball by its green colour.
+"""The world's arm as a URDF: an ASEA/ABB IRB 2000-class 6-axis arm with the thesis's gripper or the
+real cell's palm and fingers, and its numbers. Frames, conventions and sources: docs/lab.md ("The arm model").
 """
 
 from __future__ import annotations
@@ -97,14 +83,14 @@ JOINT_LIMITS_RAD.setflags(write=False)
 # MRcore's "ficha tecnica" (datasheet) maximum axis speeds, 150 150 150 360 360 450 deg/s.
 JOINT_SPEED_RAD_S = np.deg2rad([150.0, 150.0, 150.0, 360.0, 360.0, 450.0])
 JOINT_SPEED_RAD_S.setflags(write=False)
-# Assumptions for an arm of this class (issue 11; docs/lab.md): axis accelerations, and jerks ten
+# Assumptions for an arm of this class (docs/lab.md): axis accelerations, and jerks ten
 # times those per second (each axis reaches full acceleration in 0.1 s).
 JOINT_ACC_RAD_S2 = np.array([12.0, 12.0, 12.0, 30.0, 30.0, 40.0])
 JOINT_ACC_RAD_S2.setflags(write=False)
 JOINT_JERK_RAD_S3 = 10.0 * JOINT_ACC_RAD_S2
 JOINT_JERK_RAD_S3.setflags(write=False)
 
-# The real cell's gripper (issue 11), in the tool frame (origin at the TCP, z = approach). The TCP
+# The real cell's gripper, in the tool frame (origin at the TCP, z = approach). The TCP
 # is where the ball's centre sits when it rests on the palm, so the palm face is a ball radius
 # behind it. The finger paddles stand either side along y_tool; their inner faces move from
 # FINGER_OPEN_Y_M to FINGER_CLOSED_Y_M (1 mm into the ball each side: the grip) in GRIPPER_STROKE_S.

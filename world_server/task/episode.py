@@ -1,8 +1,5 @@
-"""One throw in the lab, step by step: commands in (with their latency), arm and gripper driven,
-physics stepped, the throw judged. No Zenoh here: the server feeds it, and tests script it.
-
-Time is kept as the thesis profile always kept it, ``t_s`` summed step by step (its runs stay
-bit-for-bit); the command schedule works in whole step indices.
+"""One throw in the lab, step by step: commands in with their latency, arm and gripper driven, physics
+stepped, the throw judged; no Zenoh. How it steps: docs/lab.md ("The lab's stepping").
 """
 
 from __future__ import annotations
@@ -97,6 +94,7 @@ class Episode:
         self._rest_steps = 0  # steps the grasp scene has been at rest (REST_S)
         self._touched: frozenset[str] = frozenset()
         self._T_world_tool = lab.T_world_tool()
+        self._still = False  # the arm was still in the last step too
 
         lab.set_joints(self.q_rad)
         if cell.gripper:
@@ -170,7 +168,7 @@ class Episode:
         else:
             q_next = step_toward(q, self._target, cell.limits.velocity_rad_s, lab.dt_s)
             qd_next = (q_next - q) / lab.dt_s
-        still = cell.gripper and float(np.max(np.abs(qd_next))) < _STILL_RAD_S
+        still = cell.gripper and max(map(abs, qd_next.tolist())) < _STILL_RAD_S
         if still and (self._closing or self._close_at_s is None) and self._rest_steps >= round(REST_S / lab.dt_s):
             lab.step_at_rest()  # the arm's creep below _STILL_RAD_S is not simulated either
             self.step_index += 1
@@ -193,7 +191,10 @@ class Episode:
             return self.result
         if self._tcp is None:  # last step was the ghost's alone: the grasp point then, if needed
             self._tcp = self._tcp_at(q, qd) if self._ghost_crosses(lab.ghost_world()) else self._tcp
-        t_next, ball_next, T_world_tool = self.t_s + lab.dt_s, lab.ball_world(), lab.T_world_tool()
+        t_next, ball_next = self.t_s + lab.dt_s, lab.ball_world()
+        # An arm still since the last step has not moved its grasp point by a nanometre.
+        T_world_tool = self._T_world_tool if still and self._still else lab.T_world_tool()
+        self._still = still
         tcp_next = T_world_tool[:3, 3]
         if self.judge is None:
             self._judge_geometric(t_next, ball_next, tcp_next)
