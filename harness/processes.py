@@ -1,15 +1,11 @@
-"""Starting, watching and stopping the world server, the controller and friends as OS processes.
-
-One home for what the harness, the tests and the benchmarks all do with child processes: pick a
-free loopback port, start ``python -m module ...`` with its output in a log file (optionally
-behind a prefix such as ``ip netns exec NS``), read the end of that log, and stop the process
-(a signal, then SIGKILL if it hangs). A benchmark can put every process a run starts behind a
-prefix of its own (``prefixed``), such as realtime scheduling (``fifo_prefix``).
-"""
+"""Child processes for the harness, the tests and the benchmarks: a free loopback port, ``python -m
+module`` started with its log (behind a prefix such as ``chrt -f N`` or ``ip netns exec NS``), its
+log's tail, and a stop that escalates to SIGKILL."""
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import os
 import signal
 import socket
@@ -32,7 +28,9 @@ __all__ = [
 ]
 
 LOOPBACK = "127.0.0.1"
-_prefix: tuple[str, ...] = ()  # see ``prefixed``
+# The prefix of the innermost ``prefixed`` block in this context (a ContextVar, so each thread
+# and task sees its own blocks only).
+_PREFIX: contextvars.ContextVar[tuple[str, ...]] = contextvars.ContextVar("prefix", default=())
 
 
 def free_port(host: str = LOOPBACK) -> int:
@@ -57,22 +55,21 @@ def start(
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     with open(log_path, "wb") as out:  # the child keeps its own copy of the descriptor
         return subprocess.Popen(
-            [*_prefix, *prefix, sys.executable, *args], cwd=cwd, stdout=out, stderr=subprocess.STDOUT, env=env
+            [*_PREFIX.get(), *prefix, sys.executable, *args], cwd=cwd, stdout=out, stderr=subprocess.STDOUT, env=env
         )
 
 
 @contextlib.contextmanager
 def prefixed(prefix: Sequence[str]) -> Iterator[None]:
-    """Inside the block every process ``start`` starts, from any thread, runs behind ``prefix``
-    (before the call's own): for a benchmark whose processes a run starts deep inside the harness.
-    Blocks nest; one thread's block holds for all threads, so use it around a whole run.
+    """Inside the block every process ``start`` starts in this thread (or in a thread run in a copy
+    of its context, ``contextvars.copy_context``) runs behind ``prefix``, before the call's own: for
+    a benchmark whose processes a run starts deep inside the harness. Blocks nest.
     """
-    global _prefix
-    outer, _prefix = _prefix, (*_prefix, *prefix)
+    token = _PREFIX.set((*_PREFIX.get(), *prefix))
     try:
         yield
     finally:
-        _prefix = outer
+        _PREFIX.reset(token)
 
 
 def fifo_prefix(priority: int) -> tuple[str, ...]:
