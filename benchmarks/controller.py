@@ -113,7 +113,11 @@ def rendered_throws(n: int, seed: int) -> tuple[StereoRig, Frames]:
                     break
                 lab.place_ball(p_world)
                 images = {
-                    cam: protocol.encode(protocol.Image.from_pixels("bench", cam, throw_id, k, t_s, lab.render(cam)))
+                    cam: protocol.encode(
+                        protocol.Image.from_pixels(
+                            lab.render(cam), world_id="bench", camera_id=cam, throw_id=throw_id, frame=k, t_s=t_s
+                        )
+                    )
                     for cam in CAMERA_IDS
                 }
                 frames.append(Pair(t_s, images))

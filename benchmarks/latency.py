@@ -44,7 +44,19 @@ def _measure(world_prefix, controller_prefix, world_zenoh, controller_zenoh, ech
     """One path: the real pair for ``throws`` throws, then the plain ping-pong on the same path."""
     world = _spawn(
         world_prefix,
-        ["-m", "world_server", "--world", "bench", "--throws", str(throws), "--seed", "1", *world_zenoh],
+        [
+            "-m",
+            "world_server",
+            "--profile",
+            "thesis",
+            "--world",
+            "bench",
+            "--throws",
+            str(throws),
+            "--seed",
+            "1",
+            *world_zenoh,
+        ],
         tmp / "world.log",
     )
     controller = _spawn(

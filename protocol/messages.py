@@ -99,7 +99,7 @@ class Image(Message):
 
     @classmethod
     def from_pixels(
-        cls, world_id: str, camera_id: str, throw_id: int, frame: int, t_s: float, pixels: np.ndarray
+        cls, pixels: np.ndarray, *, world_id: str, camera_id: str, throw_id: int, frame: int, t_s: float
     ) -> "Image":
         """An ``rgb8`` image from an ``(height, width, 3)`` uint8 RGB array, row 0 at the top."""
         if not isinstance(pixels, np.ndarray):
@@ -108,7 +108,17 @@ class Image(Message):
             got = f"{pixels.dtype} {pixels.shape}"
             raise ProtocolError(f"Image.pixels: expected a uint8 array of shape (height, width, 3), got {got}")
         height, width, _ = pixels.shape
-        return cls(world_id, camera_id, throw_id, frame, t_s, "rgb8", height, width, pixels.tobytes())
+        return cls(
+            world_id=world_id,
+            camera_id=camera_id,
+            throw_id=throw_id,
+            frame=frame,
+            t_s=t_s,
+            encoding="rgb8",
+            height=height,
+            width=width,
+            data=pixels.tobytes(),
+        )
 
 
 @dataclass(frozen=True, eq=False)

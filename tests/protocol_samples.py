@@ -70,7 +70,9 @@ def random_message(rng: np.random.Generator, cls: type):
     if cls is Image:
         h, w = int(rng.integers(1, 40)), int(rng.integers(1, 40))
         pixels = rng.integers(0, 256, size=(h, w, 3), dtype=np.uint8)
-        return Image.from_pixels(f"w{rng.integers(100)}", "cam2", throw_id, frame, t_s, pixels)
+        return Image.from_pixels(
+            pixels, world_id=f"w{rng.integers(100)}", camera_id="cam2", throw_id=throw_id, frame=frame, t_s=t_s
+        )
     if cls is JointCommand:
         return JointCommand(
             throw_id,

@@ -25,7 +25,18 @@ THROWS = 3
 SETTINGS = {"throws": THROWS, "seed": 1, "clock": "lockstep", "drop_frames": 0.1}
 # The world drops camera frames (seeded), so the recording holds pairs the controller answered
 # with one image: replay has to reproduce those too.
-WORLD_ARGS = ["--throws", str(THROWS), "--seed", "1", "--clock", "lockstep", "--drop-frames", "0.1"]
+WORLD_ARGS = [
+    "--profile",
+    "thesis",
+    "--throws",
+    str(THROWS),
+    "--seed",
+    "1",
+    "--clock",
+    "lockstep",
+    "--drop-frames",
+    "0.1",
+]
 
 
 @dataclasses.dataclass

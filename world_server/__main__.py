@@ -1,4 +1,5 @@
-"""``python -m world_server`` / ``world-server``: the virtual lab as a Zenoh process."""
+"""``python -m world_server`` / ``world-server``: the simulated cell as a Zenoh process (the real cell by
+default, ``--profile thesis`` for the thesis's lab)."""
 
 from __future__ import annotations
 
@@ -19,15 +20,22 @@ from world_server.node.server import run
 from world_server.robot.interpolator import JointLimits
 
 _SWITCH = {"on": True, "off": False}
+DEFAULT_PROFILE = Profile.REAL  # the cell every entry point runs unless told --profile thesis
 
 
 def _parser() -> argparse.ArgumentParser:
     parser = transport.OneLineErrorParser(prog="world-server", description=__doc__)
-    parser.add_argument("--world", default="lab", help="world id, the namespace of every key (default: lab)")
+    parser.add_argument(
+        "--world",
+        default=WorldConfig.world_id,
+        help=f"world id, the namespace of every key (default: {WorldConfig.world_id})",
+    )
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--throws", type=int, default=10, help="number of seeded throws (default: 10)")
     source.add_argument("--throws-file", help='JSON list of {"x0","y0","z0","v0","theta_deg","phi_deg"}')
-    parser.add_argument("--seed", type=int, default=0, help="seed of the throw generator (default: 0)")
+    parser.add_argument(
+        "--seed", type=int, default=WorldConfig.seed, help=f"seed of the throw generator (default: {WorldConfig.seed})"
+    )
     parser.add_argument(
         "--throw-slice",
         metavar="START:STOP",
@@ -38,16 +46,17 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--command-timeout",
         type=float,
-        default=2.0,
+        default=WorldConfig.command_timeout_s,
         metavar="S",
-        help="lockstep: seconds to wait for the command answering a frame (default: 2)",
+        help="lockstep: seconds to wait for the command answering a frame "
+        f"(default: {WorldConfig.command_timeout_s:g})",
     )
     parser.add_argument(
         "--controller-timeout",
         type=float,
-        default=60.0,
+        default=WorldConfig.controller_timeout_s,
         metavar="S",
-        help="lockstep: seconds to wait for a controller to appear (default: 60)",
+        help=f"seconds to wait for a controller to appear (default: {WorldConfig.controller_timeout_s:g})",
     )
     parser.add_argument(
         "--await-observer",
@@ -59,23 +68,23 @@ def _parser() -> argparse.ArgumentParser:
     noise.add_argument(
         "--centroid-noise",
         type=float,
-        default=0.0,
+        default=NoiseConfig.centroid_sigma_px,
         metavar="SIGMA_PX",
-        help="Gaussian displacement of the ball in each image, pixels (default: 0)",
+        help=f"Gaussian displacement of the ball in each image, pixels (default: {NoiseConfig.centroid_sigma_px:g})",
     )
     noise.add_argument(
         "--pixel-noise",
         type=float,
-        default=0.0,
+        default=NoiseConfig.pixel_sigma,
         metavar="SIGMA",
-        help="Gaussian noise on every pixel value, 0..255 units (default: 0)",
+        help=f"Gaussian noise on every pixel value, 0..255 units (default: {NoiseConfig.pixel_sigma:g})",
     )
     noise.add_argument(
         "--drop-frames",
         type=float,
-        default=0.0,
+        default=NoiseConfig.drop_probability,
         metavar="P",
-        help="probability that a camera frame is lost (default: 0)",
+        help=f"probability that a camera frame is lost (default: {NoiseConfig.drop_probability:g})",
     )
     noise.add_argument("--noise-seed", type=int, default=None, help="seed of the noise (default: --seed)")
     cell = parser.add_argument_group(
@@ -84,9 +93,9 @@ def _parser() -> argparse.ArgumentParser:
     cell.add_argument(
         "--profile",
         choices=[p.value for p in Profile],
-        default=Profile.THESIS.value,
-        help="thesis: the thesis's virtual lab; real: drag, latency, interpolator, gripper, extended window "
-        "(default: thesis)",
+        default=DEFAULT_PROFILE.value,
+        help="real: drag, latency, interpolator, gripper, extended window; thesis: the thesis's virtual lab "
+        f"(default: {DEFAULT_PROFILE.value})",
     )
     cell.add_argument("--drag", choices=list(_SWITCH), help="quadratic air drag on the ball (real: on)")
     cell.add_argument(
@@ -147,19 +156,15 @@ def _six_positive(option: str, text: str) -> tuple[float, ...]:
 
 
 def cell_from_args(args: argparse.Namespace) -> CellConfig:
-    """The lab's configuration: the profile's defaults, then each switch given. ValueError names
-    the option at fault."""
+    """The lab's configuration: the profile's defaults, then each switch given. ValueError (the
+    option's or ``CellConfig``'s) says what is wrong."""
     overrides = {}
     for name in ("drag", "interpolator", "gripper"):
         if getattr(args, name) is not None:
             overrides[name] = _SWITCH[getattr(args, name)]
     if args.drag_spread is not None:
-        if not (math.isfinite(args.drag_spread) and 0.0 <= args.drag_spread < 1.0):
-            raise ValueError(f"--drag-spread must be a fraction in [0, 1), got {args.drag_spread}")
         overrides["drag_spread"] = args.drag_spread
     if args.latency_ms is not None:
-        if not (math.isfinite(args.latency_ms) and 0.0 <= args.latency_ms <= 1000.0):
-            raise ValueError(f"--latency-ms must be a finite number in [0, 1000], got {args.latency_ms}")
         overrides["latency_s"] = args.latency_ms / 1e3
     if args.joint_acc is not None or args.joint_jerk is not None:
         acc = JointLimits.acceleration_rad_s2
@@ -172,8 +177,6 @@ def cell_from_args(args: argparse.Namespace) -> CellConfig:
     if args.window is not None:
         overrides["window"] = Window(args.window)
     if args.physics_hz is not None:
-        if args.physics_hz < 30 or args.physics_hz % 30:
-            raise ValueError(f"--physics-hz must be a positive multiple of 30, got {args.physics_hz}")
         overrides["physics_hz"] = args.physics_hz
     return CellConfig.for_profile(Profile(args.profile), **overrides)
 
@@ -227,7 +230,7 @@ def cli(argv: list[str] | None = None) -> int:
         return 2
     stop = transport.stop_on_signals()
     try:
-        return run(zenoh_config, config, throws[first:end], stop, args.stats_file)
+        return run(zenoh_config, config, throws=throws[first:end], stop=stop, stats_path=args.stats_file)
     except zenoh.ZError as exc:  # e.g. the endpoint is taken or unreachable in client mode
         print(f"world-server: zenoh: {exc}", file=sys.stderr)
         return 2

@@ -76,7 +76,11 @@ def test_controller_answers_pairs_and_survives_bad_images(process_log):
             for frame in range(3):
                 for cam, pixels in frames.items():
                     images[cam].put(
-                        protocol.encode(protocol.Image.from_pixels(WORLD, cam, 0, frame, frame / 30, pixels))
+                        protocol.encode(
+                            protocol.Image.from_pixels(
+                                pixels, world_id=WORLD, camera_id=cam, throw_id=0, frame=frame, t_s=frame / 30
+                            )
+                        )
                     )
 
             got = []

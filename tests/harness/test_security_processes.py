@@ -63,6 +63,8 @@ def test_a_session_without_credentials_cannot_connect_to_the_world(pki, tmp_path
     }
     world = start_module(
         "world_server",
+        "--profile",
+        "thesis",
         "--world",
         WORLD,
         "--throws",
@@ -113,6 +115,8 @@ def secured_run(pki, tmp_path, process_log, tag, *, attack=False, world_acl=True
     run_dir.mkdir()
     world = start_module(
         "world_server",
+        "--profile",
+        "thesis",
         "--world",
         WORLD,
         "--throws",
@@ -275,6 +279,8 @@ def test_the_secured_pair_catches_through_a_router(pki, tmp_path, process_log):
         procs.append(
             start_module(
                 "world_server",
+                "--profile",
+                "thesis",
                 "--world",
                 WORLD,
                 "--throws",

@@ -39,7 +39,7 @@ from world_server.robot import urdf as robot  # noqa: E402
 
 WORLD = "view"
 THROWS = 2
-WORLD_ARGS = ["--throws", str(THROWS), "--seed", "3", "--clock", "lockstep"]
+WORLD_ARGS = ["--profile", "thesis", "--throws", str(THROWS), "--seed", "3", "--clock", "lockstep"]
 TEMPORAL = ("run_time", "sim_time", "frame")
 
 

@@ -31,7 +31,7 @@ from protocol.transport import is_alive
 THROWS = 3
 ATTACKED = 1  # the throw attacked
 AT_FRAME = 4  # attacks start when the world publishes this frame of the attacked throw
-WORLD_ARGS = ("--throws", str(THROWS), "--seed", "1")
+WORLD_ARGS = ("--profile", "thesis", "--throws", str(THROWS), "--seed", "1")
 SIZE = (240, 320)  # the cameras' image size (height, width)
 
 pytestmark = pytest.mark.slow
@@ -156,7 +156,11 @@ class Cell:
     def image(self, cam="cam2", throw_id=ATTACKED, frame=AT_FRAME, world=None, size=SIZE, t_s=None) -> bytes:
         t_s = frame / 30.0 if t_s is None else t_s
         pixels = np.zeros((*size, 3), np.uint8)
-        return protocol.encode(protocol.Image.from_pixels(world or self.world_id, cam, throw_id, frame, t_s, pixels))
+        return protocol.encode(
+            protocol.Image.from_pixels(
+                pixels, world_id=world or self.world_id, camera_id=cam, throw_id=throw_id, frame=frame, t_s=t_s
+            )
+        )
 
     def image_key(self, cam="cam2") -> str:
         return keys.camera_image(self.world_id, cam)

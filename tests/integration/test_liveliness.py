@@ -27,6 +27,8 @@ def test_world_holds_and_ends_the_throw_when_the_controller_dies_then_carries_on
     ep = endpoint(port)
     world = start_module(
         "world_server",
+        "--profile",
+        "thesis",
         "--world",
         world_id,
         "--clock",
@@ -93,7 +95,7 @@ def test_world_holds_and_ends_the_throw_when_the_controller_dies_then_carries_on
 def test_controller_starts_afresh_when_the_world_dies_and_returns(process_log):
     port, world_id = free_port(), "live2"
     ep = endpoint(port)
-    world_args = ("--world", world_id, "--throws", "2", "--seed", "5", "--listen", ep)
+    world_args = ("--profile", "thesis", "--world", world_id, "--throws", "2", "--seed", "5", "--listen", ep)
     controller_log = process_log("controller")
     controller = start_module("vision_controller", "--world", world_id, "--connect", ep, log_path=controller_log)
     worlds = [start_module("world_server", *world_args, log_path=process_log("world1"))]

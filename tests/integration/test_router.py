@@ -23,6 +23,8 @@ def test_two_worlds_through_one_router_stay_apart(process_log):
                 procs.append(
                     start_module(
                         "world_server",
+                        "--profile",
+                        "thesis",
                         "--world",
                         w,
                         "--throws",

@@ -57,6 +57,8 @@ def test_world_and_controller_on_two_hosts_catch_over_tcp(hosts, process_log):
         [
             "-m",
             "world_server",
+            "--profile",
+            "thesis",
             "--world",
             "twohost",
             "--throws",
@@ -90,6 +92,8 @@ def test_a_two_second_link_cut_is_survived(hosts, process_log, tmp_path):
         [
             "-m",
             "world_server",
+            "--profile",
+            "thesis",
             "--world",
             "cut",
             "--throws",

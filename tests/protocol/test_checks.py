@@ -30,7 +30,12 @@ def info(cam="cam2", world="lab", width=320, height=240, x=0.0):
 
 def image(cam="cam2", world="lab", height=240, width=320, throw_id=0, frame=0):
     return Image.from_pixels(
-        world, cam, throw_id, frame, frame / CAMERA_RATE_HZ, np.zeros((height, width, 3), np.uint8)
+        np.zeros((height, width, 3), np.uint8),
+        world_id=world,
+        camera_id=cam,
+        throw_id=throw_id,
+        frame=frame,
+        t_s=frame / CAMERA_RATE_HZ,
     )
 
 

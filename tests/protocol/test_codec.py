@@ -111,14 +111,16 @@ def test_construction_normalises_numbers():
 def test_image_pixels_view_and_from_pixels():
     rng = np.random.default_rng(3)
     pixels = rng.integers(0, 256, size=(240, 320, 3), dtype=np.uint8)
-    image = Image.from_pixels("w", "cam2", 1, 0, 0.0, pixels)
+    image = Image.from_pixels(pixels, world_id="w", camera_id="cam2", throw_id=1, frame=0, t_s=0.0)
     assert (image.encoding, image.height, image.width, len(image.data)) == ("rgb8", 240, 320, 230400)
     assert image.data[:3] == pixels[0, 0].tobytes()  # row 0 first, R G B
     view = image.pixels()
     assert view.shape == (240, 320, 3) and view.dtype == np.uint8 and not view.flags.writeable
     assert np.array_equal(view, pixels)
     rgba = np.dstack([pixels, np.full((240, 320), 255, np.uint8)])
-    assert Image.from_pixels("w", "cam2", 1, 0, 0.0, rgba[..., :3]) == image  # non-contiguous input
+    assert (
+        Image.from_pixels(rgba[..., :3], world_id="w", camera_id="cam2", throw_id=1, frame=0, t_s=0.0) == image
+    )  # non-contiguous input
     assert "data" not in repr(image)
 
 
@@ -131,7 +133,9 @@ def test_wire_layout_is_as_documented():
     assert wire["K"] == {"dtype": "<f8", "shape": [3, 3], "data": K.astype("<f8").tobytes()}
     raw = msgpack.unpackb(encode(JointCommand(0, 0, np.zeros(6))), raw=True)
     assert raw[b"grasp_world"] is None and raw[b"t_P_s"] is None
-    image = wire_map(Image.from_pixels("w", "c", 0, 0, 0.0, np.zeros((2, 2, 3), np.uint8)))
+    image = wire_map(
+        Image.from_pixels(np.zeros((2, 2, 3), np.uint8), world_id="w", camera_id="c", throw_id=0, frame=0, t_s=0.0)
+    )
     assert type(image["data"]) is bytes  # bin, not str
 
 

@@ -98,15 +98,17 @@ def test_rejects_bad_ids_on_construction(bad_id):
             r"Image.data: expected 12 bytes \(2x2x3\), got 11",
         ),
         (
-            lambda: Image.from_pixels("w", "c", 0, 0, 0.0, np.zeros((2, 2, 3))),
+            lambda: Image.from_pixels(np.zeros((2, 2, 3)), world_id="w", camera_id="c", throw_id=0, frame=0, t_s=0.0),
             r"Image.pixels: expected a uint8 array of shape \(height, width, 3\), got float64",
         ),
         (
-            lambda: Image.from_pixels("w", "c", 0, 0, 0.0, np.zeros((2, 2, 4), np.uint8)),
+            lambda: Image.from_pixels(
+                np.zeros((2, 2, 4), np.uint8), world_id="w", camera_id="c", throw_id=0, frame=0, t_s=0.0
+            ),
             r"Image.pixels: .*got uint8 \(2, 2, 4\)",
         ),
         (
-            lambda: Image.from_pixels("w", "c", 0, 0, 0.0, [[[0, 0, 0]]]),
+            lambda: Image.from_pixels([[[0, 0, 0]]], world_id="w", camera_id="c", throw_id=0, frame=0, t_s=0.0),
             r"Image.pixels: expected a uint8 array, got list",
         ),
     ],

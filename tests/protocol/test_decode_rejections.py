@@ -147,7 +147,11 @@ def test_rejects_other_schema_than_expected():
 
 
 def image_wire(**changes) -> dict:
-    wire = wire_map(Image.from_pixels("w", "cam2", 0, 0, 0.0, np.zeros((240, 320, 3), np.uint8)))
+    wire = wire_map(
+        Image.from_pixels(
+            np.zeros((240, 320, 3), np.uint8), world_id="w", camera_id="cam2", throw_id=0, frame=0, t_s=0.0
+        )
+    )
     wire.update(changes)
     return wire
 

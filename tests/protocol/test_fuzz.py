@@ -225,7 +225,11 @@ def test_oversized_payloads_are_refused_by_size_first(cls):
 
 def test_ints_beyond_int64_are_rejected_wherever_an_int_goes():
     for n in (2**63, 2**64 - 1):
-        wire = wire_of(Image.from_pixels("w", "cam2", 0, 0, 0.0, np.zeros((1, 1, 3), np.uint8)))
+        wire = wire_of(
+            Image.from_pixels(
+                np.zeros((1, 1, 3), np.uint8), world_id="w", camera_id="cam2", throw_id=0, frame=0, t_s=0.0
+            )
+        )
         for name in ("throw_id", "frame", "height"):
             with pytest.raises(ProtocolError, match=rf"^Image.{name}: {n} is outside the int64 range$"):
                 decode(pack({**wire, name: n}))

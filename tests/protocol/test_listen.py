@@ -100,7 +100,16 @@ def test_real_processes_listen_only_where_asked(process_log):
     port = free_port()
     ep = endpoint(port)
     world = start_module(
-        "world_server", "--world", "listen", "--throws", "1", "--listen", ep, log_path=process_log("world")
+        "world_server",
+        "--profile",
+        "thesis",
+        "--world",
+        "listen",
+        "--throws",
+        "1",
+        "--listen",
+        ep,
+        log_path=process_log("world"),
     )
     controller = None
     try:

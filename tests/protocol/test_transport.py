@@ -191,7 +191,13 @@ def test_the_documented_client_example_runs(tmp_path):
         try:
             frame, deadline = 0, time.monotonic() + 60.0
             while proc.poll() is None and time.monotonic() < deadline:
-                publisher.put(encode(Image.from_pixels(world_id, "cam2", 0, frame, frame / 30.0, pixels)))
+                publisher.put(
+                    encode(
+                        Image.from_pixels(
+                            pixels, world_id=world_id, camera_id="cam2", throw_id=0, frame=frame, t_s=frame / 30.0
+                        )
+                    )
+                )
                 frame += 1
                 time.sleep(1 / 30)
         finally:

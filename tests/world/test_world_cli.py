@@ -12,13 +12,18 @@ def _cell(*argv):
     return cell_from_args(_parser().parse_args(list(argv)))
 
 
-def test_the_default_is_the_thesis_lab():
-    assert _cell() == CellConfig() == CellConfig.for_profile(Profile.THESIS)
-    assert _cell().rate_hz == 240 and _cell().steps_per_frame == 8
+def test_the_default_is_the_real_cell():
+    assert _cell() == _cell("--profile", "real") == CellConfig.for_profile(Profile.REAL)
+
+
+def test_the_thesis_profile_is_the_thesis_lab():
+    cell = _cell("--profile", "thesis")
+    assert cell == CellConfig() == CellConfig.for_profile(Profile.THESIS)
+    assert cell.rate_hz == 240 and cell.steps_per_frame == 8
 
 
 def test_the_real_profile_turns_every_part_on():
-    cell = _cell("--profile", "real")
+    cell = _cell()
     assert (cell.drag, cell.interpolator, cell.gripper) == (True, True, True)
     assert cell.latency_s == REAL_LATENCY_S and cell.window is Window.EXTENDED
     assert cell.rate_hz == 960 and cell.steps_per_frame == 32
@@ -28,10 +33,10 @@ def test_each_switch_overrides_one_part_of_either_profile():
     cell = _cell("--profile", "real", "--drag", "off", "--latency-ms", "100", "--window", "standard")
     assert (cell.drag, cell.latency_s, cell.window) == (False, 0.1, Window.STANDARD)
     assert cell.interpolator and cell.gripper
-    cell = _cell("--gripper", "on", "--physics-hz", "1920")
+    cell = _cell("--profile", "thesis", "--gripper", "on", "--physics-hz", "1920")
     assert cell.gripper and not cell.drag and cell.latency_s == 0.0 and cell.rate_hz == 1920
     assert _cell("--profile", "real", "--gripper", "off").rate_hz == 240
-    cell = _cell("--interpolator", "on", "--joint-acc", "1,2,3,4,5,6")
+    cell = _cell("--profile", "thesis", "--interpolator", "on", "--joint-acc", "1,2,3,4,5,6")
     assert cell.limits == JointLimits(acceleration_rad_s2=(1, 2, 3, 4, 5, 6), jerk_rad_s3=(10, 20, 30, 40, 50, 60))
     cell = _cell("--joint-jerk", "7,7,7,7,7,7")
     assert (
@@ -43,17 +48,17 @@ def test_each_switch_overrides_one_part_of_either_profile():
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--latency-ms", "nan"], "--latency-ms must be a finite number in [0, 1000], got nan"),
-        (["--latency-ms", "-1"], "--latency-ms must be a finite number in [0, 1000], got -1.0"),
-        (["--latency-ms", "inf"], "--latency-ms must be a finite number in [0, 1000], got inf"),
-        (["--drag-spread", "1.5"], "--drag-spread must be a fraction in [0, 1), got 1.5"),
-        (["--drag-spread", "-0.1"], "--drag-spread must be a fraction in [0, 1), got -0.1"),
+        (["--latency-ms", "nan"], "latency must be in [0, 1000] ms, got nan ms"),
+        (["--latency-ms", "-1"], "latency must be in [0, 1000] ms, got -1.0 ms"),
+        (["--latency-ms", "inf"], "latency must be in [0, 1000] ms, got inf ms"),
+        (["--drag-spread", "1.5"], "drag spread must be in [0, 1), got 1.5"),
+        (["--drag-spread", "-0.1"], "drag spread must be in [0, 1), got -0.1"),
         (["--joint-acc", "1,2,3"], "--joint-acc must be 6 finite numbers > 0, got '1,2,3'"),
         (["--joint-acc", "1,1,1,1,1,0"], "--joint-acc must be 6 finite numbers > 0"),
         (["--joint-jerk", "a,b,c,d,e,f"], "--joint-jerk must be 6 comma-separated numbers, got 'a,b,c,d,e,f'"),
         (["--joint-jerk", "1,1,1,1,1,nan"], "--joint-jerk must be 6 finite numbers > 0"),
-        (["--physics-hz", "100"], "--physics-hz must be a positive multiple of 30, got 100"),
-        (["--physics-hz", "-30"], "--physics-hz must be a positive multiple of 30, got -30"),
+        (["--physics-hz", "100"], "physics rate must be a whole multiple of the 30 Hz camera rate, got 100"),
+        (["--physics-hz", "-30"], "physics rate must be a whole multiple of the 30 Hz camera rate, got -30"),
     ],
 )
 def test_bad_values_exit_2_with_one_line_before_any_session(argv, message, capsys):

@@ -26,6 +26,8 @@ def world(tmp_path, process_log):
     port = free_port()
     proc = start_module(
         "world_server",
+        "--profile",
+        "thesis",
         "--world",
         WORLD,
         "--throws-file",
@@ -152,6 +154,8 @@ def test_an_awaited_observer_holds_the_first_throw_until_its_token_is_there(tmp_
     port = free_port()
     proc = start_module(
         "world_server",
+        "--profile",
+        "thesis",
         *("--world", WORLD, "--throws-file", str(throws_file), "--listen", endpoint(port)),
         *("--controller-timeout", "60", "--await-observer"),
         log_path=process_log("world"),

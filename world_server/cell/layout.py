@@ -1,19 +1,5 @@
-"""The lab of thesis chapter 3, as numbers: where the robot, the cameras and the catch plane are.
-
-World frame (thesis fig. 2): x depth (the ball flies toward -x), y horizontal, z up; metres.
-
-Camera axis convention used everywhere in this project (OpenCV's): camera x right, y down,
-z forward along the optical axis; image row 0 at the top, column 0 at the left, and integer pixel
-coordinates (u, v) at pixel centres. ``T_world_camera`` maps points in that camera frame into the
-world.
-
-The thesis gives each camera's pose as ``camX_transform = [R | t]`` in the virtual world's own
-camera convention (fig. 6): its columns are the camera's x, y, z axes in the world and t its
-position. Reading them shows that convention is OpenGL's: x right, y up, looking along -z (camera 2's
--z column is (-0.9785, 0.2065, 0): toward the robot, turned ~12 degrees toward the centre line). So
-``R_world_cv = R_world_gl @ diag(1, -1, -1)``. The rotations are printed to 4 digits; we replace
-each by its nearest rotation matrix (SVD) before use.
-"""
+"""The lab of thesis chapter 3 as numbers: where the robot, the cameras and the catch plane are, the
+thesis's camera poses converted once to OpenCV's axes (docs/world.md, "Frames and the cameras")."""
 
 from __future__ import annotations
 

@@ -1,12 +1,5 @@
-"""The lab's profiles: the thesis's lab and a real robot cell, as one set of switches (issue 11).
-
-``thesis`` is the thesis's virtual world: the ball flies in vacuum, the world waits for each answer
-before simulating past its frame, each joint moves at its axis speed from the first step, and a
-catch is judged geometrically at the catch plane. ``real`` turns on air drag, loop latency, the
-robot controller's jerk-limited interpolator and a gripper the ball collides with and that must
-close on it, and generates throws over the extended window. A profile sets the defaults; each part
-can be switched on its own (``CellConfig.for_profile(profile, drag=False)``).
-"""
+"""The lab's profiles, the thesis's lab and a real robot cell, as one set of switches (``CellConfig``);
+what each part does is in docs/lab.md."""
 
 from __future__ import annotations
 

@@ -1,13 +1,5 @@
-"""Throws in the thesis's parametrisation (eq. 1-3) and where they come from.
-
-A throw is (x0, y0, z0) m, v0 m/s, theta (elevation in the xz sense of eq. 3) and phi (heading in
-the xy plane) in radians; the file format and the thesis give the angles in degrees.
-
-Generated throws are drawn in a catch window: the standard one (the thesis's kind of throw, which
-the arm reaches in a few frames) or the extended one (issue 11, part 5: release within 0.1 m of
-(0, 0, 1), crossings over a larger area after 0.45-0.8 s, kept only when both cameras see the
-whole ball in their first 12 frames), whose throws need real arm motion.
-"""
+"""Throws in the thesis's parametrisation (eq. 1-3), seeded generation in a catch window, and the
+throws file (docs/world.md, "Throws and catch windows")."""
 
 from __future__ import annotations
 

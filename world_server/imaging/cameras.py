@@ -1,9 +1,5 @@
-"""Pinhole cameras rendered through PyBullet's CPU renderer with the thesis's K matrices.
-
-PyBullet wants OpenGL matrices (column-major, camera looking along -z, clip space y up). We build
-both from K and ``T_world_camera`` (OpenCV convention, see ``layout``) so that a world point X lands
-on the pixel K [R|t] X, with integer (u, v) at pixel centres and row 0 at the top.
-"""
+"""Pinhole cameras with the thesis's K matrices, rendered through PyBullet's CPU renderer (the OpenGL
+matrices built from K and ``T_world_camera``: docs/world.md, "Frames and the cameras")."""
 
 from __future__ import annotations
 

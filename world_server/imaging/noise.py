@@ -1,18 +1,9 @@
-"""Measurement noise the world can add to what its cameras deliver (thesis 7.6), seeded.
-
-The controller is never told: it sees only the images.
-
-- centroid noise: each camera sees the ball displaced in its image by a Gaussian (du, dv) pixels
-  (the thesis's experiment, which added noise to the image coordinates). The world renders the
-  ball, for that camera only, at the point of the same depth whose projection is shifted by
-  (du, dv); the physics is untouched.
-- pixel noise: Gaussian noise of standard deviation ``pixel_sigma`` (in 0..255 units) on every
-  channel of every pixel, rounded and clipped to uint8.
-- dropped frames: each camera frame is lost (never published) with probability ``drop_probability``.
-"""
+"""Seeded measurement noise on what the world's cameras deliver (thesis 7.6): centroid shifts, pixel
+noise, dropped frames; what each does is in docs/robot.md, "Measurement noise"."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,16 +13,24 @@ __all__ = ["FrameNoise", "NoiseConfig", "add_pixel_noise"]
 
 @dataclass(frozen=True)
 class NoiseConfig:
+    """The noise of a run: the ball's image shift (px) and the pixel noise (0..255 units), both
+    Gaussian standard deviations, the chance a camera frame is lost, and the seed of all three."""
+
     centroid_sigma_px: float = 0.0
     pixel_sigma: float = 0.0
     drop_probability: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
+        for name in ("centroid_sigma_px", "pixel_sigma"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"noise {name} must be finite, got {getattr(self, name)!r}")
         if self.centroid_sigma_px < 0 or self.pixel_sigma < 0:
             raise ValueError("noise standard deviations must be >= 0")
         if not 0.0 <= self.drop_probability < 1.0:
             raise ValueError(f"drop probability must be in [0, 1), got {self.drop_probability}")
+        if self.seed < 0:
+            raise ValueError(f"noise seed must be >= 0, got {self.seed}")
 
 
 class FrameNoise:

@@ -1,4 +1,4 @@
-"""The world server's settings: its id and clock, how long it waits for whom, noise and the cell."""
+"""The world server's settings: its id and clock, how long it waits for whom, its noise and its cell."""
 
 from __future__ import annotations
 
@@ -15,6 +15,8 @@ __all__ = ["WorldConfig"]
 
 @dataclass(frozen=True)
 class WorldConfig:
+    """What one world server runs: its parts' own configs (``noise``, ``cell``) check themselves."""
+
     world_id: str = "lab"
     clock: Clock = Clock.LOCKSTEP
     command_timeout_s: float = 2.0  # lockstep: wait this long for the answer to a frame
@@ -37,10 +39,6 @@ class WorldConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        noise = self.noise
-        for name in ("centroid_sigma_px", "pixel_sigma"):
-            if not math.isfinite(getattr(noise, name)):
-                raise ValueError(f"noise {name} must be finite, got {getattr(noise, name)!r}")
-        for name, seed in (("seed", self.seed), ("noise seed", noise.seed), ("first throw id", self.first_throw_id)):
-            if seed < 0:
-                raise ValueError(f"{name} must be >= 0, got {seed}")
+        for name, value in (("seed", self.seed), ("first throw id", self.first_throw_id)):
+            if value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")

@@ -3,6 +3,7 @@ frame tick's ground truth, robot state and camera images, and each throw's start
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 
@@ -28,12 +29,13 @@ log = logging.getLogger("world_server")
 
 
 class WorldPublisher:
-    """The world's publishers and its camera-info queryable on one session.
+    """The world's publishers and its camera-info queryable on one session, undeclared by ``close``
+    (or on leaving its ``with`` block).
 
     Parameters
     ----------
     session : zenoh.Session
-        The open session; ``close`` undeclares the queryable.
+        The open session.
     lab : Lab
         The scene whose state and frames go out.
     config : WorldConfig
@@ -45,7 +47,7 @@ class WorldPublisher:
     """
 
     def __init__(
-        self, session: zenoh.Session, lab: Lab, config: WorldConfig, stats: RunStats, rejections: Rejections
+        self, session: zenoh.Session, *, lab: Lab, config: WorldConfig, stats: RunStats, rejections: Rejections
     ) -> None:
         self.session = session
         self.lab = lab
@@ -68,15 +70,25 @@ class WorldPublisher:
         }
         block = config.clock is Clock.LOCKSTEP  # lockstep must lose nothing; realtime drops when congested
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
-        self._pub_image = {
-            cam: session.declare_publisher(keys.camera_image(w, cam), congestion_control=cc) for cam in CAMERA_IDS
-        }
-        self._pub_state = session.declare_publisher(keys.robot_state(w), congestion_control=cc)
-        self._pub_truth = session.declare_publisher(keys.truth(w), congestion_control=cc)
-        # Realtime drops even events rather than block: a blocked put behind a dead link would
-        # freeze the clock (and the robot watchdog) until the link's lease runs out.
-        self._pub_event = session.declare_publisher(keys.throw_event(w), congestion_control=cc)
-        self._info_queryable = transport.serve_camera_infos(session, w, self._infos)
+        with contextlib.ExitStack() as handles:
+
+            def publisher(key: str) -> zenoh.Publisher:
+                return handles.enter_context(session.declare_publisher(key, congestion_control=cc))
+
+            self._pub_image = {cam: publisher(keys.camera_image(w, cam)) for cam in CAMERA_IDS}
+            self._pub_state = publisher(keys.robot_state(w))
+            self._pub_truth = publisher(keys.truth(w))
+            # Realtime drops even events rather than block: a blocked put behind a dead link would
+            # freeze the clock (and the robot watchdog) until the link's lease runs out.
+            self._pub_event = publisher(keys.throw_event(w))
+            handles.enter_context(transport.serve_camera_infos(session, w, self._infos))
+            self._handles = handles.pop_all()
+
+    def __enter__(self) -> WorldPublisher:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
 
     def put_camera_infos(self) -> None:
         """Put every camera's info once (peers that join later query it)."""
@@ -139,7 +151,9 @@ class WorldPublisher:
                 complete = False
                 self.stats.frames_dropped += 1
                 continue
-            image = protocol.Image.from_pixels(w, cam, throw_id, frame, t_s, pixels)
+            image = protocol.Image.from_pixels(
+                pixels, world_id=w, camera_id=cam, throw_id=throw_id, frame=frame, t_s=t_s
+            )
             payload = protocol.encode(image)
             # Set before the put: the answer may come back before the put returns.
             self.stats.published[(throw_id, frame)] = time.monotonic()
@@ -157,4 +171,5 @@ class WorldPublisher:
         log.info("%s", end_line(throw_id, outcome, episode))
 
     def close(self) -> None:
-        self._info_queryable.undeclare()
+        """Undeclare the queryable and the publishers."""
+        self._handles.close()

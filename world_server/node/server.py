@@ -1,12 +1,9 @@
-"""The world server's Zenoh shell: publishes frames, truth and events; executes joint commands.
-
-Everything physical lives in ``episode`` (and the modules it drives); this module moves bytes and
-keeps time. What goes out is built in ``publishing``, what comes in is checked in
-``command_intake``, and the run's account is kept in ``run_stats``.
-"""
+"""The world server's Zenoh shell: publishes frames, truth and events, executes joint commands, keeps
+time (docs/world.md, "The Zenoh shell")."""
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import json
 import logging
@@ -45,7 +42,22 @@ _ANSWER_CAPACITY = 64
 
 
 class WorldServer:
-    def __init__(self, session: zenoh.Session, lab: Lab, config: WorldConfig, stop: threading.Event):
+    """The world's side of a run on one open session: ``run`` serves the throws; ``close`` (or
+    leaving its ``with`` block) undeclares every Zenoh handle it declared, in reverse order.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        The open session.
+    lab : Lab
+        The simulated cell, set up for ``config.cell``.
+    config : WorldConfig
+        The world's id, clock, timeouts, noise and cell.
+    stop : threading.Event
+        Set to end the run at the next step (a signal).
+    """
+
+    def __init__(self, session: zenoh.Session, *, lab: Lab, config: WorldConfig, stop: threading.Event):
         self.session = session
         self.lab = lab
         self.config = config
@@ -55,24 +67,38 @@ class WorldServer:
         self._answers: Inbox[Command] = Inbox(_ANSWER_CAPACITY)
         # (throw id, frame) being published: a command for a later one answers nothing that exists.
         self._current = (-1, -1)
-        w = config.world_id
-        self._publisher = WorldPublisher(session, lab, config, self.stats, self.rejections)
-        self._command_sub = session.declare_subscriber(keys.robot_command(w), self._on_command)
         self._controller_alive = threading.Event()
-        self._controller_watch = session.liveliness().declare_subscriber(
-            keys.liveliness(w, keys.ROLE_CONTROLLER), self._on_controller_token, history=True
-        )
         self._observer_present = threading.Event()
-        self._observer_watch = (
-            session.liveliness().declare_subscriber(
-                keys.liveliness(w, keys.ROLE_OBSERVER), self._on_observer_token, history=True
-            )
-            if config.await_observer
-            else None
-        )
         self._last_command_wall = 0.0
-        self._token = session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_WORLD))
-        self._publisher.put_camera_infos()
+        w = config.world_id
+        with contextlib.ExitStack() as handles:
+            self._publisher = handles.enter_context(
+                WorldPublisher(session, lab=lab, config=config, stats=self.stats, rejections=self.rejections)
+            )
+            handles.enter_context(session.declare_subscriber(keys.robot_command(w), self._on_command))
+            liveliness = session.liveliness()
+            handles.enter_context(
+                liveliness.declare_subscriber(
+                    keys.liveliness(w, keys.ROLE_CONTROLLER), self._on_controller_token, history=True
+                )
+            )
+            if config.await_observer:
+                handles.enter_context(
+                    liveliness.declare_subscriber(
+                        keys.liveliness(w, keys.ROLE_OBSERVER), self._on_observer_token, history=True
+                    )
+                )
+            else:
+                self._observer_present.set()  # nobody to wait for
+            handles.enter_context(liveliness.declare_token(keys.liveliness(w, keys.ROLE_WORLD)))
+            self._publisher.put_camera_infos()
+            self._handles = handles.pop_all()  # kept declared until close
+
+    def __enter__(self) -> WorldServer:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
 
     # -- Zenoh callbacks (Zenoh's threads) -------------------------------------------------------
 
@@ -115,7 +141,7 @@ class WorldServer:
 
     def wait_for_observer(self) -> bool:
         """With ``await_observer``: an observer's token has been seen (once is enough)."""
-        if self._observer_watch is None or self._observer_present.is_set():
+        if self._observer_present.is_set():
             return True
         log.info("waiting for an observer (%s)", keys.liveliness(self.config.world_id, keys.ROLE_OBSERVER))
         deadline = time.monotonic() + self.config.controller_timeout_s
@@ -271,12 +297,8 @@ class WorldServer:
         return self.stats.as_dict(throws, wall_s, realtime, self.lab.render_cache_stats())
 
     def close(self) -> None:
-        self._token.undeclare()
-        self._controller_watch.undeclare()
-        if self._observer_watch is not None:
-            self._observer_watch.undeclare()
-        self._command_sub.undeclare()
-        self._publisher.close()
+        """Undeclare every handle (the token first, the publishers last) and log what was dropped."""
+        self._handles.close()
         self.rejections.flush()
         if dropped := sum(self._answers.dropped().values()):
             log.warning("%d valid commands dropped unused: more came than the world could take", dropped)
@@ -285,6 +307,7 @@ class WorldServer:
 def run(
     zenoh_config: zenoh.Config,
     config: WorldConfig,
+    *,
     throws: list[Throw],
     stop: threading.Event,
     stats_path: Path | None = None,
@@ -292,16 +315,15 @@ def run(
     """Serve ``throws``; return the process exit code. With ``stats_path``, the run's timing
     (``run_stats``) is written there as JSON at the end."""
     with zenoh.open(zenoh_config) as session, Lab(config.cell) as lab:
-        server = WorldServer(session, lab, config, stop)
-        # The set-up's objects live as long as the process: collections need not walk them again
-        # (a full collection over them can hold a realtime frame back by tens of ms).
-        gc.freeze()
-        started = time.perf_counter()
-        try:
-            results = server.run(throws)
-        finally:
-            server.close()
-            gc.unfreeze()  # so that what the set-up made is freed at exit
+        with WorldServer(session, lab=lab, config=config, stop=stop) as server:
+            # The set-up's objects live as long as the process: collections need not walk them again
+            # (a full collection over them can hold a realtime frame back by tens of ms).
+            gc.freeze()
+            started = time.perf_counter()
+            try:
+                results = server.run(throws)
+            finally:
+                gc.unfreeze()  # so that what the set-up made is freed at exit
         stats = server.run_stats(len(results or ()), time.perf_counter() - started)
         log_timing(stats)
         if stats_path is not None:

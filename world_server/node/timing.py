@@ -1,23 +1,5 @@
-"""Where the world server's wall time goes, and how well it keeps the realtime clock (issue 13).
-
-Stage times are summed over a run: ``physics`` (``Episode.step``), ``render`` (camera frames,
-noise included), ``publish`` (encoding and putting every message) and ``wait`` (lockstep: for the
-answers a step needs; realtime: sleeping until the next frame's slot). Nothing here reads a clock
-of its own, so the accounting is tested with made-up times: the server hands the times in, and the
-ledger dates what is late with the clock it is given (the server's is ``time.monotonic``, shared by
-every process on the machine, so a benchmark can lay late frames beside what it saw the machine do).
-
-Realtime keeps two promises, and ``RealtimeLedger`` counts where it breaks them:
-
-- frame k of a throw is published in its slot, ``k / CAMERA_RATE_HZ`` after the throw's first
-  frame: a frame whose publishing starts more than ``LATE_FRAME_S`` after its slot is late;
-- the command answering frame k takes effect at its effect step (capture + loop latency). A
-  realtime world takes the commands that came in once per frame tick, before simulating that
-  frame's steps, so the command must be in by the tick of the frame whose steps hold its effect
-  step (``deadline_tick``), and at the earliest by the tick after its own frame (the world steps on
-  as soon as it has published, so with a latency under one frame no answer can be in sooner).
-  One taken at a later tick is late.
-"""
+"""Where the world server's wall time goes (stage times) and how well it keeps the realtime clock
+(``RealtimeLedger``); the two promises it counts are in docs/world.md, "Where the wall time goes"."""
 
 from __future__ import annotations
 

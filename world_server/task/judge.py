@@ -1,10 +1,5 @@
-"""Catch judging: the thesis's geometric verdict at the catch plane, and the real cell's physical one.
-
-Geometric (thesis 6.2): where the ball centre crosses X = X_P, and how far the grasp point was.
-Physical (issue 11, with the gripper): caught when, ``HOLD_S`` after the ball first touches the
-gripper, it is between the fingers, touching only gripper links, and it never touched the ground or
-the arm outside the gripper. A miss says why (``MissReason``).
-"""
+"""Catch judging: the thesis's geometric verdict at the catch plane, and the real cell's physical one
+with the gripper (docs/world.md, "Catch judging")."""
 
 from __future__ import annotations
 
