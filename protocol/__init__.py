@@ -1,8 +1,5 @@
-"""The wire protocol between the world server and the vision controller: messages, codec, keys.
-
-This is the only code both processes import. ``protocol.transport`` (which imports zenoh) is a
-submodule to import explicitly; nothing here imports PyBullet or OpenCV.
-"""
+"""The wire protocol between the world server and the vision controller: messages, codec, keys
+(docs/protocol.md). ``protocol.transport``, which imports zenoh, is imported explicitly."""
 
 from protocol import conventions, keys
 from protocol.codec import SCHEMAS, decode, encode

@@ -1,10 +1,5 @@
-"""Checks of valid messages against what their receiver knows: the key a message came on, the
-camera's calibration, the throw in progress.
-
-A decoded message is valid on its own (``protocol.codec``); these say whether it is plausible here
-and now. Pure functions; each raises ``ProtocolError`` whose ``kind`` (a ``Rejection``) names the
-rule, for the receiver to count.
-"""
+"""Checks of a valid message against what its receiver knows: the key it came on, the camera's
+calibration, the throw in progress; each raises ``ProtocolError`` whose ``kind`` names the rule."""
 
 from __future__ import annotations
 
@@ -66,7 +61,9 @@ def check_image_size(image: Image, info: CameraInfo) -> None:
         )
 
 
-def check_frame_time(frame: int, t_s: float, rate_hz: float = CAMERA_RATE_HZ, tolerance_s: float | None = None) -> None:
+def check_frame_time(
+    frame: int, t_s: float, *, rate_hz: float = CAMERA_RATE_HZ, tolerance_s: float | None = None
+) -> None:
     """Frame index ``frame`` was captured at ``t_s``: non-negative, and ``t_s`` within
     ``tolerance_s`` (default half a frame period) of ``frame / rate_hz``."""
     tolerance_s = 0.5 / rate_hz if tolerance_s is None else tolerance_s
@@ -80,7 +77,7 @@ def check_frame_time(frame: int, t_s: float, rate_hz: float = CAMERA_RATE_HZ, to
 
 
 def check_frame_elapsed(
-    frame: int, elapsed_s: float, rate_hz: float = CAMERA_RATE_HZ, slack_frames: int = FRAME_SLACK
+    frame: int, elapsed_s: float, *, rate_hz: float = CAMERA_RATE_HZ, slack_frames: int = FRAME_SLACK
 ) -> None:
     """Frame ``frame`` fits a throw the receiver has seen run for ``elapsed_s``:
     ``frame <= elapsed_s * rate_hz + slack_frames``.

@@ -1,25 +1,5 @@
-"""MessagePack encoding of the messages.
-
-The byte layout is specified in README.md, section "Wire protocol".
-
-A payload is one map: ``{"schema": ..., "version": ..., <field>: <value>, ...}``. Arrays travel as
-``{"dtype": "<f8", "shape": [...], "data": <bin, little-endian, C order>}``, bytes as bin and None
-as nil. Decoding is strict: any flaw raises ProtocolError saying where; unknown fields are ignored
-so that messages can grow new (defaulted) fields without a version bump.
-
-Decoding any bytes costs time bounded by their length, checked in order of cost before the work:
-
-1. the payload's size against the limit of the message types expected (``max_bytes``);
-2. one walk over the top-level map (at most ``MAX_FIELDS`` entries, str keys, no duplicates) in
-   which every value is skipped by msgpack's C parser without building an object; this proves the
-   payload well-formed (one object, no trailing bytes, nesting within msgpack's parser stack) and,
-   as soon as ``schema`` is read, refuses a payload too large for that type;
-3. each known field, its type judged from its first byte before anything is unpacked: a value is
-   only unpacked when it is a scalar; an array field's map, its shape (at most ``MAX_DIMS`` ints,
-   refused from the list's header) and its data are read piece by piece, and the element count
-   the shape declares is checked against the data's byte length. Unknown fields, and anything
-   nested deeper than a field's own layout, are skipped unread.
-"""
+"""MessagePack encoding of the messages, and strict decoding whose cost is bounded by the payload's
+length (docs/protocol.md, "Payload encoding" and "Rules a reader enforces")."""
 
 from __future__ import annotations
 

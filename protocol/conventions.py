@@ -1,8 +1,5 @@
-"""Facts both processes (and the harness) share beyond the messages: camera ids, the pinhole
-projection, the controller's stage names and decision statuses, the send-time attachment.
-
-Each fact lives here once; the world, the controller and the harness import it.
-"""
+"""Facts both processes and the harness share beyond the messages, each kept here once: camera ids, the
+pinhole projection, the controller's stage names and decision statuses, the send-time attachment."""
 
 from __future__ import annotations
 

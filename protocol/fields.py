@@ -1,10 +1,5 @@
-"""How a message's fields are declared, checked and compared: the machinery under ``protocol.messages``.
-
-Every field is declared with a small spec (``FieldSpec``) and each message validates itself from
-those specs when constructed (``Message.__post_init__``), so building a message and decoding one
-apply the same rules. ``ProtocolError`` (with its ``Rejection`` kind) is the one exception a
-receiver has to catch.
-"""
+"""How a message's fields are declared, checked and compared (``FieldSpec``, ``Message``), and
+``ProtocolError`` with its ``Rejection`` kind: the machinery under ``protocol.messages``."""
 
 import enum
 import math

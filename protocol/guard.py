@@ -1,8 +1,5 @@
-"""What a process puts between the network and its work so that no peer can make it grow, flood its
-log or go uncounted: a bounded inbox, a rate-limited log, and rejection counts by kind.
-
-Thread-safe throughout: Zenoh calls back on its own threads while the process's loop reads.
-"""
+"""Between the network and a process's work: a bounded inbox, a rate-limited log and rejection counts
+by kind, so no peer can make the process grow, flood its log or go uncounted (thread-safe)."""
 
 from __future__ import annotations
 

@@ -1,9 +1,5 @@
-"""Zenoh key expressions of the protocol, all under ``catch/<world>/`` so worlds can share a network.
-
-Plain strings: this module does not import zenoh. Every id (world, camera, role) must be one key
-chunk: non-empty, at most 256 printable characters, without whitespace or any of ``/ * $ ? #``
-(Zenoh's separator, wildcards and selector characters).
-"""
+"""Zenoh key expressions of the protocol, all under ``catch/<world>/`` (docs/protocol.md, "Keys"): plain
+strings built here, every id checked to be one key chunk."""
 
 from __future__ import annotations
 

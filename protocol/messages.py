@@ -1,13 +1,5 @@
-"""The messages the world server and the vision controller exchange, one frozen dataclass each.
-
-Every field is declared with a small spec (``FieldSpec``) and each message validates itself from
-those specs when constructed, so building a message and decoding one apply the same rules: a
-message that exists is valid. Arrays are stored as read-only float64 copies of their exact shape.
-
-Conventions (see README.md, section "Wire protocol"): world frame metres, x depth (the ball flies toward -x),
-y horizontal, z up; times in seconds of simulated time since the throw's release; angles in
-radians, except joint angles, which are in degrees because the robot takes degrees.
-"""
+"""The messages the world server and the vision controller exchange, one frozen dataclass each, valid
+by construction; units and frames in docs/protocol.md, "Conventions" and "Messages"."""
 
 from dataclasses import dataclass
 from typing import ClassVar

@@ -1,10 +1,5 @@
-"""The one place where command-line options become a ``zenoh.Config``, shared by both processes.
-
-Precedence, per setting: the command line, then the ``--zenoh-config`` file, then the caller's
-default (the world server listens on ``DEFAULT_ENDPOINT``, the controller connects to it), then
-Zenoh's own default. Multicast scouting is off unless the file turns it on: the processes find
-each other through explicit endpoints, so tests and parallel runs never meet a stranger's world.
-"""
+"""Command-line options to a ``zenoh.Config`` for both processes (precedence and the listening rule in
+docs/protocol.md, "Transport"), signals, liveliness and the camera-info queryable."""
 
 from __future__ import annotations
 
@@ -181,7 +176,7 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
-def is_alive(session: zenoh.Session, world: str, role: str, timeout_s: float = 0.5) -> bool:
+def is_alive(session: zenoh.Session, world: str, role: str, *, timeout_s: float = 0.5) -> bool:
     """Whether a process of ``role`` in ``world`` holds its liveliness token now."""
     key = keys.liveliness(world, role)
     return any(reply.ok is not None for reply in session.liveliness().get(key, timeout=timeout_s))
