@@ -39,9 +39,10 @@ def opengl_view(T_world_camera: np.ndarray) -> np.ndarray:
     return np.linalg.inv(T_world_camera @ _CV_TO_GL)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PinholeCamera:
-    """One calibrated camera: intrinsics K (pixels), pose ``T_world_camera``, image size."""
+    """One calibrated camera: intrinsics K (pixels), pose ``T_world_camera``, image size. Its
+    matrices are kept as read-only float copies, so a camera compares and hashes by value."""
 
     camera_id: str
     K: np.ndarray
@@ -50,6 +51,26 @@ class PinholeCamera:
     height: int
     near_m: float = 0.05
     far_m: float = 30.0
+
+    def __post_init__(self) -> None:
+        for name, shape in (("K", (3, 3)), ("T_world_camera", (4, 4))):
+            matrix = np.array(getattr(self, name), dtype=float)
+            if matrix.shape != shape:
+                raise ValueError(f"{name} must have shape {shape}, got {matrix.shape}")
+            matrix.setflags(write=False)
+            object.__setattr__(self, name, matrix)
+
+    def _key(self) -> tuple:
+        K, T = self.K.tobytes(), self.T_world_camera.tobytes()
+        return (self.camera_id, K, T, self.width, self.height, self.near_m, self.far_m)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, PinholeCamera):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
 
     @cached_property
     def P(self) -> np.ndarray:
