@@ -175,11 +175,11 @@ class WorldServer:
         lab, cfg = self.lab, self.config
         episode = Episode(lab, cfg.cell, throw_id, throw, cfg.seed, cfg.max_flight_s)
         self._drain_answers()
-        stages, started = self.stats.stages, time.perf_counter()
+        stages = self.stats.stages
         self.stats.published, self.stats.answered = {}, set()  # new objects: the callback may hold the old
         params = dict(x0=throw.x0, y0=throw.y0, z0=throw.z0, v0=throw.v0, theta=throw.theta, phi=throw.phi)
-        self._publisher.publish_start(throw_id, **params)
-        stages.add("publish", time.perf_counter() - started)
+        with stages.timed("publish"):
+            self._publisher.publish_start(throw_id, **params)
         log.info("throw %d started: %s", throw_id, throw.as_degrees_dict())
 
         wall_start = time.monotonic()
@@ -224,24 +224,20 @@ class WorldServer:
                 holding = silent
             for _ in range(cfg.cell.steps_per_frame):
                 if cfg.clock is Clock.LOCKSTEP:
-                    started = time.perf_counter()
-                    self._await_due(episode)
-                    stages.add("wait", time.perf_counter() - started)
-                started = time.perf_counter()
-                outcome = episode.step()
-                stages.add("physics", time.perf_counter() - started)
+                    with stages.timed("wait"):
+                        self._await_due(episode)
+                with stages.timed("physics"):
+                    outcome = episode.step()
                 if outcome is not None:
                     break
             frame += 1
             if cfg.clock is Clock.REALTIME:
-                started = time.perf_counter()
-                self.stop.wait(max(0.0, wall_start + frame / CAMERA_RATE_HZ - time.monotonic()))
-                stages.add("wait", time.perf_counter() - started)
+                with stages.timed("wait"):
+                    self.stop.wait(max(0.0, wall_start + frame / CAMERA_RATE_HZ - time.monotonic()))
 
         self.stats.commands_late += episode.schedule.late
-        started = time.perf_counter()
-        self._publisher.publish_end(throw_id, outcome, episode, **params)
-        stages.add("publish", time.perf_counter() - started)
+        with stages.timed("publish"):
+            self._publisher.publish_end(throw_id, outcome, episode, **params)
         return outcome
 
     def _await_due(self, episode: Episode) -> None:

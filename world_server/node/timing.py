@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 __all__ = ["LATE_FRAME_S", "STAGES", "RealtimeLedger", "StageTimes", "deadline_tick"]
@@ -15,12 +17,25 @@ LATE_FRAME_S = 0.005
 class StageTimes:
     """Seconds spent per stage (``STAGES``), the frame ticks they were spent over, and the ticks
     that published a frame (after the ball first touches the real gripper the world simulates on
-    without frames)."""
+    without frames).
 
-    def __init__(self) -> None:
+    ``clock`` times the ``timed`` blocks (seconds); ``add`` takes durations measured elsewhere.
+    """
+
+    def __init__(self, clock: Callable[[], float] = time.perf_counter) -> None:
         self.seconds = dict.fromkeys(STAGES, 0.0)
         self.ticks = 0
         self.frames = 0
+        self._clock = clock
+
+    @contextlib.contextmanager
+    def timed(self, stage: str) -> Iterator[None]:
+        """Add the time the block takes (by ``clock``) to ``stage``, also when it raises."""
+        started = self._clock()
+        try:
+            yield
+        finally:
+            self.add(stage, self._clock() - started)
 
     def add(self, stage: str, seconds: float) -> None:
         if stage not in self.seconds:
