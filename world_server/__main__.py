@@ -12,7 +12,7 @@ import zenoh
 
 from protocol import transport
 from protocol.conventions import Clock
-from world_server.cell.profile import CellConfig, Profile
+from world_server.cell.profile import DEFAULT_PROFILE, CellConfig, Profile
 from world_server.cell.throws import WINDOWS, Window, generate_throws, load_throws
 from world_server.imaging.noise import NoiseConfig
 from world_server.node.config import WorldConfig
@@ -20,7 +20,6 @@ from world_server.node.server import run
 from world_server.robot.interpolator import JointLimits
 
 _SWITCH = {"on": True, "off": False}
-DEFAULT_PROFILE = Profile.REAL  # the cell every entry point runs unless told --profile thesis
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -17,7 +17,16 @@ from .layout import (
 )
 
 # the thesis's lab and the real cell as one set of switches
-from .profile import DRAG_CD_SPREAD, HOME_Q_DEG, REAL_LATENCY_S, REAL_PHYSICS_HZ, THESIS_PHYSICS_HZ, CellConfig, Profile
+from .profile import (
+    DEFAULT_PROFILE,
+    DRAG_CD_SPREAD,
+    HOME_Q_DEG,
+    REAL_LATENCY_S,
+    REAL_PHYSICS_HZ,
+    THESIS_PHYSICS_HZ,
+    CellConfig,
+    Profile,
+)
 
 # throws in the thesis's parametrisation, and windows
 from .throws import (
@@ -60,6 +69,7 @@ __all__ = [
     "position",
     "seen_whole",
     "velocity",
+    "DEFAULT_PROFILE",
     "DRAG_CD_SPREAD",
     "HOME_Q_DEG",
     "CellConfig",

@@ -16,6 +16,7 @@ from world_server.cell.throws import Window
 from world_server.robot.interpolator import JointLimits
 
 __all__ = [
+    "DEFAULT_PROFILE",
     "DRAG_CD_SPREAD",
     "HOME_Q_DEG",
     "CellConfig",
@@ -43,8 +44,13 @@ HOME_Q_DEG = {Window.STANDARD: robot.READY_Q_DEG, Window.EXTENDED: _EXTENDED_HOM
 
 
 class Profile(Enum):
+    """The cell simulated: the thesis's virtual lab, or a real robot cell (docs/lab.md)."""
+
     THESIS = "thesis"
     REAL = "real"
+
+
+DEFAULT_PROFILE = Profile.REAL  # what every entry point runs unless told --profile thesis
 
 
 @dataclass(frozen=True)
