@@ -18,6 +18,7 @@ import zenoh
 from protocol import transport
 from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
+from world_server.imaging.camera_model import CameraMode
 
 from . import options
 from .compare import CATCHER, THESIS_PIPELINE, VARIED, CompareSettings, Condition, Pipeline, compare, conditions
@@ -149,7 +150,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         progress = Progress(settings.run.expected_throws, lines=False)
 
     try:
-        cells = conditions(args.profiles, args.windows, args.noise_levels, args.drop_levels)
+        cells = conditions(args.profiles, args.windows, args.noise_levels, args.drop_levels, args.camera_modes)
         settings = CompareSettings(options.run_settings(args), cells, tuple(args.pipelines), report=args.report)
         result = compare(settings, on_cell, lambda record: progress.update(record))
     except (RunFailed, ValueError, OSError) as exc:
@@ -305,6 +306,14 @@ def _parser() -> argparse.ArgumentParser:
         "--centroid-noise", dest="noise_levels", type=_levels, default=noise, metavar="PX,..", help="(0,1,2,4)"
     )
     grid.add_argument("--drop-frames", dest="drop_levels", type=_levels, default=drops, metavar="P,..", help="(0,0.2)")
+    grid.add_argument(
+        "--cameras",
+        dest="camera_modes",
+        type=_names(CameraMode),
+        default=[CameraMode.IDEAL],
+        metavar="C,..",
+        help="(ideal; ideal,real for both)",
+    )
     cmp.add_argument(
         "--pipelines",
         type=_pipelines,

@@ -24,10 +24,11 @@ from protocol.conventions import CAMERA_RATE_HZ
 from vision_controller.config import Estimator, Planner, PlannerConfig
 from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
+from world_server.imaging.camera_model import CameraMode
 
 from .evaluation import evaluate
 from .rundata import ThrowRecord
-from .settings import RunSettings
+from .settings import CAMERA_PARTS, RunSettings
 
 __all__ = [
     "CATCHER",
@@ -45,7 +46,7 @@ __all__ = [
 ]
 
 # The RunSettings fields each cell sets itself (condition and pipeline): not options of the comparison.
-VARIED = ("profile", "window", "centroid_noise_px", "drop_frames", "estimator", "planner")
+VARIED = ("profile", "window", "centroid_noise_px", "drop_frames", "estimator", "planner", "cameras")
 # Bins of the time left, at a prediction's frame, until the ball crosses the catch plane (s).
 TIME_TO_CATCH_EDGES_S = (0.0, 0.1, 0.2, 0.3, 0.4, math.inf)
 
@@ -85,10 +86,13 @@ class Condition:
     window: Window
     centroid_noise_px: float = 0.0
     drop_frames: float = 0.0
+    cameras: CameraMode = CameraMode.IDEAL
 
     @property
     def label(self) -> str:
         parts = [self.profile.value, self.window.value]
+        if self.cameras is not CameraMode.IDEAL:
+            parts.append(f"{self.cameras.value} cameras")
         if self.centroid_noise_px:
             parts.append(f"{self.centroid_noise_px:g} px")
         if self.drop_frames:
@@ -97,12 +101,16 @@ class Condition:
 
 
 def conditions(
-    profiles: Sequence[Profile], windows: Sequence[Window], noise_px: Sequence[float], drops: Sequence[float]
+    profiles: Sequence[Profile],
+    windows: Sequence[Window],
+    noise_px: Sequence[float],
+    drops: Sequence[float],
+    cameras: Sequence[CameraMode] = (CameraMode.IDEAL,),
 ) -> tuple[Condition, ...]:
-    """Every combination, profile by profile, window by window, then noise, then frame loss."""
-    return tuple(
-        Condition(p, w, float(n), float(d)) for p, w, n, d in itertools.product(profiles, windows, noise_px, drops)
-    )
+    """Every combination, cameras by cameras, profile by profile, window by window, then noise, then
+    frame loss."""
+    grid = itertools.product(cameras, profiles, windows, noise_px, drops)
+    return tuple(Condition(p, w, float(n), float(d), c) for c, p, w, n, d in grid)
 
 
 @dataclass(frozen=True)
@@ -121,6 +129,8 @@ class CompareSettings:
         if not self.conditions or not self.pipelines:
             raise ValueError("compare: needs at least one condition and one pipeline")
         for condition in self.conditions:
+            if condition.cameras is CameraMode.REAL and condition.centroid_noise_px:
+                raise ValueError(f"compare: condition {condition.label!r}: real cameras take no centroid noise")
             if condition.centroid_noise_px < 0 or not 0.0 <= condition.drop_frames < 1.0:
                 raise ValueError(
                     f"compare: condition {condition.label!r} has a noise < 0 or a frame loss not in [0, 1)"
@@ -129,8 +139,12 @@ class CompareSettings:
             PlannerConfig(estimator=pipeline.estimator, planner=pipeline.planner)  # a bad pairing fails now
 
     def cell_run(self, condition: Condition, pipeline: Pipeline) -> RunSettings:
+        # The real cameras' part switches apply to the conditions with real cameras only.
+        parts = {} if condition.cameras is CameraMode.REAL else dict.fromkeys(CAMERA_PARTS[1:])
         return dataclasses.replace(
             self.run,
+            **parts,
+            cameras=condition.cameras,
             profile=condition.profile,
             window=condition.window,
             centroid_noise_px=condition.centroid_noise_px,
@@ -155,6 +169,7 @@ class Cell:
             "window": c.window.value,
             "centroid_noise_px": c.centroid_noise_px,
             "drop_frames": c.drop_frames,
+            "cameras": c.cameras.value,
         }
         return {"condition": condition, "pipeline": self.pipeline.name, **self.figures}
 
@@ -200,6 +215,7 @@ def cell_figures(report: dict) -> dict:
         "miss_m": summary["miss_m"],
         "final_prediction_error_m": summary["final_prediction_error_m"],
         "prediction_error_by_time_to_catch": error_by_time_to_catch(report["throws"]),
+        "detection": summary.get("detection"),
     }
 
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from protocol.conventions import STAGES, DecisionStatus
 
+from .perception import detection_summary
 from .report_schema import SCHEMA_VERSION, validate_report
 from .rundata import RunData, ThrowRecord
 
@@ -180,7 +181,15 @@ def _summary(data: RunData, throws: list[dict]) -> dict:
         "rejected": {str(k): int(v) for k, v in data.rejected.items()},
         "realtime": _realtime(data.world_stats),
         **_verdicts(finished),
+        **_detection(data),
     }
+
+
+def _detection(data: RunData) -> dict:
+    """Real cameras: ``detection``, the controller's per-frame detections judged from the camera truth
+    (``perception.detection_summary``); nothing with ideal cameras, whose reports stay as they were."""
+    summary = detection_summary(data.throws.values())
+    return {} if summary is None else {"detection": summary}
 
 
 def _verdicts(finished: list[dict]) -> dict:

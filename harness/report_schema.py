@@ -127,6 +127,22 @@ StageMedians = msgspec.defstruct(
 )
 
 
+class CentroidError(_Object):
+    median: Distance | None
+    p99: Distance | None
+
+
+class Detection(_Object):
+    frames: Count
+    visible: Count
+    found: Count
+    false: Count
+    recall: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] | None
+    false_per_frame: Distance
+    centroid_error_px: CentroidError
+    match_radius_px: Distance
+
+
 class Summary(_Object):
     throws: Count
     unfinished: Count
@@ -145,6 +161,7 @@ class Summary(_Object):
     caught_geometric: Count | None = None  # throws whose end reported the geometric verdict
     catch_rate_geometric: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] | None = None
     miss_reasons: dict[str, Count] | None = None  # miss_reason -> throws, over the misses that gave one
+    detection: Detection | None = None  # real cameras: the controller's detections against the camera truth
 
 
 class Report(_Object):

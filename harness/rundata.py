@@ -32,6 +32,7 @@ class ThrowRecord:
     commands: list[protocol.JointCommand] = field(default_factory=list)
     traces: list[protocol.ControllerTrace] = field(default_factory=list)
     truth: list[protocol.GroundTruth] = field(default_factory=list)
+    camera_truth: list[protocol.CameraTruth] = field(default_factory=list)  # real cameras: each frame's truth
     states: list[protocol.RobotState] = field(default_factory=list)  # one per frame: joints, TCP, gripper
     # A few raw frames kept for figures (frame index -> camera id -> Image).
     images: dict[int, dict[str, protocol.Image]] = field(default_factory=dict)
@@ -62,6 +63,7 @@ class RunData:
     """A whole run: camera calibration, throws by id, and counters."""
 
     cameras: dict[str, protocol.CameraInfo] = field(default_factory=dict)
+    true_cameras: dict[str, protocol.TrueCalibration] = field(default_factory=dict)  # real cameras, as built
     throws: dict[int, ThrowRecord] = field(default_factory=dict)
     # Running totals reported by the processes: "joint_commands" the world rejected,
     # "command_timeouts" (lockstep frames whose command came late) and "controller_inputs" the
@@ -92,6 +94,9 @@ class RunData:
         if isinstance(message, protocol.CameraInfo):
             self.cameras[message.camera_id] = message
             return None
+        if isinstance(message, protocol.TrueCalibration):
+            self.true_cameras[message.camera_id] = message
+            return None
         if isinstance(message, protocol.ThrowEvent):
             if message.event == "start":
                 self.throws[message.throw_id] = ThrowRecord(message.throw_id, message)
@@ -118,6 +123,8 @@ class RunData:
             record.traces.append(message)
         elif isinstance(message, protocol.GroundTruth):
             record.truth.append(message)
+        elif isinstance(message, protocol.CameraTruth):
+            record.camera_truth.append(message)
         elif isinstance(message, protocol.RobotState):
             record.states.append(message)
         elif isinstance(message, protocol.Image):

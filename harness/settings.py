@@ -22,10 +22,12 @@ from protocol.conventions import Clock
 from vision_controller.config import CatchAt, Estimator, Learning, Planner
 from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import Window
+from world_server.imaging.camera_model import CameraMode, ShutterMode, Switch
 
 from .view.settings import ViewOutput
 
 __all__ = [
+    "CAMERA_PARTS",
     "CONTROLLER",
     "WORLD",
     "NoiseKind",
@@ -40,6 +42,9 @@ __all__ = [
 ]
 
 WORLD, CONTROLLER = "world", "controller"  # the process a passed setting goes to
+# The camera settings: recorded in a report only with real cameras.
+CAMERA_PARTS = ("cameras", "sensor", "blur", "distortion", "shutters", "cell_as_built", "distractors", "cell_seed")
+CAMERA_PARTS += ("exposure_ms",)
 
 
 @dataclass(frozen=True)
@@ -168,6 +173,29 @@ class RunSettings:
     latency_ms: float | None = passed(
         "--latency-ms", None, WORLD, "loop latency, ms of simulated time (default: the profile's)", "L", kind=float
     )
+    cameras: CameraMode = passed(
+        "--cameras",
+        CameraMode.IDEAL,
+        WORLD,
+        "the world's cameras: ideal pinholes, or real ones (sensor, blur, lens, free-running shutters,"
+        " the cell as built, clutter; docs/cameras.md)",
+    )
+    sensor: Switch | None = passed("--sensor", None, WORLD, "real cameras: the EMVA 1288 sensor", kind=Switch)
+    blur: Switch | None = passed("--blur", None, WORLD, "real cameras: the ball's exposure blur", kind=Switch)
+    distortion: Switch | None = passed("--distortion", None, WORLD, "real cameras: lens distortion", kind=Switch)
+    shutters: ShutterMode | None = passed(
+        "--shutters", None, WORLD, "real cameras: free-running or synchronised shutters", kind=ShutterMode
+    )
+    cell_as_built: Switch | None = passed(
+        "--cell-as-built", None, WORLD, "real cameras: cameras and robot base as built, not as drawn", kind=Switch
+    )
+    distractors: Switch | None = passed(
+        "--distractors", None, WORLD, "real cameras: the lab's clutter and the swinging cable", kind=Switch
+    )
+    cell_seed: int | None = passed("--cell-seed", None, WORLD, "real cameras: which build of the cell", "N", kind=int)
+    exposure_ms: float | None = passed(
+        "--exposure-ms", None, WORLD, "real cameras: each frame's exposure, ms", "MS", kind=float
+    )
     world_id: str = "lab"
     log_dir: Path | None = None
     world_args: tuple[str, ...] = ()
@@ -188,6 +216,10 @@ class RunSettings:
             if value is not None and issubclass(kind, enum.Enum) and not isinstance(value, kind):
                 raise ValueError(f"{f.name}: expected a {kind.__name__}, got {getattr(self, f.name)!r}")
         keys.check_chunk(self.world_id, "world id")
+        if self.cameras is CameraMode.IDEAL:
+            for name in CAMERA_PARTS[1:]:
+                if getattr(self, name) is not None:
+                    raise ValueError(f"{name}: a part of the real cameras, needs cameras real")
         if self.throws_file is None and self.throws < 1:
             raise ValueError(f"throws: expected at least 1, got {self.throws}")
         if not self.stall_timeout_s > 0:
@@ -302,6 +334,8 @@ class RunSettings:
             "throws_file": None if seeded else str(self.throws_file),
         }
         for f, _ in passed_fields(type(self)):
+            if f.name in CAMERA_PARTS and self.cameras is CameraMode.IDEAL:
+                continue  # an ideal-camera run's settings stay as they were before real cameras
             settings[f.name] = _report_value(getattr(self, f.name))
         settings["estimator"], settings["planner"] = self.run_estimator.value, self.run_planner.value  # those used
         return settings

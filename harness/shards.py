@@ -98,6 +98,8 @@ def merge(settings: RunSettings, parts: Sequence[RunData], wall_s: float) -> Run
     for part in parts:
         for camera_id, info in part.cameras.items():
             merged.cameras.setdefault(camera_id, dataclasses.replace(info, world_id=settings.world_id))
+        for camera_id, info in part.true_cameras.items():
+            merged.true_cameras.setdefault(camera_id, dataclasses.replace(info, world_id=settings.world_id))
         overlap = merged.throws.keys() & part.throws.keys()
         if overlap:
             raise ValueError(f"shards overlap: throws {sorted(overlap)} ran twice")

@@ -2,6 +2,7 @@
 (docs/protocol.md). ``protocol.transport``, which imports zenoh, is imported explicitly."""
 
 from protocol import conventions, keys
+from protocol.camera_truth import CameraTruth, TrueCalibration
 from protocol.codec import SCHEMAS, decode, encode
 from protocol.conventions import DecisionStatus
 from protocol.fields import Message, ProtocolError
@@ -10,6 +11,7 @@ from protocol.messages import CameraInfo, ControllerTrace, GroundTruth, Image, J
 __all__ = [
     "SCHEMAS",
     "CameraInfo",
+    "CameraTruth",
     "ControllerTrace",
     "DecisionStatus",
     "GroundTruth",
@@ -19,6 +21,7 @@ __all__ = [
     "ProtocolError",
     "RobotState",
     "ThrowEvent",
+    "TrueCalibration",
     "decode",
     "encode",
     "conventions",

@@ -15,6 +15,8 @@ __all__ = [
     "camera_images",
     "camera_info",
     "camera_infos",
+    "camera_truth",
+    "camera_truths",
     "check_chunk",
     "controller_trace",
     "everything",
@@ -24,6 +26,8 @@ __all__ = [
     "robot_command",
     "robot_state",
     "throw_event",
+    "true_calibration",
+    "true_calibrations",
     "truth",
 ]
 
@@ -103,6 +107,26 @@ def truth(world: str) -> str:
     return f"{_world(world)}/truth"
 
 
+def camera_truth(world: str, cam: str) -> str:
+    """``catch/<world>/truth/camera/<cam>``: CameraTruth, each frame's true exposure time and ball image."""
+    return f"{_world(world)}/truth/camera/{check_chunk(cam, 'camera id')}"
+
+
+def camera_truths(world: str) -> str:
+    """``catch/<world>/truth/camera/*``: the CameraTruth of every camera."""
+    return f"{_world(world)}/truth/camera/*"
+
+
+def true_calibration(world: str, cam: str) -> str:
+    """``catch/<world>/truth/camera/<cam>/calibration``: TrueCalibration, the camera as built."""
+    return f"{camera_truth(world, cam)}/calibration"
+
+
+def true_calibrations(world: str) -> str:
+    """``catch/<world>/truth/camera/*/calibration``: the TrueCalibration of every camera."""
+    return f"{camera_truths(world)}/calibration"
+
+
 def everything(world: str) -> str:
     """``catch/<world>/**``: every key of the world, e.g. for a recorder."""
     return f"{_world(world)}/**"
@@ -118,6 +142,8 @@ def everything_but_images(world: str) -> tuple[str, ...]:
         throw_event(world),
         controller_trace(world),
         truth(world),
+        camera_truths(world),
+        true_calibrations(world),
     )
 
 

@@ -35,6 +35,9 @@ class CameraInfo(Message):
     Checked on construction: ``K`` is ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` with fx, fy > 0, and
     ``T_world_camera`` is rigid (rotation orthonormal within 1e-6 with determinant +1, last row
     ``[0, 0, 0, 1]``), so a calibration that exists can be triangulated with.
+
+    Optional: ``nominal`` True when these are the drawing's and the lens datasheet's values (a cell
+    with real cameras: the true ones differ, and the lens distorts), not a measurement.
     """
 
     SCHEMA: ClassVar[str] = "catchlab.CameraInfo"
@@ -46,6 +49,7 @@ class CameraInfo(Message):
     height: int = spec("int", minimum=1)
     K: np.ndarray = spec("array", shape=(3, 3))
     T_world_camera: np.ndarray = spec("array", shape=(4, 4))
+    nominal: bool | None = spec("bool", optional=True)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -15,6 +15,7 @@ from protocol.conventions import Clock
 from world_server.cell.profile import DEFAULT_PROFILE, CellConfig, Profile
 from world_server.cell.throws import WINDOWS, Window, generate_throws, load_throws
 from world_server.imaging.noise import NoiseConfig
+from world_server.node.camera_options import add_camera_arguments, cameras_from_args
 from world_server.node.config import WorldConfig
 from world_server.node.server import run
 from world_server.robot.interpolator import JointLimits
@@ -136,6 +137,7 @@ def _parser() -> argparse.ArgumentParser:
         metavar="HZ",
         help="physics rate, a multiple of 30 (default: 960 with the gripper, else 240)",
     )
+    add_camera_arguments(parser)
     parser.add_argument(
         "--stats-file", metavar="FILE.json", help="write the run's timing there at the end (per-stage, realtime)"
     )
@@ -202,6 +204,7 @@ def cli(argv: list[str] | None = None) -> int:
             if value is not None and value < 0:
                 raise ValueError(f"{option} must be >= 0, got {value}")
         cell = cell_from_args(args)
+        cameras = cameras_from_args(args)
         if args.throws_file:
             throws = load_throws(args.throws_file)
         else:
@@ -220,6 +223,7 @@ def cli(argv: list[str] | None = None) -> int:
                 seed=args.seed if args.noise_seed is None else args.noise_seed,
             ),
             cell=cell,
+            cameras=cameras,
             seed=args.seed,
             first_throw_id=first,
             await_observer=args.await_observer,

@@ -336,6 +336,16 @@ class Lab:
         """Whether nothing has touched the ball since its release (drag on)."""
         return self._free
 
+    @property
+    def client(self) -> int:
+        """The PyBullet client, for what renders the scene by other cameras (``imaging.real_camera``)."""
+        return self._client
+
+    def settle(self) -> None:
+        """Write what is kept aside (the free ball's state, posed joints) into Bullet, as a render does."""
+        self._sync_ball()
+        self._write_joints()
+
     def render(self, camera_id: str, ball_shift_px: np.ndarray | None = None, *, cached: bool = True) -> np.ndarray:
         """One camera frame; with ``ball_shift_px`` this camera sees the ball moved by that many
         pixels (same depth), the ball's physical state being restored afterwards.

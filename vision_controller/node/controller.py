@@ -229,7 +229,8 @@ class VisionController:
         if image.camera_id not in self._infos:
             raise protocol.ProtocolError(f"unknown camera {image.camera_id!r}", Rejection.UNKNOWN_CAMERA)
         check_image_size(image, self._infos[image.camera_id])
-        check_frame_time(image.frame, image.t_s)
+        # A free-running camera's stamp is the host's, within a frame period of its tick (docs/protocol.md).
+        check_frame_time(image.frame, image.t_s, tolerance_s=1.0 / CAMERA_RATE_HZ)
         starts = self._starts(image.throw_id)
         if self._throw_id is not None:
             # The time this throw has run, as far as this controller can vouch: the frames it

@@ -82,6 +82,10 @@ class FrameRenderer:
             camera.render_supersampled(pybullet, self._client, image, region, BALL_SUPERSAMPLING)
         return image
 
+    def background(self, camera: PinholeCamera) -> np.ndarray:
+        """A copy of the ball-free render of ``camera`` with the arm where it is, kept per arm pose."""
+        return self._background(camera)
+
     def _background(self, camera: PinholeCamera) -> np.ndarray:
         """A copy of the scene without the ball as ``camera`` sees it with the arm (and fingers)
         exactly where they are, rendered once per pose (a miss costs what a plain frame costs)."""

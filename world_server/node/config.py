@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from protocol import keys
 from protocol.conventions import Clock
 from world_server.cell.profile import DEFAULT_PROFILE, CellConfig
+from world_server.imaging.camera_model import CameraModelConfig
 from world_server.imaging.noise import NoiseConfig
 
 __all__ = ["WorldConfig"]
@@ -25,6 +26,7 @@ class WorldConfig:
     max_flight_s: float = 3.0
     noise: NoiseConfig = NoiseConfig()
     cell: CellConfig = CellConfig.for_profile(DEFAULT_PROFILE)
+    cameras: CameraModelConfig = CameraModelConfig()  # ideal pinholes, or real cameras (docs/cameras.md)
     seed: int = 0  # of the per-throw drag coefficients
     first_throw_id: int = 0  # the id of the first throw served (a shard of a longer list)
     # Begin the first throw only once an observer's token is there too (keys.ROLE_OBSERVER), within

@@ -17,6 +17,7 @@ from protocol.guard import Rejections
 from world_server.cell.layout import CAMERA_IDS
 from world_server.cell.profile import CellConfig
 from world_server.imaging.noise import FrameNoise
+from world_server.imaging.real_camera import RealCameras
 from world_server.lab import Lab
 from world_server.node.config import WorldConfig
 from world_server.node.journal import end_event, end_line
@@ -57,6 +58,11 @@ class WorldPublisher:
         # The thesis's lab publishes exactly what it always did; any real-cell part adds its fields.
         self._real_fields = config.cell != CellConfig(window=config.cell.window)
         w = config.world_id
+        # Real cameras: the controller is told the drawing's cameras, flagged nominal; the truth
+        # goes out on keys of its own, for judges only.
+        self._cameras = RealCameras(lab, config.cameras, config.seed) if config.cameras.real else None
+        self._nominal = {"nominal": True} if self._cameras else {}
+        self._camera_throw = None
         self._infos = {
             cam: protocol.CameraInfo(
                 world_id=w,
@@ -65,6 +71,7 @@ class WorldPublisher:
                 height=c.height,
                 K=c.K,
                 T_world_camera=c.T_world_camera,
+                **self._nominal,
             )
             for cam, c in lab.cameras.items()
         }
@@ -81,6 +88,8 @@ class WorldPublisher:
             # Realtime drops even events rather than block: a blocked put behind a dead link would
             # freeze the clock (and the robot watchdog) until the link's lease runs out.
             self._pub_event = publisher(keys.throw_event(w))
+            if self._cameras is not None:
+                self._pub_camera_truth = {cam: publisher(keys.camera_truth(w, cam)) for cam in CAMERA_IDS}
             handles.enter_context(transport.serve_camera_infos(session, w, self._infos))
             self._handles = handles.pop_all()
 
@@ -91,13 +100,42 @@ class WorldPublisher:
         self.close()
 
     def put_camera_infos(self) -> None:
-        """Put every camera's info once (peers that join later query it)."""
+        """Put every camera's info once (peers that join later query it), and with real cameras
+        their true calibrations (again at every throw's start)."""
         w = self.config.world_id
         for cam, info in self._infos.items():
             self.session.put(keys.camera_info(w, cam), protocol.encode(info))
+        self._put_true_calibrations()
+
+    def _put_true_calibrations(self) -> None:
+        rig, w = self._cameras, self.config.world_id
+        if rig is None:
+            return
+        for cam, c in rig.true_cameras.items():
+            true = protocol.TrueCalibration(
+                world_id=w,
+                camera_id=cam,
+                cell_seed=self.config.cameras.cell_seed,
+                width=c.width,
+                height=c.height,
+                K=c.K,
+                T_world_camera=c.T_world_camera,
+                dist_coeffs=rig.dist_coeffs[cam],
+                T_world_base=rig.T_world_base,
+            )
+            self.session.put(keys.true_calibration(w, cam), protocol.encode(true))
+
+    def render_cache_stats(self) -> dict[str, int]:
+        """The still background's reuse, by whichever cameras render."""
+        return self.lab.render_cache_stats() if self._cameras is None else self._cameras.cache_stats()
+
+    def camera_stage_ms(self) -> dict[str, float] | None:
+        """Real cameras: each imaging stage's mean time per camera frame, ms; None with ideal ones."""
+        return None if self._cameras is None else self._cameras.stage_ms_per_frame()
 
     def publish_start(self, throw_id: int, **params) -> None:
         """The throw's start event, with its release parameters ``params``."""
+        self._put_true_calibrations()
         self._pub_event.put(protocol.encode(protocol.ThrowEvent(throw_id=throw_id, event="start", t_s=0.0, **params)))
 
     def publish_tick(self, throw_id: int, frame: int, episode: Episode, noise: FrameNoise) -> bool:
@@ -141,10 +179,28 @@ class WorldPublisher:
             )
         )
         complete = True
+        rig = self._cameras
+        if rig is not None and self._camera_throw != throw_id:
+            rig.throw_started(throw_id, episode.throw, episode.drag_k_per_m)
+            self._camera_throw = throw_id
         for cam in CAMERA_IDS:
             dropped, shift_px = noise.draw()
             started = time.perf_counter()
-            pixels = noise.pixels(lab.render(cam, shift_px))
+            if rig is None:
+                pixels, stamp_s = noise.pixels(lab.render(cam, shift_px)), t_s
+            else:
+                shot = rig.render(cam, frame, t_s)
+                pixels, stamp_s = noise.pixels(shot.pixels), shot.stamp_s
+                truth = protocol.CameraTruth(
+                    world_id=w,
+                    camera_id=cam,
+                    throw_id=throw_id,
+                    frame=frame,
+                    t_exposure_s=shot.t_exposure_s,
+                    in_view=shot.in_view,
+                    uv=shot.uv,
+                )
+                self._pub_camera_truth[cam].put(protocol.encode(truth))
             self.stats.render_s.append(time.perf_counter() - started)
             render_s += self.stats.render_s[-1]
             if dropped:
@@ -152,7 +208,7 @@ class WorldPublisher:
                 self.stats.frames_dropped += 1
                 continue
             image = protocol.Image.from_pixels(
-                pixels, world_id=w, camera_id=cam, throw_id=throw_id, frame=frame, t_s=t_s
+                pixels, world_id=w, camera_id=cam, throw_id=throw_id, frame=frame, t_s=stamp_s
             )
             payload = protocol.encode(image)
             # Set before the put: the answer may come back before the put returns.

@@ -290,7 +290,10 @@ class WorldServer:
         """The run's timing as plain JSON values: per-stage seconds, every frame-to-command
         latency (s), the realtime ledger (None in lockstep) and the render cache's use."""
         realtime = self.config.clock is Clock.REALTIME
-        return self.stats.as_dict(throws, wall_s, realtime, self.lab.render_cache_stats())
+        stats = self.stats.as_dict(throws, wall_s, realtime, self._publisher.render_cache_stats())
+        if (camera_ms := self._publisher.camera_stage_ms()) is not None:
+            stats["camera_stage_ms_per_frame"] = camera_ms
+        return stats
 
     def close(self) -> None:
         """Undeclare every handle (the token first, the publishers last) and log what was dropped."""

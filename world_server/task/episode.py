@@ -72,7 +72,7 @@ class Episode:
     ) -> None:
         if lab.cell != cell:
             raise ValueError("the lab was built for another cell configuration")
-        self.lab, self.cell, self.throw_id = lab, cell, throw_id
+        self.lab, self.cell, self.throw_id, self.throw = lab, cell, throw_id, throw
         self.max_flight_s = max_flight_s
         self.schedule = CommandSchedule(cell.steps_per_frame, latency_steps(cell.latency_s, lab.dt_s))
         self.drag_k_per_m = draw_drag_k(seed, throw_id, cell.drag_spread) if cell.drag else None
