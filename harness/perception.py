@@ -23,8 +23,8 @@ def detection_summary(records: Iterable[ThrowRecord]) -> dict | None:
     judged (a frame pair it traced) that has camera truth; None when no frame has any (ideal cameras).
 
     A frame whose ball is wholly in view counts toward recall, found if a detection lies within
-    ``MATCH_RADIUS_PX`` of the true centre; a detection farther than that, or in a frame where the
-    ball is not in view at all, is false; one near a partly visible ball is neither.
+    ``MATCH_RADIUS_PX`` of the true centre; any detection farther than that (or with the ball behind
+    the camera) is false; one near a partly visible ball is neither.
     """
     frames = visible = found = false = 0
     errors: list[float] = []
@@ -46,7 +46,7 @@ def detection_summary(records: Iterable[ThrowRecord]) -> dict | None:
                     if near:
                         found += 1
                         errors.append(distance)
-                if uv is not None and not near and (true.in_view or distance is None or not _partly(true)):
+                if uv is not None and not near:
                     false += 1
     if frames == 0:
         return None
@@ -64,8 +64,3 @@ def detection_summary(records: Iterable[ThrowRecord]) -> dict | None:
         "match_radius_px": MATCH_RADIUS_PX,
     }
 
-
-def _partly(truth) -> bool:
-    """Whether a ball not wholly in view may still show: its centre within a match radius of the frame."""
-    u, v = truth.uv
-    return -MATCH_RADIUS_PX <= u <= 320 + MATCH_RADIUS_PX and -MATCH_RADIUS_PX <= v <= 240 + MATCH_RADIUS_PX

@@ -6,12 +6,14 @@ import numpy as np
 from protocol import (
     SCHEMAS,
     CameraInfo,
+    CameraTruth,
     ControllerTrace,
     GroundTruth,
     Image,
     JointCommand,
     RobotState,
     ThrowEvent,
+    TrueCalibration,
     encode,
 )
 
@@ -66,6 +68,29 @@ def random_message(rng: np.random.Generator, cls: type):
             height=int(rng.integers(1, 480)),
             K=random_intrinsics(rng),
             T_world_camera=random_pose(rng),
+            nominal=_maybe(rng, bool(rng.random() < 0.5)),
+        )
+    if cls is TrueCalibration:
+        return TrueCalibration(
+            world_id=f"w{rng.integers(100)}",
+            camera_id=f"cam{rng.integers(10)}",
+            cell_seed=int(rng.integers(0, 100)),
+            width=int(rng.integers(1, 640)),
+            height=int(rng.integers(1, 480)),
+            K=random_intrinsics(rng),
+            T_world_camera=random_pose(rng),
+            dist_coeffs=rng.normal(0, 0.1, 5),
+            T_world_base=random_pose(rng),
+        )
+    if cls is CameraTruth:
+        return CameraTruth(
+            world_id=f"w{rng.integers(100)}",
+            camera_id=f"cam{rng.integers(10)}",
+            throw_id=throw_id,
+            frame=frame,
+            t_exposure_s=t_s,
+            in_view=bool(rng.random() < 0.5),
+            uv=_maybe(rng, rng.uniform(0, 320, 2)),
         )
     if cls is Image:
         h, w = int(rng.integers(1, 40)), int(rng.integers(1, 40))

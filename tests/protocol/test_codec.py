@@ -36,6 +36,8 @@ def test_registry_holds_every_message_once():
         "catchlab.ThrowEvent",
         "catchlab.GroundTruth",
         "catchlab.ControllerTrace",
+        "catchlab.TrueCalibration",
+        "catchlab.CameraTruth",
     }
     assert all(SCHEMAS[cls.SCHEMA] is cls and cls.VERSION == 1 for cls in ALL_TYPES)
 
@@ -128,7 +130,17 @@ def test_wire_layout_is_as_documented():
     K = np.array([[1.0, 2.0, 3.0], [0.0, 5.0, 6.0], [0.0, 0.0, 1.0]])
     msg = CameraInfo("w", "cam2", 320, 240, K, np.eye(4))
     wire = wire_map(msg)
-    assert list(wire) == ["schema", "version", "world_id", "camera_id", "width", "height", "K", "T_world_camera"]
+    assert list(wire) == [
+        "schema",
+        "version",
+        "world_id",
+        "camera_id",
+        "width",
+        "height",
+        "K",
+        "T_world_camera",
+        "nominal",
+    ]
     assert wire["schema"] == "catchlab.CameraInfo" and wire["version"] == 1
     assert wire["K"] == {"dtype": "<f8", "shape": [3, 3], "data": K.astype("<f8").tobytes()}
     raw = msgpack.unpackb(encode(JointCommand(0, 0, np.zeros(6))), raw=True)
