@@ -376,12 +376,18 @@ def main() -> int:
     parser.add_argument("--profiles", default="thesis,real", help="comma-separated (default: thesis,real)")
     parser.add_argument("--json", type=Path, default=Path("throughput.json"), metavar="FILE")
     parser.add_argument("--egl", action="store_true", help="also compare the EGL renderer plugin with TinyRenderer")
+    parser.add_argument("--camera-stages", action="store_true", help="also time real cameras by stage")
     args = parser.parse_args()
     results = {"machine": _machine(), "throws": args.throws, "seed": args.seed, "jobs": args.jobs, "profiles": {}}
     for name in args.profiles.split(","):
         results["profiles"][name] = measure(CASES[Profile(name)], args.throws, args.seed, args.jobs)
     if args.egl:
         results["egl"] = egl_comparison()
+    if args.camera_stages:
+        import camera_stages  # beside this script
+
+        results["camera_stages"] = camera_stages.measure(seed=args.seed)
+        print(camera_stages.table(results["camera_stages"]))
     results["machine"]["load_average_at_the_end"] = os.getloadavg()
     args.json.write_text(json.dumps(results, indent=2) + "\n")
     print(table(results, args.jobs))

@@ -71,6 +71,10 @@ class CameraFrame:
     in_view: bool
 
 
+def _clocks() -> tuple[float, float]:
+    return time.perf_counter(), time.process_time()
+
+
 def _transform(position, q_xyzw) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = np.reshape(pybullet.getMatrixFromQuaternion(q_xyzw), (3, 3))
@@ -125,7 +129,8 @@ class RealCameras:
         self._path: BallPath | None = None
         self._cable: SwingingCable = CABLE
         self._lighting, self._release_s, self._throw_id = 1.0, 0.0, -1
-        self.stage_s = dict.fromkeys(STAGES, 0.0)
+        self.stage_s = dict.fromkeys(STAGES, 0.0)  # wall time
+        self.stage_cpu_s = dict.fromkeys(STAGES, 0.0)  # this process's CPU time
         self.frames = 0
 
     def _move_base(self, T_world_base: np.ndarray) -> None:
@@ -191,16 +196,16 @@ class RealCameras:
         finally:
             pybullet.resetBasePositionAndOrientation(lab.ball, pose[0], pose[1], physicsClientId=c)
             pybullet.resetBaseVelocity(lab.ball, velocity[0], velocity[1], physicsClientId=c)
-        started = time.perf_counter()
+        started = _clocks()
         remap = self._remap[camera_id]
         if remap is not None:
             image = distort_image(image, remap)
-        self.stage_s["distortion"] += time.perf_counter() - started
-        started = time.perf_counter()
+        self._add("distortion", started)
+        started = _clocks()
         if self.config.sensor:
             rng = sensor_rng(self.seed, self._throw_id, CAMERA_IDS.index(camera_id), n)
             image = sensor_image(image, self._sensor, self.config.exposure_s, self._lighting, rng)
-        self.stage_s["sensor"] += time.perf_counter() - started
+        self._add("sensor", started)
         self.frames += 1
         uv, in_view = self.truth(camera_id, t_mid)
         return CameraFrame(image, stamp, t_mid, uv, in_view)
@@ -208,7 +213,7 @@ class RealCameras:
     def _ideal_render(self, camera_id: str, t_mid: float) -> np.ndarray:
         """The wide ideal render at ``t_mid``: the kept still background, the cable's patch, the
         ball's patch averaged over the exposure's sub-frames."""
-        started = time.perf_counter()
+        started = _clocks()
         camera, c, ball = self._render_cameras[camera_id], self.lab.client, self.lab.ball
         clutter = self._clutter
         image = self._renderer.background(camera)
@@ -229,9 +234,8 @@ class RealCameras:
             count = subframe_count(smear_length_px(uv_open, uv_close))
         instants = subframe_instants(t_mid, exposure_s, count)
         region = sweep_region(*(camera.region_around(path.at(t), BALL_RADIUS_M) for t in instants[[0, -1]]))
-        first_s = time.perf_counter() - started
         if region is None:
-            self.stage_s["render"] += first_s
+            self._add("render", started)
             return image
         u0, v0, u1, v1 = region
         scratch = image.copy()
@@ -241,13 +245,13 @@ class RealCameras:
             camera.render_supersampled(pybullet, c, scratch, region, BALL_SUPERSAMPLING)
             return scratch[v0:v1, u0:u1]
 
-        started = time.perf_counter()
+        self._add("render", started)
+        started = _clocks()
         patch = average_subframes(patch_at, instants)
         image[v0:v1, u0:u1] = np.rint(patch).astype(np.uint8)
-        patch_s = time.perf_counter() - started
-        # One patch render is what any frame costs; the others are the blur's.
-        self.stage_s["render"] += first_s + patch_s / count
-        self.stage_s["blur"] += patch_s * (count - 1) / count
+        # One patch render is what any frame costs; the others, and their average, are the blur's.
+        self._add("render", started, 1.0 / count)
+        self._add("blur", started, (count - 1.0) / count)
         return image
 
     def _cable_region(self, camera: PinholeCamera, t_s: float) -> tuple[int, int, int, int] | None:
@@ -267,10 +271,15 @@ class RealCameras:
             return None
         return u0, v0, u1, v1
 
+    def _add(self, stage: str, started: tuple[float, float], share: float = 1.0) -> None:
+        wall, cpu = _clocks()
+        self.stage_s[stage] += share * (wall - started[0])
+        self.stage_cpu_s[stage] += share * (cpu - started[1])
+
     def cache_stats(self) -> dict[str, int]:
         """The still background's reuse (``rendering.FrameRenderer.cache_stats``)."""
         return self._renderer.cache_stats()
 
-    def stage_ms_per_frame(self) -> dict[str, float]:
-        """Mean time per camera frame of each stage so far, ms."""
-        return {k: 1e3 * v / max(self.frames, 1) for k, v in self.stage_s.items()}
+    def stage_ms_per_frame(self, cpu: bool = False) -> dict[str, float]:
+        """Mean time per camera frame of each stage so far, ms: wall time, or (``cpu``) CPU time."""
+        return {k: 1e3 * v / max(self.frames, 1) for k, v in (self.stage_cpu_s if cpu else self.stage_s).items()}
