@@ -1,0 +1,51 @@
+"""A short run with real cameras end to end: the controller is told the drawing (nominal CameraInfo),
+the truth goes out on its own keys, and the report judges detection from it."""
+
+import numpy as np
+import pytest
+
+from harness import RunSettings
+from harness.compare import CompareSettings, Pipeline, compare, conditions
+from harness.evaluation import evaluate
+from vision_controller.config import Estimator, Learning, Planner
+from world_server.cell.as_built import build_cell
+from world_server.cell.layout import CAMERA_IDS, CAMERA_K, T_WORLD_CAMERA
+from world_server.cell.profile import Profile
+from world_server.cell.throws import Window
+from world_server.imaging.camera_model import CameraMode
+
+pytestmark = pytest.mark.slow
+
+
+def test_a_real_camera_run_tells_the_controller_the_drawing_and_judges_detection(tmp_path):
+    settings = RunSettings(
+        throws=2, seed=3, cameras=CameraMode.REAL, learning=Learning.PER_THROW, log_dir=tmp_path, report=None
+    )
+    evaluation = evaluate(settings)
+    data, summary = evaluation.data, evaluation.summary
+    assert summary["throws"] == 2
+    built = build_cell(1)
+    for cam in CAMERA_IDS:
+        info, true = data.cameras[cam], data.true_cameras[cam]
+        assert info.nominal is True
+        np.testing.assert_array_equal(info.K, CAMERA_K[cam])
+        np.testing.assert_array_equal(info.T_world_camera, T_WORLD_CAMERA[cam])
+        np.testing.assert_array_equal(true.K, built.K[cam])
+        np.testing.assert_array_equal(true.T_world_camera, built.T_world_camera[cam])
+        np.testing.assert_array_equal(true.dist_coeffs, built.dist_coeffs[cam])
+    for record in data.throws.values():
+        stamps = {t.frame: t for t in record.camera_truth if t.camera_id == "cam2"}
+        assert len(stamps) >= record.end.frames
+    detection = summary["detection"]
+    assert detection["frames"] > 0 and detection["visible"] > 0
+    assert evaluation.report["settings"]["cameras"] == "real"
+
+
+def test_compare_has_a_cameras_dimension(tmp_path):
+    run = RunSettings(throws=1, seed=4, learning=Learning.PER_THROW, log_dir=tmp_path)
+    grid = conditions([Profile.REAL], [Window.STANDARD], [0.0], [0.0], [CameraMode.IDEAL, CameraMode.REAL])
+    result = compare(CompareSettings(run, grid, (Pipeline(Estimator.DRAG, Planner.INTERCEPT),)))
+    ideal, real = result.cells
+    assert (ideal.condition.cameras, real.condition.cameras) == (CameraMode.IDEAL, CameraMode.REAL)
+    assert ideal.figures["detection"] is None and real.figures["detection"]["frames"] > 0
+    assert real.as_dict()["condition"]["cameras"] == "real"
