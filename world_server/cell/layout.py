@@ -48,7 +48,12 @@ def _pose(r: np.ndarray, t) -> np.ndarray:
     pose = np.eye(4)
     pose[:3, :3] = r
     pose[:3, 3] = t
-    return pose
+    return _read_only(pose)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)  # the lab's constants: no caller can change them for every other
+    return a
 
 
 # Thesis 3.1, robot_Rt: the robot base at (-4, 0, 0), turned 25 degrees clockwise seen from above.
@@ -90,6 +95,6 @@ T_WORLD_CAMERA = {
 
 # Thesis 3.2, cam2_K / cam3_K (pixels, for 320x240 images).
 CAMERA_K = {
-    "cam2": np.array([[456.2578, 0.0, 175.5991], [0.0, 485.4411, 113.8451], [0.0, 0.0, 1.0]]),
-    "cam3": np.array([[629.6043, 0.0, 194.6277], [0.0, 657.8963, 152.6292], [0.0, 0.0, 1.0]]),
+    "cam2": _read_only(np.array([[456.2578, 0.0, 175.5991], [0.0, 485.4411, 113.8451], [0.0, 0.0, 1.0]])),
+    "cam3": _read_only(np.array([[629.6043, 0.0, 194.6277], [0.0, 657.8963, 152.6292], [0.0, 0.0, 1.0]])),
 }
