@@ -185,7 +185,7 @@ def is_alive(session: zenoh.Session, world: str, role: str, *, timeout_s: float 
 def serve_camera_infos(session: zenoh.Session, world: str, infos: dict[str, CameraInfo]) -> zenoh.Queryable:
     """Answer ``camera/*/info`` queries of ``world`` with ``infos`` (camera id -> CameraInfo).
 
-    Undeclare the returned queryable when done.
+    The returned queryable is undeclared on leaving its ``with`` block (or by ``undeclare``).
     """
     payloads = {keys.camera_info(world, cam): encode(info) for cam, info in infos.items()}
 
