@@ -1,29 +1,42 @@
-"""The vision controller's settings: the process's (which world, how long to wait for its
-calibration, which estimator and planner, the loop latency it assumes) and the per-frame
-pipeline's (``PlannerConfig``, with the ``Estimator`` and ``Planner`` choices and the ready pose)."""
+"""The per-frame pipeline's settings (``PlannerConfig``), its choices as enums, and each profile's
+pipeline (``pipeline_for``); importable without Zenoh."""
 
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from protocol import keys
-from vision_controller.arm.ik_selection import FRONT_NOFLIP, IKBranch, within_limits
-from vision_controller.arm.model import IRB2000, IRB2000_LIMITS, T_WORLD_BASE, ArmGeometry, ArmLimits
+from vision_controller.arm.ik_selection import within_limits
+from vision_controller.arm.model import ArmModel
 from vision_controller.estimation.drag_fit import DragFitConfig
 from vision_controller.estimation.prediction import CATCH_PLANE_X_M
 from vision_controller.perception.color import GreenThreshold
 from vision_controller.perception.tracking import TrackerConfig
 from vision_controller.planning.interception import InterceptConfig
 
-__all__ = ["READY_Q_DEG", "CatchAt", "ControllerConfig", "Estimator", "Learning", "Planner", "PlannerConfig"]
+__all__ = [
+    "READY_Q_DEG",
+    "REAL_CELL_LATENCY_S",
+    "REAL_CELL_READY_Q_DEG",
+    "CatchAt",
+    "Estimator",
+    "Learning",
+    "Planner",
+    "PlannerConfig",
+    "Profile",
+    "catching_at",
+    "pipeline_for",
+]
 
-# The ready pose the controller commands before its first prediction: the front/no-flip IK
-# solution for the window centre (-3, -0.1, 0.8), as the world documents it.
+# The thesis's ready pose: the front/no-flip IK solution for the window centre (-3, -0.1, 0.8).
 READY_Q_DEG = np.array([14.70, 3.65, 57.98, -11.67, -62.13, 5.52])
 READY_Q_DEG.setflags(write=False)
+# The real cell, as its set-up sheet gives it (the world's real profile, extended window): where
+# its arm waits for a throw, deg, and its nominal loop latency, s.
+REAL_CELL_READY_Q_DEG = (7.4, 35.4, 30.6, -15.6, -89.2, 6.9)
+REAL_CELL_LATENCY_S = 0.060
 
 
 class Estimator(enum.Enum):
@@ -57,14 +70,23 @@ class Learning(enum.Enum):
     PER_THROW = "per-throw"
 
 
+class Profile(enum.Enum):
+    """Which cell the controller serves: the thesis's lab, or the real cell with its catcher."""
+
+    THESIS = "thesis"
+    REAL = "real"
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
-    geometry: ArmGeometry = IRB2000
-    T_world_base: np.ndarray = field(default_factory=lambda: T_WORLD_BASE.copy())
-    ready_q_deg: np.ndarray = field(default_factory=lambda: READY_Q_DEG.copy())
+    """The pipeline's settings; the defaults are the thesis's pipeline (``pipeline_for``)."""
+
+    arm: ArmModel = ArmModel()
+    # Where the cell's arm waits for a throw (deg): the pose commanded before the first estimate
+    # and the one every motion plan of a throw starts from.
+    ready_q_deg: tuple[float, ...] = tuple(READY_Q_DEG.tolist())
     X_P: float = CATCH_PLANE_X_M
     first_prediction_sample: int = 6  # thesis 6.2: samples 1..6 give the first prediction
-    ik_branch: IKBranch = FRONT_NOFLIP
     threshold: GreenThreshold = GreenThreshold()
     # Where to look for the ball in each image; None searches every image whole (same centroids).
     tracking: TrackerConfig | None = TrackerConfig()
@@ -75,12 +97,12 @@ class PlannerConfig:
     # DRAG starts on a rough estimate from two frame pairs, so the arm is moving early.
     drag_first_observations: int = 4
     drag: DragFitConfig = DragFitConfig()
-    # Learn the cell's k over the throws (DragPrior), the throw-to-throw spread of k (1/m) assumed.
-    learn_drag: bool = True
+    # ACROSS_THROWS learns the cell's k over the throws (DragPrior), with this throw-to-throw
+    # spread of k (1/m) assumed, and keeps the measured loop latency.
+    learning: Learning = Learning.ACROSS_THROWS
     drag_spread_per_m: float = 0.0015
     intercept: InterceptConfig = InterceptConfig()
-    limits: ArmLimits = IRB2000_LIMITS
-    latency_s: float = 0.0  # the loop latency assumed until measured (the step's latency_s)
+    latency_s: float = 0.0  # the loop latency assumed until the robot's reports measure it
     # The fingers are shut this long after the ball reaches the palm. The real cell's gripper, at
     # rest, holds a ball whose fingers shut 0 to 100 ms after it lands on the palm; an arm still
     # moving lets the ball roll off the palm sooner, so early in that range.
@@ -88,70 +110,52 @@ class PlannerConfig:
     horizon_s: float = 1.0  # how far ahead of a command's effect the flight is predicted
 
     def __post_init__(self) -> None:
-        if not isinstance(self.estimator, Estimator):
-            raise ValueError(f"estimator must be an Estimator, got {self.estimator!r}")
-        if not isinstance(self.planner, Planner):
-            raise ValueError(f"planner must be a Planner, got {self.planner!r}")
+        for name, kind in (("estimator", Estimator), ("planner", Planner), ("learning", Learning)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
         if self.planner is Planner.INTERCEPT and self.estimator is not Estimator.DRAG:
             raise ValueError(
                 f"planner {self.planner.value} needs estimator {Estimator.DRAG.value} (it plans with the"
                 f" estimate's covariance), got estimator {self.estimator.value}"
             )
         if not (np.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 1.0):
-            raise ValueError(f"latency_s must be in [0, 1] s, got {self.latency_s}")
+            raise ValueError(f"latency must be in [0, 1000] ms, got {1e3 * self.latency_s:g} ms")
         if self.drag_first_observations < self.drag.min_observations:
             raise ValueError(
                 f"drag_first_observations must be >= drag.min_observations ({self.drag.min_observations}),"
                 f" got {self.drag_first_observations}"
             )
-
-
-@dataclass(frozen=True)
-class ControllerConfig:
-    world_id: str = "lab"
-    calibration_timeout_s: float = 30.0
-    estimator: Estimator = Estimator.THESIS
-    planner: Planner = Planner.PLANE
-    latency_s: float = 0.0  # the loop latency assumed until the robot's reports measure it
-    state_wait_s: float = 0.25  # intercept: how long a frame pair may wait for its robot state
-    learning: Learning = Learning.ACROSS_THROWS
-    catch_at: CatchAt = CatchAt.REGION
-    # Where the cell's arm waits for a throw (deg), as the cell's set-up says: the pose commanded
-    # before the first estimate and the one every motion plan of a throw starts from.
-    ready_q_deg: tuple[float, ...] = tuple(READY_Q_DEG.tolist())
-
-    def __post_init__(self) -> None:
-        keys.check_chunk(self.world_id, "world id")
-        if not (np.isfinite(self.calibration_timeout_s) and self.calibration_timeout_s > 0):
-            raise ValueError(f"calibration timeout must be a finite number of s > 0, got {self.calibration_timeout_s}")
-        if not isinstance(self.estimator, Estimator):
-            raise ValueError(f"estimator must be an Estimator, got {self.estimator!r}")
-        if not isinstance(self.planner, Planner):
-            raise ValueError(f"planner must be a Planner, got {self.planner!r}")
-        if not (np.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 1.0):
-            raise ValueError(f"latency must be in [0, 1000] ms, got {1e3 * self.latency_s:g} ms")
-        if not isinstance(self.catch_at, CatchAt):
-            raise ValueError(f"catch_at must be a CatchAt, got {self.catch_at!r}")
-        if not isinstance(self.learning, Learning):
-            raise ValueError(f"learning must be a Learning, got {self.learning!r}")
-        if not self.state_wait_s >= 0:
-            raise ValueError(f"state_wait_s must be >= 0, got {self.state_wait_s}")
-        q_rad = np.deg2rad(np.asarray(self.ready_q_deg, dtype=float))
-        if q_rad.shape != (6,) or not within_limits(IRB2000, q_rad):
+        ready = tuple(float(q) for q in np.asarray(self.ready_q_deg, dtype=float).ravel())
+        if len(ready) != 6 or not within_limits(self.arm.geometry, np.deg2rad(ready)):
             raise ValueError(f"ready pose must be 6 joint angles (deg) in the arm's ranges, got {self.ready_q_deg}")
+        object.__setattr__(self, "ready_q_deg", ready)
 
-    def planner_config(self) -> PlannerConfig:
-        """The pipeline's settings these options select (raises ValueError on a bad combination)."""
-        intercept = InterceptConfig()
-        if self.catch_at is CatchAt.PLANE:
-            x_m = PlannerConfig.X_P
-            # Judged where the ball crosses, not held: follow every estimate, no settling.
-            intercept = replace(intercept, x_near_m=x_m, x_far_m=x_m, preferred_x_m=x_m, keep_within_m=0.0)
+    @property
+    def learn_drag(self) -> bool:
+        return self.learning is Learning.ACROSS_THROWS
+
+
+def catching_at(catch_at: CatchAt, intercept: InterceptConfig = InterceptConfig(), X_P: float = CATCH_PLANE_X_M):
+    """``intercept`` for a cell that counts a catch ``catch_at``: at the plane, its region is that
+    one plane, and it follows every estimate to the crossing (judged where the ball crosses, not
+    held: nothing has to settle)."""
+    if catch_at is CatchAt.REGION:
+        return intercept
+    if catch_at is CatchAt.PLANE:
+        return replace(intercept, x_near_m=X_P, x_far_m=X_P, preferred_x_m=X_P, keep_within_m=0.0)
+    raise ValueError(f"catch_at must be a CatchAt, got {catch_at!r}")
+
+
+def pipeline_for(profile: Profile) -> PlannerConfig:
+    """The profile's pipeline: the thesis's (regression, plane, no latency, its ready pose), or the
+    real cell's catcher (drag fit, intercept anywhere in the region, its latency and ready pose)."""
+    if profile is Profile.THESIS:
+        return PlannerConfig()
+    if profile is Profile.REAL:
         return PlannerConfig(
-            ready_q_deg=np.array(self.ready_q_deg, dtype=float),
-            estimator=self.estimator,
-            planner=self.planner,
-            latency_s=self.latency_s,
-            learn_drag=self.learning is Learning.ACROSS_THROWS,
-            intercept=intercept,
+            ready_q_deg=REAL_CELL_READY_Q_DEG,
+            estimator=Estimator.DRAG,
+            planner=Planner.INTERCEPT,
+            latency_s=REAL_CELL_LATENCY_S,
         )
+    raise ValueError(f"profile must be a Profile, got {profile!r}")

@@ -1,24 +1,12 @@
-"""The thesis's controller (fig. 10) for one throw, frame pair by frame pair, without any I/O.
-
-feature points (5.1) -> triangulation (5.2) -> identification (6.1) -> grasp prediction (6.2)
--> inverse kinematics (6.3). The Zenoh shell feeds it decoded images; a test or a replay can feed
-it the same pixels and gets the same commands.
-
-Beyond the thesis, two choices, set in ``config.PlannerConfig``: the ``Estimator`` (``thesis``:
-eq. 16 on triangulated samples; ``rays``: eq. 1-3 fitted to every image observation; ``drag``: the
-throw in air, drag coefficient unknown, fitted robustly to every observation with its covariance)
-and the ``Planner`` (``plane``: thesis 6.2, the crossing of X = X_P with the thesis's gripper
-orientation, as fast as the arm goes; ``intercept``: a catch point and time chosen along the
-predicted flight that the arm reaches in time under its jerk-limited motion, the gripper facing the
-ball, with an arrival time and a timed grasp, every decision made for the moment it takes effect,
-one loop latency after capture). ``thesis`` + ``plane`` is the thesis's controller, unchanged. Each
-frame pair's answer is a ``decision.Decision``.
-"""
+"""``CatchPlanner``: the controller's stages for one throw, frame pair by frame pair, without I/O
+(detect, triangulate, identify, predict, plan, IK; ``docs/catcher.md``, the pipeline)."""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,18 +15,28 @@ from vision_controller.arm.grasp import close_time
 from vision_controller.arm.ik_selection import solve
 from vision_controller.arm.model import GRIPPER, grasp_pose_world
 from vision_controller.arm.motion import CommandedMotion
-from vision_controller.cameras.triangulation import triangulate
+from vision_controller.cameras.triangulation import StereoPair
 from vision_controller.config import Estimator, Planner, PlannerConfig
 from vision_controller.estimation.drag_fit import DragEstimate, DragPrior, identify_with_drag
 from vision_controller.estimation.flight import crossing_times
 from vision_controller.estimation.prediction import Crossing, predict_crossing
 from vision_controller.estimation.regression import ThrowEstimate, identify, identify_from_rays
 from vision_controller.perception.tracking import BallTracker, Tracked
-from vision_controller.planning.catch_choice import choose_row, committed
+from vision_controller.planning.catch_choice import choose, committed
 from vision_controller.planning.decision import Decision
 from vision_controller.planning.interception import CatchCandidate, candidate_table, still_meets
 
-__all__ = ["CatchPlanner", "Detected", "StereoRig"]
+__all__ = ["CatchPlanner", "Detected", "StereoRig", "timed"]
+
+
+@contextmanager
+def timed(timings: dict[str, float], stage: str) -> Iterator[None]:
+    """Time the block as ``stage`` (s) in ``timings``, however it is left."""
+    started = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[stage] = time.perf_counter() - started
 
 
 @dataclass(frozen=True)
@@ -57,6 +55,10 @@ class StereoRig:
     camera_b: str
     P_a: np.ndarray
     P_b: np.ndarray
+    pair: StereoPair = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pair", StereoPair(self.P_a, self.P_b))
 
 
 class CatchPlanner:
@@ -65,7 +67,7 @@ class CatchPlanner:
     def __init__(self, rig: StereoRig, config: PlannerConfig = PlannerConfig()):
         self.rig = rig
         self.config = config
-        self._T_base_world = np.linalg.inv(config.T_world_base)
+        self._T_base_world = config.arm.T_base_world
         self.timings: dict[str, float] = {}
         # The drag prior outlives throws: each finished throw teaches it the cell's k.
         self.drag_prior = DragPrior(config.drag, config.drag_spread_per_m)
@@ -83,7 +85,7 @@ class CatchPlanner:
         self._q_deg = np.array(self.config.ready_q_deg, dtype=float)
         self._crossing: Crossing | None = None
         self._drag: DragEstimate | None = None
-        self._motion = CommandedMotion(np.deg2rad(self._q_deg), self.config.limits, self.config.geometry)
+        self._motion = CommandedMotion(np.deg2rad(self._q_deg), self.config.arm)
         self._choice: CatchCandidate | None = None
         self._t_arrive_s: float | None = None
         self._t_close_s: float | None = None
@@ -96,7 +98,7 @@ class CatchPlanner:
     def samples(self) -> int:
         return len(self._t)
 
-    def step(self, t_s: float, pixels: dict[str, np.ndarray | None], latency_s: float | None = None) -> Decision:
+    def step(self, t_s: float, pixels: dict[str, np.ndarray | None], *, latency_s: float | None = None) -> Decision:
         """Take one frame pair (camera id -> (h, w, 3) uint8 RGB or None if lost) captured at ``t_s``.
 
         ``latency_s``: the loop latency measured so far (None: the configured prior); only the
@@ -107,24 +109,25 @@ class CatchPlanner:
             image = pixels.get(cam)
             if image is not None:
                 found[cam] = self.detect(cam, t_s, image)
-        return self.step_found(t_s, found, latency_s)
+        return self.step_found(t_s, found, latency_s=latency_s)
 
     def detect(self, camera_id: str, t_s: float, pixels: np.ndarray) -> Detected:
         """One camera's image of the frame pair captured at ``t_s``, searched as it comes (a
         camera's images in the order of their frames): ``step_found`` takes the pair's."""
-        started = time.perf_counter()
-        tracked = self._tracker.detect(camera_id, t_s, pixels)
-        return Detected(tracked, time.perf_counter() - started)
+        timings: dict[str, float] = {}
+        with timed(timings, "segmentation"):
+            tracked = self._tracker.detect(camera_id, t_s, pixels)
+        return Detected(tracked, timings["segmentation"])
 
-    def step_found(self, t_s: float, found: dict[str, Detected], latency_s: float | None = None) -> Decision:
+    def step_found(self, t_s: float, found: dict[str, Detected], *, latency_s: float | None = None) -> Decision:
         """``step`` from the pair's images already searched by ``detect`` (camera id -> what it found)."""
         cameras = [cam for cam in (self.rig.camera_a, self.rig.camera_b) if cam in found]
         timings = {"segmentation": sum(found[cam].seconds for cam in cameras)}
-        started = time.perf_counter()
-        uv = {cam: found[cam].tracked.detection.uv for cam in cameras if found[cam].tracked.detection is not None}
-        window = {cam: found[cam].tracked.windowed for cam in cameras}
-        decision = replace(self._plan(t_s, uv, timings, latency_s), window=window)
-        timings["frame_pair"] = timings["segmentation"] + time.perf_counter() - started
+        with timed(timings, "frame_pair"):
+            uv = {cam: found[cam].tracked.detection.uv for cam in cameras if found[cam].tracked.detection is not None}
+            window = {cam: found[cam].tracked.windowed for cam in cameras}
+            decision = replace(self._plan(t_s, uv, timings, latency_s), window=window)
+        timings["frame_pair"] += timings["segmentation"]
         self.timings = timings
         return decision
 
@@ -135,13 +138,12 @@ class CatchPlanner:
         if t_effect_s is not None:
             self._motion.drop(t_effect_s)
 
-    def plan(self, t_s: float, uv: dict[str, np.ndarray], latency_s: float | None = None) -> Decision:
+    def plan(self, t_s: float, uv: dict[str, np.ndarray], *, latency_s: float | None = None) -> Decision:
         """``step`` from centroids already found: camera id -> (2,) pixel, for the cameras that saw
         the ball in the frame pair captured at ``t_s`` (a replay of traces, a test)."""
-        timings = {}
-        started = time.perf_counter()
-        decision = self._plan(t_s, {cam: np.asarray(c, dtype=float) for cam, c in uv.items()}, timings, latency_s)
-        timings["frame_pair"] = time.perf_counter() - started
+        timings: dict[str, float] = {}
+        with timed(timings, "frame_pair"):
+            decision = self._plan(t_s, {cam: np.asarray(c, dtype=float) for cam, c in uv.items()}, timings, latency_s)
         self.timings = timings
         return decision
 
@@ -152,9 +154,8 @@ class CatchPlanner:
                 self._observations.append((float(t_s), P, uv[cam]))
         p_world = None
         if rig.camera_a in uv and rig.camera_b in uv:
-            mark = time.perf_counter()
-            p_world = triangulate(rig.P_a, rig.P_b, uv[rig.camera_a], uv[rig.camera_b])
-            timings["triangulation"] = time.perf_counter() - mark
+            with timed(timings, "triangulation"):
+                p_world = rig.pair.triangulate(uv[rig.camera_a], uv[rig.camera_b])
             if p_world is not None:
                 self._t.append(float(t_s))
                 self._p.append(p_world)
@@ -176,18 +177,16 @@ class CatchPlanner:
             if len(self._observations) < 2 * cfg.first_prediction_sample:
                 return self._keep(DecisionStatus.COLLECTING_SAMPLES, uv, p_world)
 
-        mark = time.perf_counter()
-        if cfg.estimator is Estimator.THESIS:
-            estimate = identify(np.array(self._t), np.array(self._p))
-        else:
-            t, P, uvs = zip(*self._observations)
-            estimate = identify_from_rays(np.array(t), np.array(P), np.array(uvs))
-        timings["identification"] = time.perf_counter() - mark
+        with timed(timings, "identification"):
+            if cfg.estimator is Estimator.THESIS:
+                estimate = identify(np.array(self._t), np.array(self._p))
+            else:
+                t, P, uvs = zip(*self._observations)
+                estimate = identify_from_rays(np.array(t), np.array(P), np.array(uvs))
         if estimate is None:
             return self._keep(DecisionStatus.IDENTIFICATION_DEGENERATE, uv, p_world)
-        mark = time.perf_counter()
-        crossing = predict_crossing(estimate, X_P=cfg.X_P)
-        timings["prediction"] = time.perf_counter() - mark
+        with timed(timings, "prediction"):
+            crossing = predict_crossing(estimate, X_P=cfg.X_P)
         if crossing is None or crossing.t_P <= t_s:
             return self._keep(DecisionStatus.NO_CROSSING_AHEAD, uv, p_world, estimate)
 
@@ -198,11 +197,9 @@ class CatchPlanner:
     ) -> Decision:
         """Thesis 6.3: the grasp point at the crossing, gripper along world +x, IK nearest the last command."""
         cfg = self.config
-        mark = time.perf_counter()
-        T_base_tool = self._T_base_world @ grasp_pose_world(crossing.point)
-        q_now = np.deg2rad(self._q_deg)
-        result = solve(cfg.geometry, T_base_tool, q_now, cfg.ik_branch)
-        timings["ik"] = time.perf_counter() - mark
+        with timed(timings, "ik"):
+            T_base_tool = self._T_base_world @ grasp_pose_world(crossing.point)
+            result = solve(cfg.arm, T_base_tool, np.deg2rad(self._q_deg))
         if not result.ok:
             detail = f"grasp point {np.round(crossing.point, 3).tolist()}: {result.reason}"
             return self._keep(DecisionStatus.UNREACHABLE, uv, p_world, estimate, detail)
@@ -218,58 +215,51 @@ class CatchPlanner:
             return self._keep(DecisionStatus.SAMPLE_LOST, uv, p_world)
         if len(self._observations) < cfg.drag_first_observations:
             return self._keep(DecisionStatus.COLLECTING_SAMPLES, uv, p_world)
-        mark = time.perf_counter()
-        t, P, uvs = zip(*self._observations)
-        drag = identify_with_drag(np.array(t), np.array(P), np.array(uvs), self._drag, self._drag_config)
-        timings["identification"] = time.perf_counter() - mark
+        with timed(timings, "identification"):
+            t, P, uvs = zip(*self._observations)
+            drag = identify_with_drag(np.array(t), np.array(P), np.array(uvs), self._drag, self._drag_config)
         if drag is None:
             return self._keep(DecisionStatus.IDENTIFICATION_DEGENERATE, uv, p_world)
         self._drag = drag
         estimate = drag.as_throw_estimate()
-        mark = time.perf_counter()
-        flight = drag.flight(self._t_effect_s + cfg.horizon_s, cfg.drag.step_s)
-        if cfg.planner is Planner.PLANE:
-            t_P = float(crossing_times(flight, [cfg.X_P])[0])
-            timings["prediction"] = time.perf_counter() - mark
+        with timed(timings, "prediction"):
+            flight = drag.flight(self._t_effect_s + cfg.horizon_s, cfg.drag.step_s)
+            t_P = float(crossing_times(flight, [cfg.X_P])[0]) if cfg.planner is Planner.PLANE else None
+        if t_P is not None:
             if not np.isfinite(t_P) or t_P <= t_s:
                 return self._keep(DecisionStatus.NO_CROSSING_AHEAD, uv, p_world, estimate)
             point = flight.at([t_P])[0][0]
             crossing = Crossing(t_P=t_P, X_P=float(cfg.X_P), Y_P=float(point[1]), Z_P=float(point[2]))
             return self._command_plane(crossing, uv, p_world, estimate, timings, drag_k_per_m=drag.k_per_m)
-        timings["prediction"] = time.perf_counter() - mark
-        mark = time.perf_counter()
-        kept = None
-        if self._choice is not None:
-            kept = still_meets(
-                self._choice,
-                drag,
-                flight,
-                self._motion,
-                self._t_effect_s,
-                cfg.intercept,
-                cfg.geometry,
-                cfg.T_world_base,
-            )
+        with timed(timings, "ik"):
+            kept = None
+            if self._choice is not None:
+                kept = still_meets(
+                    self._choice,
+                    drag,
+                    flight,
+                    motion=self._motion,
+                    t_effect_s=self._t_effect_s,
+                    arm=cfg.arm,
+                    config=cfg.intercept,
+                )
+            if kept is None:
+                # Committed, the choice can only fall on the last one's pose: no other is weighed.
+                is_committed = committed(self._choice, self._t_effect_s, cfg.intercept)
+                options = candidate_table(
+                    drag,
+                    flight,
+                    motion=self._motion,
+                    t_effect_s=self._t_effect_s,
+                    q_near=np.deg2rad(self._q_deg),
+                    arm=cfg.arm,
+                    config=cfg.intercept,
+                    pose_key=self._choice.pose_key if is_committed else None,
+                )
+                row, on_time = choose(options, self._t_effect_s, previous=self._choice, config=cfg.intercept)
+                choice = None if row is None else options.row(row)
         if kept is not None:
-            timings["ik"] = time.perf_counter() - mark
             return self._command_intercept(kept, kept.on_time, uv, p_world, estimate, new_target=False)
-        # Committed, the choice can only fall on the last one's pose: no other is weighed.
-        is_committed = committed(self._choice, self._t_effect_s, cfg.intercept)
-        options = candidate_table(
-            drag,
-            flight,
-            self._motion,
-            self._t_effect_s,
-            np.deg2rad(self._q_deg),
-            cfg.intercept,
-            cfg.geometry,
-            cfg.T_world_base,
-            cfg.ik_branch,
-            pose_key=self._choice.pose_key if is_committed else None,
-        )
-        row, on_time = choose_row(options, self._t_effect_s, self._choice, cfg.intercept)
-        choice = None if row is None else options.row(row)
-        timings["ik"] = time.perf_counter() - mark
         if choice is None:
             previous = self._choice
             if is_committed:
@@ -292,8 +282,14 @@ class CatchPlanner:
         if new_target:
             self._q_deg = np.rad2deg(choice.q)
             self._t_arrive_s = choice.t_catch_s - cfg.intercept.margin_s
-        self._t_close_s = close_time(choice.t_catch_s, self._t_effect_s, self._t_close_s, cfg.shut_after_s, GRIPPER)
-        self._motion.command(self._t_effect_s, np.deg2rad(self._q_deg), self._t_arrive_s)
+        self._t_close_s = close_time(
+            choice.t_catch_s,
+            self._t_effect_s,
+            previous_s=self._t_close_s,
+            shut_after_s=cfg.shut_after_s,
+            gripper=GRIPPER,
+        )
+        self._motion.command(self._t_effect_s, np.deg2rad(self._q_deg), t_arrive_s=self._t_arrive_s)
         slack_s = choice.slack_s(self._t_effect_s, cfg.intercept.margin_s)
         detail = "" if on_time else f"best effort: the arm arrives {-1e3 * slack_s:.0f} ms late"
         return Decision(
@@ -332,7 +328,7 @@ class CatchPlanner:
     ) -> Decision:
         """The last command again (the ready pose before any prediction), with the reason."""
         if self._t_arrive_s is not None:  # the robot controller re-plans it from where the arm is
-            self._motion.command(self._t_effect_s, np.deg2rad(self._q_deg), self._t_arrive_s)
+            self._motion.command(self._t_effect_s, np.deg2rad(self._q_deg), t_arrive_s=self._t_arrive_s)
         return Decision(
             self._q_deg.copy(),
             self.samples,

@@ -1,24 +1,21 @@
 """The controller's model of the arm: geometry, kinematics, branch choice, motion and grasp."""
 
-# the arm's description: geometry, limits, base pose
-# how the gripper meets the ball: pose, timing, uncertainty
-from .grasp import approach_pose_world, approach_poses_world, close_time, meeting, meeting_uncertainty, meetings
-
-# choosing the joints to command among the IK branches
-from .ik_selection import (
+# isort: off
+# the arm's description: geometry, limits, base pose, IK branch, gripper
+from .model import (
     ANY_BRANCH,
     FRONT_NOFLIP,
-    NO_SOLUTION_IN_BRANCH,
-    NO_SOLUTION_WITHIN_LIMITS,
-    OK,
-    UNREACHABLE,
+    GRIPPER,
+    IRB2000,
+    IRB2000_LIMITS,
+    R_WORLD_TOOL_GRASP,
+    T_WORLD_BASE,
+    ArmGeometry,
+    ArmLimits,
+    ArmModel,
+    GripperSpec,
     IKBranch,
-    IKResult,
-    branch_of,
-    select,
-    solve,
-    solve_many,
-    within_limits,
+    grasp_pose_world,
 )
 
 # closed-form forward and inverse kinematics
@@ -34,30 +31,43 @@ from .kinematics import (
     wrap_to_pi,
     wrist_in_arm_plane,
 )
-from .model import (
-    GRIPPER,
-    IRB2000,
-    IRB2000_LIMITS,
-    R_WORLD_TOOL_GRASP,
-    T_WORLD_BASE,
-    ArmGeometry,
-    ArmLimits,
-    GripperSpec,
-    grasp_pose_world,
+
+# choosing the joints to command among the IK branches
+from .ik_selection import (
+    NO_SOLUTION_IN_BRANCH,
+    NO_SOLUTION_ON_ARM_BRANCH,
+    NO_SOLUTION_WITHIN_LIMITS,
+    OK,
+    UNREACHABLE,
+    IKResult,
+    branch_of,
+    select,
+    solve,
+    solve_many,
+    within_limits,
 )
 
 # how the arm moves under the commands sent (jerk-limited model)
 from .motion import CommandedMotion, JointState
 
+# how the gripper meets the ball: pose, timing, uncertainty
+from .grasp import approach_pose_world, approach_poses_world, close_time, meeting, meeting_uncertainty, meetings
+
+# isort: on
+
 __all__ = [
-    "ArmGeometry",
-    "ArmLimits",
+    "ANY_BRANCH",
+    "FRONT_NOFLIP",
     "GRIPPER",
-    "GripperSpec",
     "IRB2000",
     "IRB2000_LIMITS",
     "R_WORLD_TOOL_GRASP",
     "T_WORLD_BASE",
+    "ArmGeometry",
+    "ArmLimits",
+    "ArmModel",
+    "GripperSpec",
+    "IKBranch",
     "grasp_pose_world",
     "COS_SLACK",
     "R_BASE_TOOL_HOME",
@@ -69,13 +79,11 @@ __all__ = [
     "joint_vector",
     "wrap_to_pi",
     "wrist_in_arm_plane",
-    "ANY_BRANCH",
-    "FRONT_NOFLIP",
     "NO_SOLUTION_IN_BRANCH",
+    "NO_SOLUTION_ON_ARM_BRANCH",
     "NO_SOLUTION_WITHIN_LIMITS",
     "OK",
     "UNREACHABLE",
-    "IKBranch",
     "IKResult",
     "branch_of",
     "select",

@@ -1,19 +1,5 @@
-"""How the gripper meets the ball: its pose against the incoming ball, where and at which angles
-the ball meets a pose (``meeting``) and how surely, and when to close it.
-
-Beyond the thesis (6.3 always points the gripper along world +x): the ball comes in along -z_tool,
-so the approach axis z_tool is set against the ball's velocity at the catch point; its tilt out of
-the horizontal may be scaled down (``tilt_fraction``) where the wrist cannot follow the full
-descent angle. The fingers close along y_tool, so a heading error would make the ball graze a
-finger; a tilt error only moves it along the paddles' width (x_tool, kept pointing down as in the
-thesis), which is why the heading is always followed fully and only the tilt is traded.
-
-The grasp timer: the fingers need ``stroke_s`` to shut; they start at ``t_close_s`` (simulated
-time), chosen so they are shut ``shut_after_s`` after the ball reaches the palm. A command takes
-effect one loop latency after the frame it answers, so once that moment is past the close time
-already commanded, the closing has begun and a later command cannot move it: ``close_time``
-then keeps it.
-"""
+"""How the gripper meets the ball: its pose against the incoming ball, where and at which
+angles the ball meets a pose and how surely, and when to close it (``docs/catcher.md``, grasp)."""
 
 from __future__ import annotations
 
@@ -24,21 +10,8 @@ from vision_controller.arm.model import GRIPPER, GripperSpec
 __all__ = ["approach_pose_world", "approach_poses_world", "close_time", "meeting", "meeting_uncertainty", "meetings"]
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` of 3-vectors along the last axis, the same products and differences in the
-    same order, without its general machinery."""
-    return np.stack(
-        [
-            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
-        ],
-        axis=-1,
-    )
-
-
 def approach_pose_world(
-    p_world, v_world, tilt_fraction: float = 1.0, roll_rad: float = 0.0, yaw_offset_rad: float = 0.0
+    p_world, v_world, *, tilt_fraction: float = 1.0, roll_rad: float = 0.0, yaw_offset_rad: float = 0.0
 ) -> np.ndarray:
     """The TCP pose catching a ball at ``p_world`` coming in with velocity ``v_world``.
 
@@ -80,13 +53,13 @@ def approach_pose_world(
         raise ValueError(f"approach_pose_world: tilt_fraction must be in [0, 1], got {tilt_fraction}")
     if float(np.hypot(v[0], v[1])) < 1e-9:
         raise ValueError(f"approach_pose_world: v_world {v.tolist()} has no horizontal heading")
-    return approach_poses_world(p[None], v[None], [tilt_fraction], [roll_rad], [yaw_offset_rad])[0]
+    return approach_poses_world(
+        p[None], v[None], tilt_fraction=[tilt_fraction], roll_rad=[roll_rad], yaw_offset_rad=[yaw_offset_rad]
+    )[0]
 
 
-def approach_poses_world(p_world, v_world, tilt_fraction, roll_rad, yaw_offset_rad) -> np.ndarray:
-    """``approach_pose_world`` for many catches at once (not checked: a planner's own values),
-    the same arithmetic elementwise and one 2x2 product and one dot product per pose as
-    ``approach_pose_world`` makes them, so each pose is bit for bit the one it gives.
+def approach_poses_world(p_world, v_world, *, tilt_fraction, roll_rad, yaw_offset_rad) -> np.ndarray:
+    """``approach_pose_world`` for many catches at once (not checked: a planner's own values).
 
     Parameters
     ----------
@@ -115,12 +88,12 @@ def approach_poses_world(p_world, v_world, tilt_fraction, roll_rad, yaw_offset_r
     cos_elevation = np.cos(elevation)
     z = np.column_stack([cos_elevation * heading[:, 0], cos_elevation * heading[:, 1], np.sin(elevation)])
     down = np.array([0.0, 0.0, -1.0]) - z * -z[:, 2:3]
-    down /= np.sqrt((down[:, None, :] @ down[:, :, None])[:, 0])  # np.linalg.norm: sqrt(down.dot(down))
-    x = np.cos(roll_rad)[:, None] * down + np.sin(roll_rad)[:, None] * _cross(z, down)
+    down /= np.linalg.norm(down, axis=1, keepdims=True)
+    x = np.cos(roll_rad)[:, None] * down + np.sin(roll_rad)[:, None] * np.cross(z, down)
     T_world_tool = np.zeros((n, 4, 4))
     T_world_tool[:, 3, 3] = 1.0
     T_world_tool[:, :3, 0] = x
-    T_world_tool[:, :3, 1] = _cross(z, x)
+    T_world_tool[:, :3, 1] = np.cross(z, x)
     T_world_tool[:, :3, 2] = z
     T_world_tool[:, :3, 3] = p
     return T_world_tool
@@ -149,8 +122,7 @@ def meeting(T_world_tool, p_world, v_world) -> tuple[float, float, float]:
 
 
 def meetings(T_world_tool: np.ndarray, p_world: np.ndarray, v_world: np.ndarray):
-    """``meeting`` of n poses (n, 4, 4) and balls (n, 3), as three arrays (n,): the same
-    arithmetic, elementwise and one 3x3 product per pose, so each is bit for bit ``meeting``'s."""
+    """``meeting`` of n poses (n, 4, 4) and balls (n, 3), as three arrays (n,)."""
     R_T = T_world_tool[:, :3, :3].transpose(0, 2, 1)
     b = (R_T @ (p_world - T_world_tool[:, :3, 3])[:, :, None])[:, :, 0]
     w = (R_T @ v_world[:, :, None])[:, :, 0]
@@ -168,24 +140,23 @@ def meeting_uncertainty(T_world_tool: np.ndarray, v_world: np.ndarray, cov: np.n
     """The 1-sigma lateral (m) and timing (s) uncertainty of meeting the ball with velocity
     ``v_world`` (n, 3), position covariance ``cov`` (n, 3, 3), at the poses (n, 4, 4): the ball
     meets the plane through the TCP normal to the approach axis; a position error dp there moves
-    the meeting point by Q dp and its time by -axis.dp / along. Arrays (n,), each product made per
-    pose as for one (the axis a column of the pose), so each is bit for bit that of one."""
-    axis_row = T_world_tool[:, None, :3, 2]  # (n, 1, 3), the column's own strides
-    axis_column = T_world_tool[:, :3, 2][:, :, None]
-    along = (axis_row @ v_world[:, :, None])[:, 0, 0]  # < 0: the ball comes in along -z_tool
-    Q = np.eye(3) - (v_world[:, :, None] * T_world_tool[:, None, :3, 2]) / along[:, None, None]
+    the meeting point by Q dp and its time by -axis.dp / along. Arrays (n,)."""
+    axis = T_world_tool[:, :3, 2]
+    along = np.einsum("ni,ni->n", axis, v_world)  # < 0: the ball comes in along -z_tool
+    Q = np.eye(3) - (v_world[:, :, None] * axis[:, None, :]) / along[:, None, None]
     lateral = Q @ cov @ Q.transpose(0, 2, 1)
-    trace = (lateral[:, 0, 0] + lateral[:, 1, 1]) + lateral[:, 2, 2]
-    along_axis = ((axis_row @ cov) @ axis_column)[:, 0, 0]
-    # np.where(0 > x, 0, x): Python's max(x, 0.0), which the one-candidate form took.
-    sigma_lateral_m = np.sqrt(np.where(0.0 > trace, 0.0, trace))
-    sigma_t_s = np.sqrt(np.where(0.0 > along_axis, 0.0, along_axis)) / np.abs(along)
+    trace = np.trace(lateral, axis1=1, axis2=2)
+    along_axis = np.einsum("ni,nij,nj->n", axis, cov, axis)
+    # Rounding can leave a variance of 0 a hair below it.
+    sigma_lateral_m = np.sqrt(np.maximum(trace, 0.0))
+    sigma_t_s = np.sqrt(np.maximum(along_axis, 0.0)) / np.abs(along)
     return sigma_lateral_m, sigma_t_s
 
 
 def close_time(
     t_arrival_s: float,
     t_effect_s: float,
+    *,
     previous_s: float | None = None,
     shut_after_s: float = 0.02,
     gripper: GripperSpec = GRIPPER,

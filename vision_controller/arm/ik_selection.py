@@ -1,18 +1,6 @@
-"""Choosing the joints to command from the closed-form IK: branches, joint limits, nearest solution.
+"""Choosing the joints to command from the closed-form IK: branches, joint ranges, nearest solution.
 
-IK branches (``IKBranch``):
-
-- front: the wrist centre lies in front of joint 1's axis in the arm plane (the shoulder faces the
-  target rather than reaching over backwards);
-- elbow up: the elbow bends the way it does at home, ``sin(q3 + psi) >= 0`` with
-  ``psi = atan2(c3, a2)``; on the front branch that puts the elbow above the shoulder-wrist line;
-- noflip: the wrist is not turned over, ``cos(q4) >= 0``. This convention (rather than the sign of
-  q5) keeps the same branch when the target moves through the wrist singularity q5 = 0.
-
-``inverse`` (``vision_controller.arm.kinematics``) / ``select`` / ``solve`` handle one pose and every
-branch; ``solve_many`` is the same closed form for one fully specified branch and many poses at
-once, as a planner weighing dozens of candidate catch poses per frame needs it (fixed-shape
-result: NaN rows where there is none).
+The branch conventions (front, elbow up, noflip): ``docs/robot.md``.
 """
 
 from __future__ import annotations
@@ -27,21 +15,18 @@ from vision_controller.arm.kinematics import (
     R_BASE_TOOL_HOME,
     SINGULAR_SIN_Q5,
     elbow_psi,
-    inverse,
     joint_vector,
     wrap_to_pi,
     wrist_in_arm_plane,
 )
-from vision_controller.arm.model import ArmGeometry
+from vision_controller.arm.model import FRONT_NOFLIP, ArmGeometry, ArmModel, IKBranch
 
 __all__ = [
-    "ANY_BRANCH",
-    "FRONT_NOFLIP",
     "NO_SOLUTION_IN_BRANCH",
+    "NO_SOLUTION_ON_ARM_BRANCH",
     "NO_SOLUTION_WITHIN_LIMITS",
     "OK",
     "UNREACHABLE",
-    "IKBranch",
     "IKResult",
     "branch_of",
     "select",
@@ -54,33 +39,7 @@ OK = "ok"
 UNREACHABLE = "unreachable"
 NO_SOLUTION_IN_BRANCH = "no solution in the requested configuration"
 NO_SOLUTION_WITHIN_LIMITS = "no solution within joint limits"
-
-
-@dataclass(frozen=True)
-class IKBranch:
-    """Which IK branch to accept: front/back, elbow up/down, wrist noflip/flip.
-
-    ``None`` accepts either side of that choice.
-    """
-
-    front: bool | None = True
-    elbow_up: bool | None = True
-    noflip: bool | None = True
-
-    def accepts(self, other: IKBranch) -> bool:
-        """Whether the fully specified branch ``other`` is one of those this one accepts."""
-        return all(
-            want is None or want == got
-            for want, got in (
-                (self.front, other.front),
-                (self.elbow_up, other.elbow_up),
-                (self.noflip, other.noflip),
-            )
-        )
-
-
-FRONT_NOFLIP = IKBranch()  # the thesis's invkin2400(..., front, noflip, ...)
-ANY_BRANCH = IKBranch(front=None, elbow_up=None, noflip=None)
+NO_SOLUTION_ON_ARM_BRANCH = "no solution on the arm's IK branch within its joint ranges"
 
 
 @dataclass(frozen=True, eq=False)  # eq would compare arrays elementwise
@@ -157,12 +116,7 @@ def _equivalents_in_limits(geometry: ArmGeometry, q: np.ndarray) -> list[np.ndar
     return [np.array(combo) for combo in itertools.product(*per_joint)]
 
 
-def select(
-    geometry: ArmGeometry,
-    solutions,
-    q_current,
-    branch: IKBranch = FRONT_NOFLIP,
-) -> IKResult:
+def select(geometry: ArmGeometry, solutions, q_current, *, branch: IKBranch = FRONT_NOFLIP) -> IKResult:
     """The solution of ``branch`` inside the joint ranges nearest the current joints.
 
     Parameters
@@ -202,57 +156,27 @@ def select(
     return IKResult(best, OK)
 
 
-def solve(
-    geometry: ArmGeometry,
-    T_base_tool,
-    q_current,
-    branch: IKBranch = FRONT_NOFLIP,
-) -> IKResult:
-    """``select(inverse(T_base_tool))``: the joints to command, or why there are none.
+def solve(arm: ArmModel, T_base_tool, q_near) -> IKResult:
+    """``solve_many`` of one pose (4, 4): the joints to command, or ``NO_SOLUTION_ON_ARM_BRANCH``."""
+    q = solve_many(arm, np.asarray(T_base_tool, dtype=float)[None], q_near)[0]
+    return IKResult(q, OK) if np.all(np.isfinite(q)) else IKResult(None, NO_SOLUTION_ON_ARM_BRANCH)
+
+
+def solve_many(arm: ArmModel, T_base_tool, q_near) -> np.ndarray:
+    """The joints placing the TCP at each pose on the arm's IK branch, nearest ``q_near``.
+
+    The closed form of ``inverse``, vectorised over poses, on ``arm.branch`` alone; then, per
+    joint, the 2 pi multiple inside the joint range nearest ``q_near`` (per joint is nearest
+    overall: the distance is a sum over joints).
 
     Parameters
     ----------
-    geometry : ArmGeometry
-    T_base_tool : array-like, shape (4, 4)
-        The wanted TCP pose in the base frame.
-    q_current : array-like, shape (6,)
-        Joint angles (rad) the solution should be nearest to.
-    branch : IKBranch
-
-    Returns
-    -------
-    IKResult
-
-    Raises
-    ------
-    ValueError
-        As ``inverse`` and ``select``.
-    """
-    if branch.front:
-        # A front-only branch never takes a back solution: solve the front ones alone, and all
-        # only when there are none (to tell an unreachable pose from one reachable only behind).
-        front = inverse(geometry, T_base_tool, front_only=True)
-        if len(front):
-            return select(geometry, front, q_current, branch)
-    return select(geometry, inverse(geometry, T_base_tool), q_current, branch)
-
-
-def solve_many(geometry: ArmGeometry, T_base_tool, q_current, branch: IKBranch = FRONT_NOFLIP) -> np.ndarray:
-    """``solve`` for many poses at once, on one fully specified branch.
-
-    The same closed form as ``inverse``, vectorised over poses, computing only the requested
-    branch; then, per joint, the 2 pi multiple inside the joint range nearest ``q_current``
-    (per joint is nearest overall: the distance is a sum over joints).
-
-    Parameters
-    ----------
-    geometry : ArmGeometry
+    arm : ArmModel
+        The geometry, joint ranges and (fully specified) branch.
     T_base_tool : array-like, shape (n, 4, 4)
         Wanted TCP poses in the base frame (rigid transforms, not checked: a planner's own poses).
-    q_current : array-like, shape (6,)
+    q_near : array-like, shape (6,)
         Joint angles (rad) each solution should be nearest to.
-    branch : IKBranch
-        Fully specified: ``front``, ``elbow_up`` and ``noflip`` all True or False.
 
     Returns
     -------
@@ -263,15 +187,13 @@ def solve_many(geometry: ArmGeometry, T_base_tool, q_current, branch: IKBranch =
     Raises
     ------
     ValueError
-        If the shapes are wrong or ``branch`` leaves a choice open.
+        If the shapes are wrong.
     """
     T = np.asarray(T_base_tool, dtype=float)
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise ValueError(f"solve_many: expected T_base_tool of shape (n, 4, 4), got shape {T.shape}")
-    q_current = joint_vector(q_current, "solve_many: q_current")
-    if None in (branch.front, branch.elbow_up, branch.noflip):
-        raise ValueError(f"solve_many: expected a fully specified branch, got {branch}")
-    g = geometry
+    q_current = joint_vector(q_near, "solve_many: q_near")
+    g, branch = arm.geometry, arm.branch
     R = T[:, :3, :3]
     c = T[:, :3, 3] - (g.c4 + g.tool_length) * R[:, :, 2]
     with np.errstate(invalid="ignore"):

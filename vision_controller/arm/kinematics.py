@@ -1,22 +1,7 @@
-"""Closed-form kinematics of an ortho-parallel arm with a spherical wrist (ABB joint conventions).
+"""Closed-form forward and inverse kinematics of an ortho-parallel arm with a spherical wrist.
 
-Frames and zero pose (ABB home, all joints 0): the base frame sits on the floor on joint 1's axis,
-z up. The upper arm is vertical, the forearm horizontal along base +x, and the tool frame has
-z (approach) along base +x and x along base -z, so ``R_base_tool(0) = Ry(+90 deg)``.
-Joint 1 turns about base z; joints 2, 3 and 5 about the arm's y axis, positive tilting the upper
-arm forward and the forearm / tool down; joints 4 and 6 about the forearm axis and tool z.
-
-Derivation (our own, following the decoupling of Brandstötter, Angerer and Hofbaur 2014):
-the wrist centre ``c = p - (c4 + tool_length) z_tool`` depends on q1..q3 only. Seen from above
-it fixes q1 up to the front/back choice; in the arm plane the shoulder-to-wrist distance fixes
-the elbow angle by the law of cosines (elbow up/down), then q2; the remaining rotation
-``Rx(q4) Ry(q5) Rx(q6)`` is an X-Y-X Euler decomposition with two wrist branches.
-
-At the wrist singularity (``|sin q5| < 1e-12``) only q4 + q6 is defined; ``inverse`` then sets
-q4 = 0 (and q4 = pi on the flipped branch).
-
-``inverse`` returns every branch with joint limits not applied; naming the branches, applying the
-joint ranges and choosing the joints to command is ``vision_controller.arm.ik_selection``.
+Frames, zero pose and the derivation: ``docs/robot.md``. Branch choice and joint ranges are
+``ik_selection``'s.
 """
 
 from __future__ import annotations
@@ -53,6 +38,7 @@ _ROTATION_TOLERANCE = 1e-6
 
 # R_base_tool at q = 0: tool z along base +x, tool x along base -z.
 R_BASE_TOOL_HOME = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+R_BASE_TOOL_HOME.setflags(write=False)
 
 
 def _rx(a: float) -> np.ndarray:
@@ -133,8 +119,7 @@ def forward(geometry: ArmGeometry, q) -> np.ndarray:
 
 
 def forward_many(geometry: ArmGeometry, q) -> np.ndarray:
-    """``forward`` of many joint vectors at once, the same arithmetic (elementwise, and one 3x3
-    product per pose as ``forward`` makes it), so each pose is bit for bit ``forward``'s.
+    """The grasp point's pose for many joint vectors at once (``forward`` is one of them).
 
     Parameters
     ----------
@@ -240,8 +225,7 @@ def inverse(geometry: ArmGeometry, T_base_tool, front_only: bool = False) -> np.
             M = (_rz(q1) @ _ry(q2 + q3)).T @ R @ R_BASE_TOOL_HOME.T
             for q4, q5, q6 in _wrist_branches(M):
                 q = wrap_to_pi(np.array([q1, q2, q3, q4, q5, q6]))
-                # A duplicate of one already found (e.g. the two elbows at full stretch): all of
-                # them compared in one go, the same arithmetic per element as one at a time.
+                # A duplicate of one already found (e.g. the two elbows at full stretch).
                 if (
                     not solutions
                     or np.min(np.max(np.abs(wrap_to_pi(q - np.array(solutions))), axis=1)) >= _SAME_SOLUTION_RAD

@@ -1,16 +1,6 @@
-"""The controller's own description of the arm, as the thesis's invkin2400.m carried one.
+"""The controller's own description of the arm: OPW geometry, limits, base pose, IK branch, gripper.
 
-The controller never imports ``world_server``; tests cross-check these numbers against the world's
-URDF. Geometry follows the ortho-parallel (OPW) parameters of Brandstötter, Angerer and Hofbaur
-(2014), measured in the ABB home pose (see ``docs/robot.md``):
-
-- ``c1`` shoulder (joint 2) height above the floor, ``a1`` its forward offset from joint 1's axis;
-- ``c2`` upper arm, joint 2 to joint 3, vertical at home;
-- ``c3`` forearm, from the elbow along the wrist line to the wrist centre, horizontal at home;
-- ``a2`` height of the wrist line above the elbow axis at home (positive = above, as on ABB arms;
-  opw_kinematics writes the same arm with a negative ``a2`` because its zero pose is upright);
-- ``b`` lateral offset of the wrist line from the arm plane;
-- ``c4`` wrist centre to the flange; ``tool_length`` flange to the grasp point along tool z.
+The parameters and where they come from: ``docs/robot.md``.
 """
 
 from __future__ import annotations
@@ -20,8 +10,12 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "ANY_BRANCH",
+    "FRONT_NOFLIP",
     "ArmGeometry",
     "ArmLimits",
+    "ArmModel",
+    "IKBranch",
     "GRIPPER",
     "GripperSpec",
     "IRB2000",
@@ -34,7 +28,12 @@ __all__ = [
 
 @dataclass(frozen=True)
 class ArmGeometry:
-    """OPW parameters in metres and joint ranges in radians (ranges as 6-tuples)."""
+    """OPW parameters in metres and joint ranges in radians (ranges as 6-tuples).
+
+    ``c1`` shoulder height, ``a1`` its forward offset from joint 1's axis, ``c2`` upper arm,
+    ``c3`` forearm to the wrist centre, ``a2`` wrist line above the elbow axis at home, ``b``
+    lateral offset, ``c4`` wrist centre to flange, ``tool_length`` flange to grasp point.
+    """
 
     a1: float
     a2: float
@@ -138,6 +137,70 @@ T_WORLD_BASE.setflags(write=False)
 # tool x down.
 R_WORLD_TOOL_GRASP = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 R_WORLD_TOOL_GRASP.setflags(write=False)
+
+
+@dataclass(frozen=True)
+class IKBranch:
+    """Which IK branch to accept: front/back, elbow up/down, wrist noflip/flip (``docs/robot.md``).
+
+    ``None`` accepts either side of that choice.
+    """
+
+    front: bool | None = True
+    elbow_up: bool | None = True
+    noflip: bool | None = True
+
+    def accepts(self, other: IKBranch) -> bool:
+        """Whether the fully specified branch ``other`` is one of those this one accepts."""
+        return all(
+            want is None or want == got
+            for want, got in (
+                (self.front, other.front),
+                (self.elbow_up, other.elbow_up),
+                (self.noflip, other.noflip),
+            )
+        )
+
+    @property
+    def specified(self) -> bool:
+        """Whether every choice is made (no ``None``)."""
+        return None not in (self.front, self.elbow_up, self.noflip)
+
+
+FRONT_NOFLIP = IKBranch()  # the thesis's invkin2400(..., front, noflip, ...)
+ANY_BRANCH = IKBranch(front=None, elbow_up=None, noflip=None)
+
+
+def _rows(T: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(v) for v in row) for row in np.asarray(T, dtype=float))
+
+
+@dataclass(frozen=True)
+class ArmModel:
+    """The arm a plan is made for: its geometry and joint ranges, the robot controller's limits,
+    the base's pose in the world (``T_world_base`` rows) and the IK branch commanded."""
+
+    geometry: ArmGeometry = IRB2000
+    limits: ArmLimits = IRB2000_LIMITS
+    T_world_base_rows: tuple[tuple[float, ...], ...] = _rows(T_WORLD_BASE)
+    branch: IKBranch = FRONT_NOFLIP
+
+    def __post_init__(self) -> None:
+        rows = _rows(self.T_world_base_rows)
+        if np.shape(rows) != (4, 4) or not np.all(np.isfinite(rows)):
+            raise ValueError(f"ArmModel.T_world_base_rows: expected a finite 4x4 transform, got {rows}")
+        if not self.branch.specified:
+            raise ValueError(f"ArmModel.branch: expected a fully specified IK branch, got {self.branch}")
+        object.__setattr__(self, "T_world_base_rows", rows)
+
+    @property
+    def T_world_base(self) -> np.ndarray:
+        """The base's pose in the world, shape (4, 4)."""
+        return np.array(self.T_world_base_rows)
+
+    @property
+    def T_base_world(self) -> np.ndarray:
+        return np.linalg.inv(self.T_world_base)
 
 
 def grasp_pose_world(p_world) -> np.ndarray:

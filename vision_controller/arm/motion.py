@@ -1,14 +1,5 @@
-"""The controller's model of how the arm will move under the commands it sent.
-
-The robot controller of the real cell (issue 11) runs an online trajectory generator: from the
-moment a command takes effect it plans a time-synchronised, jerk-limited motion (``ruckig``) from
-the joints' current position, velocity and acceleration to the commanded joints, at rest there,
-lasting ``t_arrive_s - t_effect`` when that is feasible and as short as the limits allow
-otherwise. The controller knows what it commanded and when each command takes effect (the loop
-latency after the frame it answers), so it can replay the same plans with the same datasheet
-limits and know the arm's state at any time without waiting for the robot to report it, which
-keeps a lockstep run reproducible.
-"""
+"""The controller's replay of the robot controller's jerk-limited motions under the commands it sent
+(``docs/catcher.md``, arm model)."""
 
 from __future__ import annotations
 
@@ -17,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from ruckig import InputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
 
-from vision_controller.arm.model import IRB2000, IRB2000_LIMITS, ArmGeometry, ArmLimits
+from vision_controller.arm.model import ArmModel
 
 __all__ = ["CommandedMotion", "JointState"]
 
@@ -48,13 +39,13 @@ class CommandedMotion:
     ----------
     q_rad : array-like, shape (6,)
         Joint angles at rest before the first command.
-    limits : ArmLimits
-        The robot controller's velocity, acceleration and jerk limits (the datasheet).
-    geometry : ArmGeometry
-        For the joint ranges the motions must stay in.
+    arm : ArmModel
+        The robot controller's velocity, acceleration and jerk limits (the datasheet), and the
+        joint ranges the motions must stay in.
     """
 
-    def __init__(self, q_rad, limits: ArmLimits = IRB2000_LIMITS, geometry: ArmGeometry = IRB2000) -> None:
+    def __init__(self, q_rad, arm: ArmModel = ArmModel()) -> None:
+        limits, geometry = arm.limits, arm.geometry
         self.limits = limits
         self._otg = Ruckig(_DOFS)
         self._input = InputParameter(_DOFS)
@@ -154,7 +145,7 @@ class CommandedMotion:
                 q_at[i] = trajectory.at_time(elapsed)[0]
         return duration, q_at
 
-    def command(self, t_effect_s: float, q_target, t_arrive_s: float | None = None) -> float | None:
+    def command(self, t_effect_s: float, q_target, *, t_arrive_s: float | None = None) -> float | None:
         """Record a command taking effect at ``t_effect_s``; return when the arm will arrive.
 
         A command taking effect no later than those already recorded supersedes them (the loop
@@ -185,7 +176,7 @@ class CommandedMotion:
         later = self._segments[index + 1 :]
         self._segments = self._segments[:index]
         for segment in later:
-            self.command(segment.t_effect_s, segment.q_target, segment.t_arrive_s)
+            self.command(segment.t_effect_s, segment.q_target, t_arrive_s=segment.t_arrive_s)
         return True
 
     def arrival_s(self) -> float:

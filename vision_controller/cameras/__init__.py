@@ -1,6 +1,6 @@
 """The cameras as measuring instruments: stereo triangulation."""
 
 # stereo triangulation of the ball's centre
-from .triangulation import triangulate, triangulate_many
+from .triangulation import StereoPair, triangulate
 
-__all__ = ["triangulate", "triangulate_many"]
+__all__ = ["StereoPair", "triangulate"]

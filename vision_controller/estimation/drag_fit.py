@@ -1,32 +1,5 @@
-"""Identification of a throw in air (drag coefficient unknown) from image observations.
-
-Beyond the thesis (6.1 fits eq. 1-3, a ball in vacuum, to triangulated points): the throw is the
-state ``(p, v, k)`` at a reference time ``t_ref`` (the throw's first observation) of the drag ODE
-of ``flight``, fitted straight to every centroid either camera saw, one-camera frames included,
-by minimising the reprojection error in pixels. The fit is
-
-- robust: each observation's 2-D residual is weighed by Huber's loss at ``huber_sigmas`` robust
-  standard deviations (the scale from the median residual, corrected for the degrees of freedom
-  the fit takes: with few observations the fitted path comes closer to them than the truth is)
-  and, from ``gate_after`` observations on, those beyond ``gate_sigmas`` of it, or
-  ``gate_floor_px``, whichever is larger, are left out, so one wrong detection cannot throw the
-  estimate, and a few right ones cannot be gated against an early estimate that is wrong;
-- regularised on k only, by a Gaussian prior (the ball's datasheet value, loose enough for the
-  data to move it: early in a throw the data cannot tell drag from a slightly different launch);
-- warm-started: each new frame starts Gauss-Newton from the previous frame's solution, so a frame
-  costs one or two iterations, each one RK4 integration with sensitivities;
-- with the state's covariance, ``H^-1`` of the robust normal equations, scaled by the robust pixel
-  standard deviation (never below ``sigma_floor_px``).
-
-The first fit of a throw starts from ``identify_from_rays`` (the linear vacuum fit) with k at the
-prior.
-
-One throw says little about k (its effect over the few tenths of a second the cameras see is
-centimetres, mostly along the line of sight), but every throw of the same ball in the same air
-says the same: ``DragPrior`` pools what each finished throw's data said about k (its information,
-the prior taken out of the fit again) into the prior of the next, so after a few throws the prior
-is the cell's own, whether that is 0.014 in air or 0 in vacuum.
-"""
+"""Identification of a throw in air (drag coefficient unknown) from image observations: a robust,
+warm-started fit with its covariance, and the drag prior pooled over throws (``docs/catcher.md``)."""
 
 from __future__ import annotations
 

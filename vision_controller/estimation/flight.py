@@ -1,24 +1,5 @@
-"""The ball's flight in air: quadratic drag, integrated with fixed-step RK4 and its sensitivities.
-
-Beyond the thesis (whose ball flies in vacuum, eq. 1-3): a ball in air decelerates along its
-velocity, ``a = g - k |v| v`` with ``g = (0, 0, -9.82)`` m/s^2 and the drag coefficient
-``k = rho Cd A / (2 m)`` (1/m; about 0.014 for the lab's 60 mm, 57 g ball). The ODE has no closed
-form, so it is integrated on a fixed grid with classical RK4, together with its variational
-equations: the sensitivity ``S = d(p, v)(t) / d(p_ref, v_ref, k)`` (6 x 7) follows
-``S' = A(v) S + B(v)`` with ``A = [[0, I], [0, -k (|v| I + v v^T / |v|)]]`` and ``B`` the k column
-``[0; -|v| v]``. A fit then gets its Jacobian exactly from the same integration (no finite
-differences), and a prediction its covariance.
-
-Between grid nodes, every quantity is a cubic Hermite interpolant of the nodes' values and the
-ODE's derivatives there. The flight is smooth on the scale of a grid step (drag changes the
-velocity by under 1 % per 1/30 s), so RK4 and the interpolant stay within micrometres of a tight
-``scipy.integrate.solve_ivp`` solution over a throw (tests/controller/test_flight.py).
-
-The nodes are integrated when first read, and every span of one flight (same state, start, step)
-shares them: a planner asking for a second of flight reads it only until the ball has crossed the
-catch region, and the next frame's fit, starting from this one's state, integrates nothing
-again. Node n is the same numbers however far the integration goes.
-"""
+"""The ball's flight in air: quadratic drag, integrated with fixed-step RK4 and its sensitivities
+(``docs/catcher.md``, flight model)."""
 
 from __future__ import annotations
 

@@ -1,12 +1,4 @@
-"""The loop latency, measured from when the robot says commands took effect.
-
-The command answering frame k (captured at ``t_k``) takes effect at ``t_k + L`` in the real cell
-(issue 11). The robot's state reports the frame whose command its interpolator follows
-(``RobotState.command_frame``) and when that command took effect (``command_t_s``): each report is
-one measurement ``command_t_s - t_k``. Until the first one, the configured prior stands; then the
-median of the most recent measurements, which ignores a stray late delivery in a realtime run and
-equals the constant latency of a lockstep run exactly.
-"""
+"""The loop latency, measured from when the robot says commands took effect (``docs/catcher.md``)."""
 
 from __future__ import annotations
 

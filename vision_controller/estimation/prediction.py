@@ -1,8 +1,4 @@
-"""Where and when the identified throw crosses the catch plane X = X_P (thesis 6.2, eq. 32-34).
-
-Fixing X to the plane the robot waits in reduces the prediction to eq. 1 solved for the time,
-then eq. 2-3 evaluated at it. The thesis puts the plane at X_P = -3 m, 1 m in front of the robot.
-"""
+"""Where and when the identified throw crosses the catch plane X = X_P (thesis 6.2, eq. 32-34)."""
 
 from __future__ import annotations
 

@@ -1,22 +1,5 @@
-"""System identification of a throw from triangulated samples (thesis 6.1, eq. 13-31).
-
-The ball follows the Newtonian model of thesis eq. 1-3::
-
-    X(t) = -v0 cos(theta) sin(phi) t + x0
-    Y(t) = -v0 cos(theta) cos(phi) t + y0
-    Z(t) =  v0 sin(theta) t - g t^2 / 2 + z0
-
-Moving the known gravity term to the left makes it linear in the parameters (eq. 16): each row
-``[X_k, Y_k, Z_k + g t_k^2 / 2] = [1, t_k] @ [[x0, y0, z0], [a, b, c]]``, solved by least squares
-over all samples so far. Then ``a = -v0 cos(theta) sin(phi)``, ``b = -v0 cos(theta) cos(phi)``,
-``c = v0 sin(theta)`` (eq. 17-19) give ``v0, theta, phi``.
-
-Deviation from the thesis: eq. 29-31 take ``beta = cos(theta)`` and ``alpha = cos(phi)`` as
-square roots and invert them with arccos, which loses every sign: a throw downward (theta < 0) or
-toward +x or +y comes back mirrored. Here ``theta = atan2(c, hypot(a, b))`` and
-``phi = atan2(-a, -b)``, which invert eq. 17-19 exactly for any direction, with theta in
-[-pi/2, pi/2] and phi in (-pi, pi]. ``v0 = sqrt(a^2 + b^2 + c^2)`` is eq. 28 unchanged.
-"""
+"""System identification of a throw from triangulated samples (thesis 6.1, eq. 13-31), angles
+inverted with their signs (``docs/catcher.md``, the thesis's regression)."""
 
 from __future__ import annotations
 

@@ -1,9 +1,12 @@
 """The controller's Zenoh shell: calibration in, frame pairs in, joint commands out."""
 
-# the process
+# isort: off
+# the process and its settings
+from .config import ControllerConfig
+from .controller import VisionController, run
+
 # the cameras' calibration from the world
 from .calibration_client import fetch_calibration, rig_from
-from .controller import VisionController, run
 
 # decoded, checked subscriptions into one inbox
 from .intake import Intake, WorldPresence
@@ -17,7 +20,10 @@ from .robot_feedback import RobotFeedback
 # the per-frame trace message and stage timings
 from .trace import StageTimes, log_timing, trace_message
 
+# isort: on
+
 __all__ = [
+    "ControllerConfig",
     "VisionController",
     "run",
     "fetch_calibration",

@@ -1,17 +1,5 @@
-"""The vision controller's Zenoh shell: calibration in, frame pairs in, joint commands out.
-
-All perception and control happens in ``pipeline.CatchPlanner``; this module takes the decoded
-messages from its ``intake.Intake``, pairs the two cameras' frames by (throw id, frame index), and
-publishes one command per pair through its ``outbox.Outbox``.
-
-With the intercept planner it also follows the robot's state, for the loop latency and the
-commands the robot passed over (``robot_feedback.RobotFeedback``). Zenoh runs each subscription's
-callback on its own thread, so the states and the images arrive in no guaranteed order; to keep a
-lockstep run reproducible, a frame pair is answered only once the robot's state of that frame (or
-a later one) is in, and only the states up to it are used. The world publishes a frame's state
-before its images, so this costs no waiting in lockstep; a state that never comes (a realtime world
-dropping it) holds a pair at most ``state_wait_s``.
-"""
+"""The vision controller's Zenoh process: calibration in, frame pairs paired by (throw, frame) and
+answered by ``CatchPlanner``, joint commands out (``docs/catcher.md``, the process)."""
 
 from __future__ import annotations
 
@@ -21,6 +9,7 @@ import queue
 import threading
 import time
 from collections import deque
+from contextlib import ExitStack
 
 import zenoh
 
@@ -30,8 +19,9 @@ from protocol.checks import check_frame_elapsed, check_frame_time, check_image_s
 from protocol.conventions import CAMERA_IDS, CAMERA_RATE_HZ
 from protocol.fields import Rejection
 from protocol.guard import RateLimitedLog, Rejections
-from vision_controller.config import ControllerConfig, Learning, Planner, PlannerConfig
+from vision_controller.config import Learning, Planner
 from vision_controller.node.calibration_client import fetch_calibration, rig_from
+from vision_controller.node.config import ControllerConfig
 from vision_controller.node.intake import Intake, WorldPresence
 from vision_controller.node.outbox import Outbox
 from vision_controller.node.robot_feedback import RobotFeedback
@@ -51,13 +41,15 @@ _EARLY_IMAGES = 4
 
 
 class VisionController:
+    """One world served: the loop over the intake's messages, answering each frame pair once. A
+    context manager: its subscriptions and liveliness token go when it is left."""
+
     def __init__(
         self,
         session: zenoh.Session,
         rig: StereoRig,
         config: ControllerConfig,
         stop: threading.Event,
-        planner_config: PlannerConfig = PlannerConfig(),
         *,
         infos: dict[str, protocol.CameraInfo],
         rejections: Rejections,
@@ -65,7 +57,8 @@ class VisionController:
         self.session = session
         self.config = config
         self.stop = stop
-        self.planner = CatchPlanner(rig, planner_config)
+        pipeline = config.pipeline
+        self.planner = CatchPlanner(rig, pipeline)
         self.times = StageTimes()
         self.rejections = rejections
         self._infos = infos  # the calibration the rig was built from: images must match its sizes
@@ -78,18 +71,31 @@ class VisionController:
         self._throw_wall = self._last_image_wall = 0.0  # when this throw started, and its last image
         self._ended: int | None = None  # the id of the throw whose end event came last
         self._early: deque[tuple[float, protocol.Image]] = deque()  # next throw's images, held
-        self._uses_state = planner_config.planner is Planner.INTERCEPT
-        self.feedback = RobotFeedback(planner_config.latency_s)
+        self._uses_state = pipeline.planner is Planner.INTERCEPT
+        self.feedback = RobotFeedback(pipeline.latency_s)
         self._ready: list[tuple[int, int, dict, float]] = []  # pairs waiting for their robot state
         w = config.world_id
-        self._outbox = Outbox(session, w, rejections)
-        self.intake = Intake(session, w, rejections, self._check_image, robot_states=self._uses_state)
         self._world_lost = False
         # Whether the world's liveliness token is here: only then do throws start. It was when the
         # calibration came; the subscriber below says when it goes (and comes back).
         self._world_present = True
-        # Declared last: a world that sees the token may rely on the subscriptions above.
-        self._token = session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_CONTROLLER))
+        self._resources = ExitStack()
+        with ExitStack() as on_failure:
+            on_failure.push(self._resources)
+            self._outbox = self._resources.enter_context(Outbox(session, w, rejections))
+            self.intake = self._resources.enter_context(
+                Intake(session, w, rejections, self._check_image, robot_states=self._uses_state)
+            )
+            # Declared last: a world that sees the token may rely on the subscriptions above.
+            self._resources.enter_context(session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_CONTROLLER)))
+            on_failure.pop_all()
+
+    def __enter__(self) -> VisionController:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._resources.close()
+        self.rejections.flush()
 
     def _reject(self, exc: protocol.ProtocolError, what: str) -> None:
         self.rejections.reject(exc.kind, "rejected %s: %s", what, exc)
@@ -157,7 +163,7 @@ class VisionController:
         self._answered.clear()
         self._throw_wall = self._last_image_wall = time.monotonic()
         self._pending.clear()
-        self.feedback.start_throw(throw_id, forget_latency=self.config.learning is Learning.PER_THROW)
+        self.feedback.start_throw(throw_id, forget_latency=self.config.pipeline.learning is Learning.PER_THROW)
         self.planner.reset()
 
     def _may_start_next(self) -> bool:
@@ -298,14 +304,9 @@ class VisionController:
         # IK branches are chosen nearest the joints last commanded, where the robot is heading;
         # the intercept planner knows where that is from its own replay of its commands.
         latency_s = self.feedback.latency.value_s if self._uses_state else None
-        decision = self.planner.step_found(t_s, {cam: found for cam, (_, found) in pair.items()}, latency_s)
+        decision = self.planner.step_found(t_s, {cam: found for cam, (_, found) in pair.items()}, latency_s=latency_s)
         self.times.add(self.planner.timings)
         self._outbox.publish(throw_id, frame, t_s, decision, self.planner.timings)
-
-    def close(self) -> None:
-        self._token.undeclare()
-        self.intake.close()
-        self.rejections.flush()
 
 
 def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Event) -> int:
@@ -319,16 +320,13 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
                 "no camera calibration from world %r within %.0f s", config.world_id, config.calibration_timeout_s
             )
             return 2
-        controller = VisionController(
-            session, rig_from(infos), config, stop, config.planner_config(), infos=infos, rejections=rejections
-        )
-        gc.freeze()  # the set-up's objects stay: later collections need not walk them again
-        log.info("ready")
-        try:
-            controller.run()
-        finally:
-            controller.close()
-            gc.unfreeze()  # so that what the set-up made is freed at exit (ruckig's bindings check)
+        with VisionController(session, rig_from(infos), config, stop, infos=infos, rejections=rejections) as controller:
+            gc.freeze()  # the set-up's objects stay: later collections need not walk them again
+            log.info("ready")
+            try:
+                controller.run()
+            finally:
+                gc.unfreeze()  # so that what the set-up made is freed at exit (ruckig's bindings check)
         log_timing(log, controller.times, controller.intake.latency_s)
         if (latency := controller.feedback.latency).samples:
             log.info("loop latency %.1f ms (%d reports)", 1e3 * latency.value_s, latency.samples)

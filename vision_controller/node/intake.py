@@ -1,19 +1,12 @@
-"""The controller's message intake: its Zenoh subscriptions, decoded and checked, into one inbox.
-
-Images, throw events and robot states come through one subscription to the world's keys, so they
-reach the inbox in the order they came over the link: with a subscription each, Zenoh runs each
-callback on its own thread, and a throw's start could overtake the last image of the throw before
-(the report then depended on timing). The callback passes over the world's other keys unread,
-decodes its message, counts and drops what fails, notes the world-to-controller latency from the
-send-time attachment, and puts the rest in an ``Inbox`` the controller's loop takes them from one
-at a time.
-"""
+"""The controller's message intake: one subscription to the world's keys, decoded and checked,
+into one inbox, in the order the link delivered them (``docs/catcher.md``, the process)."""
 
 from __future__ import annotations
 
 import time
 from collections import deque
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass
 
 import zenoh
@@ -41,7 +34,8 @@ class WorldPresence:
 class Intake:
     """The subscriptions to world ``world_id``'s images, throw events, robot states (only when
     ``robot_states``) and liveliness token, feeding one inbox. ``check_image`` is the controller's
-    check of an image against its state (raises ``ProtocolError``), run on the callback's thread."""
+    check of an image against its state (raises ``ProtocolError``), run on the callback's thread.
+    A context manager: the subscriptions are undeclared when it is left."""
 
     def __init__(
         self,
@@ -62,13 +56,25 @@ class Intake:
         self._kinds = {keys.throw_event(w): protocol.ThrowEvent}
         if robot_states:
             self._kinds[keys.robot_state(w)] = protocol.RobotState
-        # Only the remote world's: never this session's own commands and traces.
-        self._subscribers = [
-            session.declare_subscriber(keys.everything(w), self._on_sample, allowed_origin=zenoh.Locality.REMOTE)
-        ]
-        self._world_watch = session.liveliness().declare_subscriber(
-            keys.liveliness(w, keys.ROLE_WORLD), self._on_world_token, history=True
-        )
+        self._subscriptions = ExitStack()
+        with ExitStack() as on_failure:
+            on_failure.push(self._subscriptions)
+            # Only the remote world's: never this session's own commands and traces.
+            self._subscriptions.enter_context(
+                session.declare_subscriber(keys.everything(w), self._on_sample, allowed_origin=zenoh.Locality.REMOTE)
+            )
+            self._subscriptions.enter_context(
+                session.liveliness().declare_subscriber(
+                    keys.liveliness(w, keys.ROLE_WORLD), self._on_world_token, history=True
+                )
+            )
+            on_failure.pop_all()
+
+    def __enter__(self) -> Intake:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._subscriptions.close()
 
     def get(self, timeout: float):
         """The oldest message in (a ``WorldPresence`` for the world's token); ``queue.Empty`` if
@@ -110,11 +116,6 @@ class Intake:
 
     def _on_world_token(self, sample: zenoh.Sample) -> None:
         self._inbox.put(WorldPresence(alive=sample.kind == zenoh.SampleKind.PUT), "presence")
-
-    def close(self) -> None:
-        self._world_watch.undeclare()
-        for subscriber in self._subscribers:
-            subscriber.undeclare()
 
     def dropped(self) -> dict[str, int]:
         """Messages the full inbox pushed out, per kind."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from contextlib import ExitStack
 
 import zenoh
 
@@ -19,17 +20,27 @@ log = logging.getLogger("vision_controller")
 
 
 class Outbox:
-    """The publishers of world ``world_id``'s joint commands and controller traces."""
+    """The publishers of world ``world_id``'s joint commands and controller traces; a context
+    manager: they are undeclared when it is left."""
 
     def __init__(self, session: zenoh.Session, world_id: str, rejections: Rejections):
         self.rejections = rejections
-        w = world_id
-        self._publisher = session.declare_publisher(
-            keys.robot_command(w), congestion_control=zenoh.CongestionControl.BLOCK
-        )
-        self._trace_publisher = session.declare_publisher(
-            keys.controller_trace(w), congestion_control=zenoh.CongestionControl.BLOCK
-        )
+        self._publishers = ExitStack()
+        with ExitStack() as on_failure:
+            on_failure.push(self._publishers)
+            self._publisher, self._trace_publisher = (
+                self._publishers.enter_context(
+                    session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+                )
+                for key in (keys.robot_command(world_id), keys.controller_trace(world_id))
+            )
+            on_failure.pop_all()
+
+    def __enter__(self) -> Outbox:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._publishers.close()
 
     def publish(self, throw_id: int, frame: int, t_s: float, decision: Decision, timings: dict[str, float]) -> None:
         """The command ``decision`` gives for frame ``frame`` (captured at ``t_s``), then its trace

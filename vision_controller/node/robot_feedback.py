@@ -1,11 +1,5 @@
 """What the robot's states report back about the controller's commands: the loop latency, and
-which commands the robot passed over.
-
-Each ``RobotState`` names the frame whose command the robot's interpolator follows
-(``command_frame``) and when that command took effect (``command_t_s``): one measurement of the
-loop latency (``latency.LatencyEstimator``). A frame answered before that one whose command no
-state ever showed followed was passed over; the planner's replay of its commands drops it.
-"""
+which commands the robot passed over."""
 
 from __future__ import annotations
 

@@ -1,19 +1,5 @@
-"""Feature point extraction (thesis 5.1): find the green ball by colour, return its centroid.
-
-The thesis thresholds on exactly (R, G, B) = (0, 127, 0). A rendered ball is shaded, so its green
-varies across the disc (and the thesis's 0..127 range was a signed-char artefact, thesis 8.3): we
-segment on chromaticity instead, green clearly above both red and blue, which holds over the whole
-lit and unlit disc and fails on the grey floor and the orange arm. Pixels are uint8 0..255 with row
-0 at the top (thesis 8.2), so (u, v) = (column, row) with no flip.
-
-The centroid weighs each pixel by how much of it the ball covers: 1 inside the disc, and at the
-rim the pixel's green margin over the nearest inner pixels' (a pixel half covered by the ball shows
-about half its green). On anti-aliased frames that is several times more precise than the
-thesis's binary centroid; on an unshaded binary disc it is exactly that centroid.
-
-The search is split into steps (``find_blobs`` -> the largest blob -> ``ball_detection``) so that a
-tracker (``tracking``) can run the same steps on a window of the image and get the same result.
-"""
+"""Feature point extraction (thesis 5.1): the green ball by chromaticity, its coverage-weighted
+centroid (``docs/catcher.md``, colour detector)."""
 
 from __future__ import annotations
 

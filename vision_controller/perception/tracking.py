@@ -1,28 +1,5 @@
-"""Tracking (thesis chapter 10, future work): look for the ball where it is predicted to be.
-
-Each camera's next ball position is predicted from its last two detections, at constant velocity
-in the image (or given by the caller), and only a window around it is segmented: a square of half
-side ``radius_factor`` ball radii plus ``motion_fraction`` of the predicted displacement plus
-``margin_px``. The full frame is searched instead whenever the window cannot prove that it found
-what the full-frame search would (``detect_ball_in_window``), so a tracked centroid is always
-bit-for-bit the full-frame one, and ``Tracked.windowed`` says which search gave it.
-
-The proof. The full-frame search takes the largest green blob of the whole image (the first so
-numbered on a tie). From a window W the blob B found there is that blob when
-
-1. no blob touches W's edge: every blob seen in W is then complete (a blob reaching outside W
-   would have a pixel on W's edge), so its area is exact and it is not cut by the image either;
-2. B is strictly the largest of them (a tie would fall to OpenCV's numbering of the whole image);
-3. no blob wholly outside W is as large as B, area A. Being connected, a blob has a pixel on
-   every row and every column it spans. One that misses every row whose index is a multiple of
-   4 spans at most 3 rows, so if its area is >= A it spans more than (A - 1) / 3 columns, and
-   then it has a pixel on a column whose index is a multiple of k = (A - 1) // 3 + 1. No green
-   pixel on those rows and columns outside W rules every such blob out, for about a quarter of a
-   full segmentation.
-
-The centroid is then computed from B's pixels and the image around them exactly as the full-frame
-search computes it.
-"""
+"""Tracking: search a window where the ball is predicted, falling back to the whole image unless the
+window proves it found the full-frame centroid (``docs/catcher.md``, tracking window)."""
 
 from __future__ import annotations
 

@@ -1,22 +1,24 @@
 """Planning the catch: candidates, the choice, the per-frame decision."""
 
+# isort: off
 # catch candidates along the predicted flight
+from .interception import CandidateTable, CatchCandidate, InterceptConfig, candidate_table, still_meets
+
 # the cost of a candidate and the choice
-from .catch_choice import choose, choose_row, committed
+from .catch_choice import choose, committed
 
 # what one frame pair decides
 from .decision import Decision
-from .interception import CandidateTable, CatchCandidate, InterceptConfig, candidate_table, candidates, still_meets
+
+# isort: on
 
 __all__ = [
     "CandidateTable",
     "CatchCandidate",
     "InterceptConfig",
     "candidate_table",
-    "candidates",
     "still_meets",
     "choose",
-    "choose_row",
     "committed",
     "Decision",
 ]

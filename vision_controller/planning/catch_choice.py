@@ -1,16 +1,5 @@
-"""Which catch candidate to command (``interception`` lists them): the cost, and the choice.
-
-The choice takes the cheapest candidate on time whose angles the gripper takes
-(``angle_limit_rad``); when there is none, the cheapest reachable one. The cost is (in metres,
-each term weighted by its config weight) the predicted miss (0 on time), the angle errors (cheap
-within ``angle_free_rad``, dear beyond), the lateness, the ball's lateral uncertainty there
-(1 sigma, across the approach axis), the distance from the preferred plane and from the previous
-frame's choice, so the target moves smoothly from frame to frame.
-
-The costs of a frame's candidates are taken all at once on their table (``choose_row``), each
-term and sum in the order a candidate's own would take them, so the choice is the one weighing
-them one by one makes.
-"""
+"""Which catch candidate to command: the cost of each row of a frame's candidate table, and the
+choice (``docs/catcher.md``, interception)."""
 
 from __future__ import annotations
 
@@ -18,7 +7,7 @@ import numpy as np
 
 from vision_controller.planning.interception import CandidateTable, CatchCandidate, InterceptConfig
 
-__all__ = ["choose", "choose_row", "committed"]
+__all__ = ["choose", "committed"]
 
 
 def committed(previous: CatchCandidate | None, t_effect_s: float, config: InterceptConfig) -> bool:
@@ -27,21 +16,16 @@ def committed(previous: CatchCandidate | None, t_effect_s: float, config: Interc
     return previous is not None and previous.t_catch_s - t_effect_s < config.commit_s
 
 
-def _positive(x: np.ndarray) -> np.ndarray:
-    """Python's ``max(0.0, x)`` elementwise: x where it is above 0, else 0.0."""
-    return np.where(x > 0.0, x, 0.0)
-
-
 def _costs(table: CandidateTable, t_effect_s: float, previous: CatchCandidate | None, config: InterceptConfig):
-    """Each row's cost (metres), as one candidate's would be summed (Python's ``sum`` starts at 0)."""
+    """Each row's cost, in metres: each term of the module's cost weighted by its config weight."""
     heading, tilt = table.heading_error_rad, table.tilt_error_rad
     slack_s = table.t_catch_s - (t_effect_s + table.duration_s + config.margin_s)
     free = config.angle_free_rad
     value = (
         config.weight_miss * table.miss_m
-        + config.weight_angle_m_per_rad * ((0.0 + heading) + tilt)
-        + config.weight_angle_excess_m_per_rad * ((0.0 + _positive(heading - free)) + _positive(tilt - free))
-        + config.weight_late_m_per_s * _positive(-slack_s)
+        + config.weight_angle_m_per_rad * (heading + tilt)
+        + config.weight_angle_excess_m_per_rad * (np.maximum(heading - free, 0.0) + np.maximum(tilt - free, 0.0))
+        + config.weight_late_m_per_s * np.maximum(-slack_s, 0.0)
         + config.weight_sigma * table.sigma_lateral_m
         + config.weight_plane * np.abs(table.x_m - config.preferred_x_m)
     )
@@ -55,25 +39,38 @@ def _costs(table: CandidateTable, t_effect_s: float, previous: CatchCandidate | 
     return value
 
 
-def choose_row(
+def choose(
     table: CandidateTable,
     t_effect_s: float,
+    *,
     previous: CatchCandidate | None = None,
     config: InterceptConfig = InterceptConfig(),
 ) -> tuple[int | None, bool]:
-    """``choose`` on a table: the row to command, and whether it is on time.
+    """The row of the candidate to command, and whether it is on time.
+
+    The cheapest candidate on time whose angles the gripper takes (``angle_limit_rad``); when
+    there is none, the cheapest reachable one. The cost (metres) sums the predicted miss (0 on
+    time), the angle errors (cheap within ``angle_free_rad``, dear beyond), the lateness, the
+    ball's 1-sigma lateral uncertainty there, and the distances from the preferred plane and from
+    the previous choice, so the target moves smoothly from frame to frame.
 
     Parameters
     ----------
     table : CandidateTable
-    t_effect_s, previous, config
-        As ``choose``'s.
+        The frame's candidates (``candidate_table``).
+    t_effect_s : float
+        When the command takes effect, s.
+    previous : CatchCandidate, optional
+        Last frame's choice. Within ``commit_s`` of its catch only candidates of its plane and
+        tilt are considered (the arm is committed: switching now would swing it away), otherwise
+        the cost favours staying near it.
+    config : InterceptConfig
 
     Returns
     -------
     (row, on_time)
-        The row of the candidate ``choose`` takes (the first of the cheapest), ``(None, False)``
-        when it takes none.
+        The row of the first of the cheapest candidates, and whether it is on time;
+        ``(None, False)`` when none is reachable (or, committed, none of the committed pose).
     """
     reachable = np.isfinite(table.duration_s) & np.all(np.isfinite(table.q), axis=1)
     if committed(previous, t_effect_s, config):
@@ -90,36 +87,5 @@ def choose_row(
     limit = config.angle_limit_rad
     acceptable = reachable & table.on_time & (table.heading_error_rad <= limit) & (table.tilt_error_rad <= limit)
     rows = np.flatnonzero(acceptable if np.any(acceptable) else reachable)
-    weighed = costs[rows].tolist()
-    best = int(rows[min(range(len(rows)), key=weighed.__getitem__)])  # min(): the first of the cheapest
+    best = int(rows[np.argmin(costs[rows])])  # argmin: the first of the cheapest
     return best, bool(np.any(acceptable) or table.on_time[best])
-
-
-def choose(
-    options: list[CatchCandidate],
-    t_effect_s: float,
-    previous: CatchCandidate | None = None,
-    config: InterceptConfig = InterceptConfig(),
-) -> tuple[CatchCandidate | None, bool]:
-    """The candidate to command, and whether it is on time.
-
-    Parameters
-    ----------
-    options : list of CatchCandidate
-    t_effect_s : float
-        When the command takes effect, s.
-    previous : CatchCandidate, optional
-        Last frame's choice. Within ``commit_s`` of its catch only candidates of its plane and
-        tilt are considered (the arm is committed: switching now would swing it away), otherwise
-        the cost favours staying near it.
-    config : InterceptConfig
-
-    Returns
-    -------
-    (candidate, on_time)
-        The cheapest acceptable candidate on time and True; else the cheapest reachable one and
-        whether it is on time; ``(None, False)`` when none is reachable (or, committed, none of
-        the committed plane).
-    """
-    row, on_time = choose_row(CandidateTable.of(options), t_effect_s, previous, config)
-    return (None, False) if row is None else (options[row], on_time)

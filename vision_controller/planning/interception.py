@@ -1,28 +1,6 @@
-"""Where and when to catch: candidate catch poses along the predicted flight, and the choice.
-
-Beyond the thesis (6.2 always waits in the plane X = -3): the catch may happen anywhere along the
-predicted trajectory inside a catch region in front of the robot. Candidates are the crossings of
-the planes ``X = x`` over the region (the thesis plane is one of them): labelling a catch by its
-plane rather than its time means a better estimate of the ball's speed moves the catch's time,
-not the arm's target. At each crossing the gripper faces the incoming ball (``grasp``), fully or
-with its tilt scaled down. A candidate is
-
-- reachable when the requested IK branch puts the TCP there within the joint ranges;
-- on time when the shortest jerk-limited motion from the state the arm will be in when this
-  command takes effect ends at least ``margin_s`` before the ball arrives (the same ruckig plan
-  the robot controller makes, ``arm_motion``).
-
-Each candidate also says how the ball would meet the gripper if the arm made that motion: where
-the ball's path crosses the palm plane of the gripper's pose at the catch time (``miss_m``, across
-the approach axis) and at which angles to the approach axis it comes in, along the fingers' closing
-direction (``heading_error_rad``, y_tool: the ball grazes a finger) and across it
-(``tilt_error_rad``, x_tool: it only rolls along the paddles). On time, the pose is the
-candidate's own (no miss, the tilt it gives up); late, it is the pose the motion has reached by
-then: a jerk-limited motion covers its last centimetres slowly, so a late arm may still be only
-millimetres short.
-
-Which candidate to command is ``catch_choice``'s.
-"""
+"""Candidate catches along the predicted flight: the crossings of the catch region's planes, the
+gripper facing the ball, each reachable, on time or late, and how the ball would meet it
+(``docs/catcher.md``, interception)."""
 
 from __future__ import annotations
 
@@ -32,9 +10,9 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from vision_controller.arm.grasp import approach_poses_world, meeting_uncertainty, meetings
-from vision_controller.arm.ik_selection import FRONT_NOFLIP, IKBranch, solve_many
+from vision_controller.arm.ik_selection import solve_many
 from vision_controller.arm.kinematics import forward_many
-from vision_controller.arm.model import IRB2000, T_WORLD_BASE, ArmGeometry
+from vision_controller.arm.model import ArmModel
 from vision_controller.arm.motion import CommandedMotion
 from vision_controller.estimation.drag_fit import DragEstimate
 from vision_controller.estimation.flight import FlightSolution, crossing_times
@@ -44,7 +22,6 @@ __all__ = [
     "CatchCandidate",
     "InterceptConfig",
     "candidate_table",
-    "candidates",
     "still_meets",
 ]
 
@@ -164,53 +141,31 @@ class CandidateTable:
     def __len__(self) -> int:
         return len(self.x_m)
 
-    def _columns(self) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
-        """The scalar columns before the arrays, the array columns, the scalar columns after."""
-        head = (self.x_m, self.tilt_fraction, self.roll_rad, self.yaw_offset_rad, self.t_catch_s)
-        tail = (self.duration_s, self.on_time, self.miss_m, self.heading_error_rad, self.tilt_error_rad)
-        return (
-            head,
-            (self.p_world, self.v_world, self.T_world_tool, self.q),
-            (*tail, self.sigma_lateral_m, self.sigma_t_s),
-        )
-
-    def rows(self) -> list[CatchCandidate]:
-        """Every row as a ``CatchCandidate``: Python floats and bools, positions of its own."""
-        head, (p, v, T, q), tail = self._columns()
-        rows = zip(zip(*(c.tolist() for c in head)), p, v, T, q, zip(*(c.tolist() for c in tail)))
-        return [CatchCandidate(*h, p_n.copy(), v_n.copy(), T_n, q_n, *t) for h, p_n, v_n, T_n, q_n, t in rows]
-
     def row(self, n: int) -> CatchCandidate:
-        """Row ``n`` as a ``CatchCandidate``, the same as ``rows()[n]``."""
-        head, (p, v, T, q), tail = self._columns()
-        return CatchCandidate(
-            *(c[n].item() for c in head), p[n].copy(), v[n].copy(), T[n], q[n], *(c[n].item() for c in tail)
-        )
+        """Row ``n`` as a ``CatchCandidate``: Python floats and bools, arrays of its own."""
+        values = (getattr(self, f.name)[n] for f in fields(self))
+        return CatchCandidate(*(v.copy() if v.ndim else v.item() for v in values))
 
-    @classmethod
-    def of(cls, options: list[CatchCandidate]) -> CandidateTable:
-        """The table whose rows are ``options``, the same numbers."""
-        shapes = {"p_world": (3,), "v_world": (3,), "T_world_tool": (4, 4), "q": (6,)}
-        return cls(
-            **{
-                f.name: np.array(
-                    [getattr(c, f.name) for c in options], dtype=bool if f.name == "on_time" else float
-                ).reshape(len(options), *shapes.get(f.name, ()))
-                for f in fields(CatchCandidate)
-            }
-        )
+
+def _empty_table() -> CandidateTable:
+    shapes = {"p_world": (3,), "v_world": (3,), "T_world_tool": (4, 4), "q": (6,)}
+    return CandidateTable(
+        **{
+            f.name: np.zeros((0, *shapes.get(f.name, ())), dtype=bool if f.name == "on_time" else float)
+            for f in fields(CandidateTable)
+        }
+    )
 
 
 def candidate_table(
     estimate: DragEstimate,
     flight: FlightSolution,
+    *,
     motion: CommandedMotion,
     t_effect_s: float,
     q_near,
+    arm: ArmModel = ArmModel(),
     config: InterceptConfig = InterceptConfig(),
-    geometry: ArmGeometry = IRB2000,
-    T_world_base: np.ndarray = T_WORLD_BASE,
-    branch: IKBranch = FRONT_NOFLIP,
     pose_key: tuple[float, float, float, float] | None = None,
 ) -> CandidateTable:
     """Every candidate of the catch region the ball reaches after ``t_effect_s``, as a table.
@@ -227,12 +182,9 @@ def candidate_table(
         When the command being planned takes effect, s.
     q_near : array-like, shape (6,)
         Joints (rad) the IK solutions should be nearest to (the last target).
+    arm : ArmModel
+        The arm's geometry, base pose, limits and IK branch.
     config : InterceptConfig
-    geometry : ArmGeometry
-    T_world_base : array-like, shape (4, 4)
-        The robot base's pose in the world.
-    branch : IKBranch
-        The IK branch to solve on (fully specified).
     pose_key : tuple, optional
         Only the candidates of this ``CatchCandidate.pose_key`` (all that ``choose`` considers
         when committed to a choice of that pose), each the same as among all.
@@ -247,19 +199,21 @@ def candidate_table(
     t_cross = crossing_times(flight, planes)
     keep = np.isfinite(t_cross) & (t_cross > t_effect_s)
     if not np.any(keep):
-        return CandidateTable.of([])
+        return _empty_table()
     planes, t_cross = planes[keep], t_cross[keep]
     p, v, dp, _ = flight.at(t_cross)
     above = (p[:, 2] >= config.z_min_m) & (np.hypot(v[:, 0], v[:, 1]) > 1e-6)
     planes, t_cross, p, v, dp = planes[above], t_cross[above], p[above], v[above], dp[above]
     if len(planes) == 0:
-        return CandidateTable.of([])
+        return _empty_table()
     cov = estimate.position_covariance(dp)
     options = [(f, r, y) for f in config.tilt_fractions for r in config.rolls_rad for y in config.yaw_offsets_rad]
     index = np.repeat(np.arange(len(planes)), len(options))
     fractions, rolls, yaws = (np.tile([o[j] for o in options], len(planes)) for j in range(3))
-    T_world_tool = approach_poses_world(p[index], v[index], fractions, rolls, yaws)
-    q = solve_many(geometry, np.linalg.inv(T_world_base) @ T_world_tool, q_near, branch)
+    T_world_tool = approach_poses_world(
+        p[index], v[index], tilt_fraction=fractions, roll_rad=rolls, yaw_offset_rad=yaws
+    )
+    q = solve_many(arm, arm.T_base_world @ T_world_tool, q_near)
     if pose_key is not None:  # the rest cannot be chosen: none of their motions is planned
         rows = np.flatnonzero(
             (planes[index] == pose_key[0]) & (fractions == pose_key[1]) & (rolls == pose_key[2]) & (yaws == pose_key[3])
@@ -274,7 +228,7 @@ def candidate_table(
     # has reached by then; no motion, no meeting.
     T_meeting = T_world_tool.copy()
     late = np.isfinite(durations) & ~on_time
-    T_meeting[late] = T_world_base @ forward_many(geometry, q_at_catch[late])
+    T_meeting[late] = arm.T_world_base @ forward_many(arm.geometry, q_at_catch[late])
     miss, heading, tilt = meetings(T_meeting, p_catch, v_catch)
     unreached = ~np.isfinite(durations)
     miss[unreached], heading[unreached], tilt[unreached] = np.inf, np.pi, np.pi
@@ -299,34 +253,15 @@ def candidate_table(
     )
 
 
-def candidates(
-    estimate: DragEstimate,
-    flight: FlightSolution,
-    motion: CommandedMotion,
-    t_effect_s: float,
-    q_near,
-    config: InterceptConfig = InterceptConfig(),
-    geometry: ArmGeometry = IRB2000,
-    T_world_base: np.ndarray = T_WORLD_BASE,
-    branch: IKBranch = FRONT_NOFLIP,
-    pose_key: tuple[float, float, float, float] | None = None,
-) -> list[CatchCandidate]:
-    """``candidate_table``'s rows as a list of ``CatchCandidate`` (the same arguments)."""
-    table = candidate_table(
-        estimate, flight, motion, t_effect_s, q_near, config, geometry, T_world_base, branch, pose_key
-    )
-    return table.rows()
-
-
 def still_meets(
     previous: CatchCandidate,
     estimate: DragEstimate,
     flight: FlightSolution,
+    *,
     motion: CommandedMotion,
     t_effect_s: float,
+    arm: ArmModel = ArmModel(),
     config: InterceptConfig = InterceptConfig(),
-    geometry: ArmGeometry = IRB2000,
-    T_world_base: np.ndarray = T_WORLD_BASE,
 ) -> CatchCandidate | None:
     """The last choice judged again on a newer estimate, if keeping its command still catches.
 
@@ -340,9 +275,8 @@ def still_meets(
         The arm's motion under the commands sent so far.
     t_effect_s : float
         When a command sent now would take effect, s.
+    arm : ArmModel
     config : InterceptConfig
-    geometry : ArmGeometry
-    T_world_base : array-like, shape (4, 4)
 
     Returns
     -------
@@ -356,7 +290,7 @@ def still_meets(
     if not np.isfinite(t_catch) or t_catch <= t_effect_s:
         return None
     p, v, dp, _ = flight.at([t_catch])
-    T_world_arm = T_world_base @ forward_many(geometry, motion.state_at(t_catch).q[None])
+    T_world_arm = arm.T_world_base @ forward_many(arm.geometry, motion.state_at(t_catch).q[None])
     miss, heading, tilt = (float(a[0]) for a in meetings(T_world_arm, p, v))
     if miss > config.keep_within_m or max(heading, tilt) > config.angle_limit_rad:
         return None
