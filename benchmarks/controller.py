@@ -40,7 +40,8 @@ import numpy as np
 
 import protocol
 from protocol.conventions import CAMERA_IDS, STAGES, projection
-from vision_controller.config import CatchAt, ControllerConfig, Estimator, Learning, Planner, PlannerConfig
+from vision_controller.__main__ import add_pipeline_arguments, pipeline_from_args
+from vision_controller.config import PlannerConfig, Profile
 from vision_controller.pipeline import CatchPlanner, StereoRig
 
 
@@ -199,7 +200,7 @@ def measure(rig: StereoRig, throws: Frames, passes: int, config: PlannerConfig, 
                     pixels = {
                         cam: protocol.decode(p, expected=protocol.Image).pixels() for cam, p in pair.images.items()
                     }
-                    decisions[name] = planners[name].step(pair.t_s, pixels, pair.latency_s)
+                    decisions[name] = planners[name].step(pair.t_s, pixels, latency_s=pair.latency_s)
                     for stage, seconds in planners[name].timings.items():
                         timings[name][stage].append(seconds)
                     windowed[name] += sum(decisions[name].window.values())
@@ -293,28 +294,13 @@ if __name__ == "__main__":
     parser.add_argument("--passes", type=int, default=2, help="passes over the frames (default 2)")
     parser.add_argument("--recording", type=Path, help="replay this MCAP recording's frames instead")
     parser.add_argument("--json", type=Path, help="write the figures here")
-    defaults = ControllerConfig()
-    parser.add_argument("--estimator", choices=[e.value for e in Estimator], default=defaults.estimator.value)
-    parser.add_argument("--planner", choices=[p.value for p in Planner], default=defaults.planner.value)
-    parser.add_argument(
-        "--latency-ms",
-        type=float,
-        default=1e3 * defaults.latency_s,
-        help="the loop latency prior, where a recording does not say what the live controller assumed",
-    )
-    parser.add_argument("--catch-at", choices=[c.value for c in CatchAt], default=defaults.catch_at.value)
-    parser.add_argument("--learning", choices=[m.value for m in Learning], default=defaults.learning.value)
+    # The thesis's lab by default: the frames rendered are its cameras' (docs/speed.md's figures).
+    add_pipeline_arguments(parser, profile=Profile.THESIS)
     args = parser.parse_args()
     if args.throws < 1 or args.passes < 1:
         parser.error("--throws and --passes must be >= 1")
     try:
-        planner_config = ControllerConfig(
-            estimator=Estimator(args.estimator),
-            planner=Planner(args.planner),
-            latency_s=args.latency_ms / 1e3,
-            catch_at=CatchAt(args.catch_at),
-            learning=Learning(args.learning),
-        ).planner_config()
+        planner_config = pipeline_from_args(args)
     except ValueError as exc:
         parser.error(str(exc))
     sys.exit(main(args.throws, args.seed, args.passes, args.recording, args.json, planner_config))

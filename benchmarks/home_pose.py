@@ -22,7 +22,7 @@ import numpy as np
 from vision_controller.arm.motion import CommandedMotion
 from vision_controller.config import READY_Q_DEG
 from vision_controller.estimation.drag_fit import DragEstimate
-from vision_controller.planning.interception import InterceptConfig, candidates
+from vision_controller.planning.interception import InterceptConfig, candidate_table
 from world_server.cell.layout import CAMERA_RATE_HZ
 from world_server.cell.profile import REAL_LATENCY_S, CellConfig, Profile
 from world_server.cell.throws import WINDOWS, Throw, Window, generate_throws, velocity
@@ -39,7 +39,9 @@ def best_catch(throw: Throw, k_per_m: float, q_start_rad: np.ndarray, config: In
     truth = DragEstimate(0.0, state, 1e-12 * np.eye(7), sigma_px=0.2, inliers=np.ones(8, bool), residual_rms_px=0.1)
     flight = truth.flight(T_EFFECT_S + 1.2)
     best = None
-    for c in candidates(truth, flight, CommandedMotion(q_start_rad), T_EFFECT_S, q_start_rad, config):
+    motion = CommandedMotion(q_start_rad)
+    table = candidate_table(truth, flight, motion=motion, t_effect_s=T_EFFECT_S, q_near=q_start_rad, config=config)
+    for c in (table.row(n) for n in range(len(table))):
         if c.reachable and c.acceptable(config.angle_limit_rad):
             slack = c.t_catch_s - T_EFFECT_S - c.duration_s
             if best is None or slack > best[0]:

@@ -49,23 +49,14 @@ def _joint_angles(text: str) -> tuple[float, ...]:
     return q
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = transport.OneLineErrorParser(prog="vision-controller", description=__doc__)
-    defaults = ControllerConfig()
-    parser.add_argument("--world", default=defaults.world_id, help=f"world id to serve (default: {defaults.world_id})")
-    parser.add_argument(
-        "--calibration-timeout",
-        type=float,
-        default=defaults.calibration_timeout_s,
-        metavar="S",
-        help=f"seconds to wait for the world's camera calibration (default: {defaults.calibration_timeout_s:g})",
-    )
+def add_pipeline_arguments(parser: argparse.ArgumentParser, profile: Profile = Profile.REAL) -> None:
+    """The pipeline's options: ``--profile`` (default ``profile``) and the choices over it."""
     parser.add_argument(
         "--profile",
         choices=[p.value for p in Profile],
-        default=Profile.REAL.value,
+        default=profile.value,
         help="the cell served, and so every pipeline default below: real, the real cell and its catcher "
-        "(drag + intercept); thesis, the thesis's lab and pipeline (thesis + plane) (default: real)",
+        f"(drag + intercept); thesis, the thesis's lab and pipeline (thesis + plane) (default: {profile.value})",
     )
     _add_choice(
         parser,
@@ -119,6 +110,20 @@ def _parser() -> argparse.ArgumentParser:
         help="where the cell's arm waits for a throw, deg: commanded before the first estimate, and "
         f"every motion plan's start (default: {_profiles(lambda c: ','.join(f'{q:g}' for q in c.ready_q_deg))})",
     )
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = transport.OneLineErrorParser(prog="vision-controller", description=__doc__)
+    defaults = ControllerConfig()
+    parser.add_argument("--world", default=defaults.world_id, help=f"world id to serve (default: {defaults.world_id})")
+    parser.add_argument(
+        "--calibration-timeout",
+        type=float,
+        default=defaults.calibration_timeout_s,
+        metavar="S",
+        help=f"seconds to wait for the world's camera calibration (default: {defaults.calibration_timeout_s:g})",
+    )
+    add_pipeline_arguments(parser)
     parser.add_argument("--log-level", type=str.upper, choices=transport.LOG_LEVELS, default="INFO")
     transport.add_zenoh_arguments(parser, default_listen=None, default_connect=[transport.DEFAULT_ENDPOINT])
     return parser

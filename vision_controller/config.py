@@ -111,8 +111,9 @@ class PlannerConfig:
 
     def __post_init__(self) -> None:
         for name, kind in (("estimator", Estimator), ("planner", Planner), ("learning", Learning)):
-            if not isinstance(getattr(self, name), kind):
-                raise ValueError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
+            if not isinstance(value := getattr(self, name), kind):
+                members = ", ".join(m.value for m in kind)
+                raise ValueError(f"{name} must be one of {kind.__name__} ({members}), got {value!r}")
         if self.planner is Planner.INTERCEPT and self.estimator is not Estimator.DRAG:
             raise ValueError(
                 f"planner {self.planner.value} needs estimator {Estimator.DRAG.value} (it plans with the"

@@ -39,7 +39,7 @@ def test_the_replay_follows_the_robot_controller_through_a_stream_of_commands():
             if step in effects:
                 q, t_arrive = effects[step]
                 robot.set_target(q, None if t_arrive is None else t_arrive - step * DT_S)
-                model.command(step * DT_S, q, t_arrive)
+                model.command(step * DT_S, q, t_arrive_s=t_arrive)
             robot.step()
             worst = max(worst, float(np.max(np.abs(model.state_at((step + 1) * DT_S).q - robot.q_rad))))
         # The robot's motions last whole control cycles and start on one, the model's do not: each
@@ -116,10 +116,10 @@ def test_a_command_the_robot_passed_over_is_dropped_and_the_later_ones_planned_a
     targets = [np.clip(Q_READY + rng.normal(0.0, 0.1, 6), Q_LOW, Q_HIGH) for _ in range(3)]
     model = CommandedMotion(Q_READY)
     for t, q in zip((0.1, 0.2, 0.3), targets):
-        model.command(t, q, t + 0.4)
+        model.command(t, q, t_arrive_s=t + 0.4)
     assert model.drop(0.2) and not model.drop(0.25)
     reference = CommandedMotion(Q_READY)
-    reference.command(0.1, targets[0], 0.5)
-    reference.command(0.3, targets[2], 0.7)
+    reference.command(0.1, targets[0], t_arrive_s=0.5)
+    reference.command(0.3, targets[2], t_arrive_s=0.7)
     for t in np.linspace(0.0, 1.0, 41):
         np.testing.assert_allclose(model.state_at(t).q, reference.state_at(t).q, atol=1e-12)

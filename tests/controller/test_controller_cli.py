@@ -1,15 +1,31 @@
-"""vision-controller's catcher options: each bad value is a one-line error before any network."""
+"""vision-controller's options and settings: the profiles, the options over them, one-line errors before any network."""
 
+import numpy as np
 import pytest
 
-from vision_controller.__main__ import cli
-from vision_controller.config import ControllerConfig, Estimator, Planner
+from vision_controller.__main__ import _parser, cli, pipeline_from_args
+from vision_controller.config import (
+    READY_Q_DEG,
+    REAL_CELL_LATENCY_S,
+    REAL_CELL_READY_Q_DEG,
+    CatchAt,
+    Estimator,
+    Learning,
+    Planner,
+    PlannerConfig,
+    Profile,
+    catching_at,
+    pipeline_for,
+)
+from vision_controller.node.config import ControllerConfig
 
 
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--planner", "intercept"], "planner intercept needs estimator drag"),
+        (["--profile", "thesis", "--planner", "intercept"], "planner intercept needs estimator drag"),
+        (["--estimator", "thesis"], "planner intercept needs estimator drag"),
+        (["--ready-pose", "0,0,90,0,0,0"], "ready pose must be 6 joint angles (deg) in the arm's ranges"),
         (["--estimator", "drag", "--planner", "intercept", "--latency-ms", "-5"], "latency must be in [0, 1000] ms"),
         (["--latency-ms", "nan"], "latency must be in [0, 1000] ms, got nan ms"),
         (["--latency-ms", "1500"], "latency must be in [0, 1000] ms, got 1500 ms"),
@@ -29,8 +45,61 @@ def test_unknown_choices_are_refused_by_argparse(option, value, capsys):
     assert f"argument {option}: invalid choice: '{value}'" in capsys.readouterr().err
 
 
-def test_the_options_select_the_pipeline_settings():
-    config = ControllerConfig(estimator=Estimator.DRAG, planner=Planner.INTERCEPT, latency_s=0.06)
-    planner = config.planner_config()
-    assert (planner.estimator, planner.planner, planner.latency_s) == (Estimator.DRAG, Planner.INTERCEPT, 0.06)
-    assert ControllerConfig().planner_config().planner is Planner.PLANE  # the thesis's, by default
+def _pipeline(*argv: str) -> PlannerConfig:
+    return pipeline_from_args(_parser().parse_args(list(argv)))
+
+
+def test_the_default_is_the_real_cell_and_its_catcher():
+    assert _pipeline() == pipeline_for(Profile.REAL) == ControllerConfig().pipeline
+    real = pipeline_for(Profile.REAL)
+    assert (real.estimator, real.planner, real.latency_s) == (Estimator.DRAG, Planner.INTERCEPT, 0.060)
+    assert len(real.intercept.planes_x_m) > 1  # the whole catch region
+
+
+def test_the_thesis_profile_is_the_thesis_pipeline():
+    thesis = _pipeline("--profile", "thesis")
+    assert thesis == PlannerConfig()
+    assert (thesis.estimator, thesis.planner, thesis.latency_s) == (Estimator.THESIS, Planner.PLANE, 0.0)
+    assert thesis.ready_q_deg == tuple(READY_Q_DEG.tolist())
+
+
+def test_the_options_given_override_the_profile():
+    given = _pipeline(
+        "--profile", "thesis", "--estimator", "drag", "--planner", "intercept", "--latency-ms", "40",
+        "--catch-at", "plane", "--learning", "per-throw", "--ready-pose", "1,2,3,4,5,6",
+    )  # fmt: skip
+    assert (given.estimator, given.planner, given.latency_s) == (Estimator.DRAG, Planner.INTERCEPT, 0.04)
+    assert given.intercept == catching_at(CatchAt.PLANE) and len(given.intercept.planes_x_m) == 1
+    assert (given.learning, given.ready_q_deg) == (Learning.PER_THROW, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0))
+
+
+def test_configs_are_hashable_and_compare_by_value():
+    assert hash(pipeline_for(Profile.REAL)) == hash(pipeline_for(Profile.REAL))
+    assert {ControllerConfig(), ControllerConfig()} == {ControllerConfig()}
+    assert pipeline_for(Profile.REAL) != pipeline_for(Profile.THESIS)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"world_id": "a/b"}, "world id"),
+        ({"calibration_timeout_s": 0.0}, "calibration timeout must be"),
+        ({"state_wait_s": -1.0}, "state_wait_s must be >= 0"),
+        ({"pipeline": "thesis"}, "pipeline must be a PlannerConfig"),
+    ],
+)
+def test_bad_process_settings_are_rejected(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ControllerConfig(**kwargs)
+
+
+def test_the_real_profile_is_the_real_cell_the_world_simulates():
+    from world_server.cell.profile import HOME_Q_DEG, REAL_LATENCY_S, CellConfig
+    from world_server.cell.profile import Profile as WorldProfile
+
+    cell = CellConfig.for_profile(WorldProfile.REAL)
+    real = pipeline_for(Profile.REAL)
+    np.testing.assert_array_equal(real.ready_q_deg, cell.home_q_deg)  # to the bit
+    np.testing.assert_array_equal(REAL_CELL_READY_Q_DEG, HOME_Q_DEG[cell.window])
+    assert real.latency_s == REAL_CELL_LATENCY_S == REAL_LATENCY_S == cell.latency_s
+    assert [p.value for p in Profile] == [p.value for p in WorldProfile]

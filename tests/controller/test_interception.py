@@ -6,14 +6,14 @@ from ruckig import InputParameter, Result, Ruckig, Trajectory
 from scipy.optimize import brentq
 
 from vision_controller.arm.grasp import approach_pose_world, meeting
-from vision_controller.arm.ik_selection import FRONT_NOFLIP, solve, within_limits
-from vision_controller.arm.kinematics import forward
+from vision_controller.arm.ik_selection import select, within_limits
+from vision_controller.arm.kinematics import forward, inverse
 from vision_controller.arm.model import IRB2000, IRB2000_LIMITS, T_WORLD_BASE
 from vision_controller.arm.motion import CommandedMotion
 from vision_controller.config import READY_Q_DEG
 from vision_controller.estimation.drag_fit import DragEstimate
 from vision_controller.planning.catch_choice import choose
-from vision_controller.planning.interception import InterceptConfig, candidates, still_meets
+from vision_controller.planning.interception import InterceptConfig, candidate_table, still_meets
 from world_server.cell.throws import EXTENDED_WINDOW, generate_throws, velocity
 
 CONFIG = InterceptConfig()
@@ -39,6 +39,22 @@ def _shortest(state, q_target) -> float:
     return trajectory.duration
 
 
+def _candidates(estimate, flight, motion, t_effect_s, q_near, config=None):
+    """The candidates of ``candidate_table`` as a list."""
+    table = candidate_table(
+        estimate, flight, motion=motion, t_effect_s=t_effect_s, q_near=q_near, config=config or CONFIG
+    )
+    return [table.row(n) for n in range(len(table))]
+
+
+def _choose(estimate, flight, motion, t_effect_s, q_near, previous=None, config=None):
+    """The candidate ``choose`` takes among those of ``candidate_table``, and whether it is on time."""
+    config = config or CONFIG
+    table = candidate_table(estimate, flight, motion=motion, t_effect_s=t_effect_s, q_near=q_near, config=config)
+    row, on_time = choose(table, t_effect_s, previous=previous, config=config)
+    return (None, False) if row is None else (table.row(row), on_time)
+
+
 def _cases():
     rng = np.random.default_rng(7)
     throws = generate_throws(12, seed=21) + generate_throws(12, seed=21, window=EXTENDED_WINDOW)
@@ -46,7 +62,7 @@ def _cases():
         k = 0.014 * rng.uniform(0.85, 1.15)
         motion = CommandedMotion(Q_READY)
         if i % 2:  # the arm already under way toward a random pose near the ready one
-            motion.command(0.05, Q_READY + rng.uniform(-0.1, 0.1, 6), None)
+            motion.command(0.05, Q_READY + rng.uniform(-0.1, 0.1, 6))
             t_effect = float(rng.uniform(0.06, 0.25))
         else:  # at rest in the ready pose
             t_effect = float(rng.uniform(0.0, 0.1))
@@ -59,11 +75,11 @@ def test_the_choice_is_reachable_and_on_time_whenever_brute_force_finds_such_a_p
     estimate = _estimate(throw, k)
     flight = estimate.flight(t_effect + 1.0)
     q_near = motion.state_at(t_effect).q
-    options = candidates(estimate, flight, motion, t_effect, q_near, CONFIG)
-    chosen, on_time = choose(options, t_effect, None, CONFIG)
+    options = _candidates(estimate, flight, motion, t_effect, q_near)
+    chosen, on_time = _choose(estimate, flight, motion, t_effect, q_near)
 
-    # Brute force, independently: the crossing by root finding on the flight, IK by the scalar
-    # solver, the shortest motion by a fresh ruckig plan from the arm's state.
+    # Brute force, independently: the crossing by root finding on the flight, IK by the every-branch
+    # closed form and the selection, the shortest motion by a fresh ruckig plan from the arm's state.
     state = motion.state_at(t_effect)
     brute_on_time = []
     for x in CONFIG.planes_x_m:
@@ -77,8 +93,11 @@ def test_the_choice_is_reachable_and_on_time_whenever_brute_force_finds_such_a_p
         for tilt in CONFIG.tilt_fractions:
             for roll in CONFIG.rolls_rad:
                 for yaw in CONFIG.yaw_offsets_rad:
-                    T_world_tool = approach_pose_world(p[0], v[0], tilt, roll, yaw)
-                    result = solve(IRB2000, np.linalg.inv(T_WORLD_BASE) @ T_world_tool, q_near, FRONT_NOFLIP)
+                    T_world_tool = approach_pose_world(
+                        p[0], v[0], tilt_fraction=tilt, roll_rad=roll, yaw_offset_rad=yaw
+                    )
+                    T_base_tool = np.linalg.inv(T_WORLD_BASE) @ T_world_tool
+                    result = select(IRB2000, inverse(IRB2000, T_base_tool), q_near)
                     if not result.ok:
                         continue
                     arrival = t_effect + _shortest((state.q, state.qd, state.qdd), result.q) + CONFIG.margin_s
@@ -111,13 +130,12 @@ def test_committed_close_to_the_catch_it_stays_on_its_plane():
     estimate = _estimate(throw, 0.014)
     motion = CommandedMotion(Q_READY)
     flight = estimate.flight(1.2)
-    first, _ = choose(candidates(estimate, flight, motion, 0.1, Q_READY), 0.1)
+    first, _ = _choose(estimate, flight, motion, 0.1, Q_READY)
     late_t = first.t_catch_s - 0.5 * CONFIG.commit_s
-    options = candidates(estimate, flight, motion, late_t, Q_READY)
-    again, _ = choose(options, late_t, first)
+    again, _ = _choose(estimate, flight, motion, late_t, Q_READY, first)
     assert again is not None and again.pose_key == first.pose_key
     past_t = first.t_catch_s + 0.01
-    assert choose(candidates(estimate, flight, motion, past_t, Q_READY), past_t, first) == (None, False)
+    assert _choose(estimate, flight, motion, past_t, Q_READY, first) == (None, False)
 
 
 def test_meeting_measures_the_miss_and_the_angles_in_the_tool_frame():
@@ -152,14 +170,15 @@ def test_the_last_command_is_kept_while_it_still_meets_the_ball():
     estimate = _estimate(throw, 0.014)
     flight = estimate.flight(1.2)
     motion = CommandedMotion(Q_READY)
-    first, _ = choose(candidates(estimate, flight, motion, 0.1, Q_READY), 0.1)
-    motion.command(0.1, first.q, first.t_catch_s - CONFIG.margin_s)
+    first, _ = _choose(estimate, flight, motion, 0.1, Q_READY)
+    motion.command(0.1, first.q, t_arrive_s=first.t_catch_s - CONFIG.margin_s)
     # The same estimate: kept, meeting the ball where the arm will be.
-    kept = still_meets(first, estimate, flight, motion, 0.2, CONFIG)
+    kept = still_meets(first, estimate, flight, motion=motion, t_effect_s=0.2, config=CONFIG)
     assert kept is not None and kept.pose_key == first.pose_key
     assert kept.miss_m < 1e-6 or not kept.on_time
     # Estimates a few millimetres apart keep it; centimetres apart do not.
     for shift_m, keeps in ((0.004, True), (0.05, False)):
         moved = _estimate(throw, 0.014)
         moved.state[1] += shift_m
-        assert (still_meets(first, moved, moved.flight(1.2), motion, 0.2, CONFIG) is not None) == keeps
+        kept = still_meets(first, moved, moved.flight(1.2), motion=motion, t_effect_s=0.2, config=CONFIG)
+        assert (kept is not None) == keeps

@@ -9,13 +9,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vision_controller.arm.ik_selection import (
-    ANY_BRANCH,
-    FRONT_NOFLIP,
     NO_SOLUTION_IN_BRANCH,
+    NO_SOLUTION_ON_ARM_BRANCH,
     NO_SOLUTION_WITHIN_LIMITS,
     OK,
     UNREACHABLE,
-    IKBranch,
     branch_of,
     select,
     solve,
@@ -23,10 +21,20 @@ from vision_controller.arm.ik_selection import (
     within_limits,
 )
 from vision_controller.arm.kinematics import forward, inverse
-from vision_controller.arm.model import IRB2000, T_WORLD_BASE, ArmGeometry, grasp_pose_world
+from vision_controller.arm.model import (
+    ANY_BRANCH,
+    FRONT_NOFLIP,
+    IRB2000,
+    T_WORLD_BASE,
+    ArmGeometry,
+    ArmModel,
+    IKBranch,
+    grasp_pose_world,
+)
 from world_server.robot.urdf import READY_Q_RAD
 
 G = IRB2000
+ARM = ArmModel()
 Q_MIN = np.array(G.q_min)
 Q_MAX = np.array(G.q_max)
 T_BASE_WORLD = np.linalg.inv(T_WORLD_BASE)
@@ -111,10 +119,10 @@ def test_select_uses_two_pi_equivalents_of_j4_and_j6():
     q = np.array([0.2, 0.1, 0.3, 3.0, -0.5, -3.0])
     solutions = inverse(G, forward(G, q))
     q_current = np.array([0.2, 0.1, 0.3, 3.3, -0.5, -3.3])  # past +-pi on j4 and j6
-    result = select(G, solutions, q_current, ANY_BRANCH)
+    result = select(G, solutions, q_current, branch=ANY_BRANCH)
     assert result.ok and result.reason == OK
     np.testing.assert_allclose(result.q, q, atol=1e-9)  # not q4 - 2 pi, q6 + 2 pi
-    far = select(G, solutions, q_current - [0, 0, 0, 2 * np.pi, 0, -2 * np.pi], ANY_BRANCH)
+    far = select(G, solutions, q_current - [0, 0, 0, 2 * np.pi, 0, -2 * np.pi], branch=ANY_BRANCH)
     np.testing.assert_allclose(far.q, q - [0, 0, 0, 2 * np.pi, 0, -2 * np.pi], atol=1e-9)
 
 
@@ -123,7 +131,7 @@ def test_catch_window_reachable_from_ready():
     for y_m in WINDOW_Y_M:
         for z_m in WINDOW_Z_M:
             target = catch_target(y_m, z_m)
-            result = solve(G, target, READY_Q_RAD, FRONT_NOFLIP)
+            result = solve(ARM, target, READY_Q_RAD)
             assert result.ok, (y_m, z_m, result.reason)
             assert within_limits(G, result.q)
             assert branch_of(G, result.q) == FRONT_NOFLIP
@@ -142,8 +150,9 @@ def test_unreachable_poses_give_explicit_result():
     inside_fold[:3, 3] = [0.0, 0.0, G.c1] + (G.c4 + G.tool_length) * inside_fold[:3, 2]
     for T_base_tool in (too_far, inside_fold):
         assert len(inverse(G, T_base_tool)) == 0
-        result = solve(G, T_base_tool, READY_Q_RAD)
-        assert result.q is None and result.reason == UNREACHABLE
+        assert select(G, inverse(G, T_base_tool), READY_Q_RAD).reason == UNREACHABLE
+        result = solve(ARM, T_base_tool, READY_Q_RAD)
+        assert result.q is None and result.reason == NO_SOLUTION_ON_ARM_BRANCH
     # Geometrically reachable, but only past a joint limit (j2 / j5 here).
     below_floor = np.eye(4)
     below_floor[:3, :3] = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]  # tool pointing down
@@ -153,16 +162,17 @@ def test_unreachable_poses_give_explicit_result():
     for T_base_tool in (below_floor, behind_facing_away):
         assert len(inverse(G, T_base_tool)) == 8
         for branch in (FRONT_NOFLIP, ANY_BRANCH):
-            result = solve(G, T_base_tool, READY_Q_RAD, branch)
+            result = select(G, inverse(G, T_base_tool), READY_Q_RAD, branch=branch)
             assert result.q is None and result.reason == NO_SOLUTION_WITHIN_LIMITS
-    elbow_down = solve(G, catch_target(-0.1, 0.8), READY_Q_RAD, IKBranch(elbow_up=False))
+        assert solve(ARM, T_base_tool, READY_Q_RAD).reason == NO_SOLUTION_ON_ARM_BRANCH
+    elbow_down = select(G, inverse(G, catch_target(-0.1, 0.8)), READY_Q_RAD, branch=IKBranch(elbow_up=False))
     assert elbow_down.q is None and elbow_down.reason == NO_SOLUTION_WITHIN_LIMITS
 
 
 def test_no_solution_in_the_requested_branch():
     solutions = inverse(G, catch_target(-0.1, 0.8))
     back = solutions[[not branch_of(G, s).front for s in solutions]]
-    result = select(G, back, READY_Q_RAD, FRONT_NOFLIP)
+    result = select(G, back, READY_Q_RAD, branch=FRONT_NOFLIP)
     assert result.q is None and result.reason == NO_SOLUTION_IN_BRANCH
     assert select(G, np.empty((0, 6)), READY_Q_RAD).reason == UNREACHABLE
 
@@ -184,7 +194,9 @@ def test_within_limits_rows():
         (lambda: within_limits(G, np.zeros(3)), r"within_limits: .*got shape \(3,\)"),
         (lambda: select(G, np.zeros(6), np.zeros(6)), r"select: .*solutions .*got shape \(6,\)"),
         (lambda: select(G, np.zeros((2, 6)), np.zeros(7)), r"select: q_current.*got shape \(7,\)"),
-        (lambda: solve(G, np.eye(4), np.zeros((1, 6))), r"select: q_current.*got shape \(1, 6\)"),
+        (lambda: solve(ARM, np.eye(4), np.zeros((1, 6))), r"solve_many: q_near.*got shape \(1, 6\)"),
+        (lambda: ArmModel(branch=ANY_BRANCH), r"ArmModel.branch: expected a fully specified IK branch"),
+        (lambda: ArmModel(T_world_base_rows=np.eye(3)), r"ArmModel.T_world_base_rows: expected a finite 4x4"),
         (lambda: branch_of(G, np.zeros(2)), r"branch_of: q.*got shape \(2,\)"),
         (lambda: grasp_pose_world([1.0, 2.0]), r"p_world of shape \(3,\), got \(2,\)"),
         (lambda: dataclasses.replace(G, q_min=(0.0,) * 5), r"ArmGeometry.q_min: .*got 5"),
@@ -202,7 +214,7 @@ def test_geometry_is_frozen():
         G.c1 = 1.0  # type: ignore[misc]
 
 
-def test_solve_many_is_solve_for_each_pose():
+def test_solve_many_is_the_nearest_solution_of_the_branch_for_each_pose():
     rng = np.random.default_rng(40)
     n = 600
     T = np.tile(np.eye(4), (n, 1, 1))
@@ -210,10 +222,11 @@ def test_solve_many_is_solve_for_each_pose():
     T[:, :3, 3] = rng.uniform([-0.5, -1.5, -0.2], [2.0, 1.5, 2.2], (n, 3))
     q_current = READY_Q_RAD + rng.uniform(-0.5, 0.5, 6)
     for branch in (FRONT_NOFLIP, IKBranch(True, True, False), IKBranch(False, True, True)):
-        many = solve_many(G, T, q_current, branch)
+        many = solve_many(ArmModel(branch=branch), T, q_current)
         found = 0
         for i in range(n):
-            result = solve(G, T[i], q_current, branch)
+            # The reference: every closed-form solution, then the selection of the branch.
+            result = select(G, inverse(G, T[i]), q_current, branch=branch)
             if result.ok:
                 found += 1
                 np.testing.assert_allclose(many[i], result.q, atol=1e-9)
@@ -222,24 +235,6 @@ def test_solve_many_is_solve_for_each_pose():
         assert found > 50  # the comparison covers solutions, not just empty rows
 
 
-def test_solve_many_needs_a_fully_specified_branch_and_poses():
-    with pytest.raises(ValueError, match="fully specified branch"):
-        solve_many(G, np.eye(4)[None], READY_Q_RAD, ANY_BRANCH)
+def test_solve_many_needs_poses():
     with pytest.raises(ValueError, match=r"shape \(n, 4, 4\)"):
-        solve_many(G, np.eye(4), READY_Q_RAD)
-
-
-def test_solving_the_front_branch_alone_gives_what_the_full_solution_set_gives():
-    rng = np.random.default_rng(12)
-    branches = [FRONT_NOFLIP, IKBranch(front=True, elbow_up=False, noflip=None), IKBranch(front=True, noflip=False)]
-    reasons = set()
-    for _ in range(400):
-        T = forward(IRB2000, rng.uniform(-np.pi, np.pi, 6))
-        T[:3, 3] += rng.normal(0.0, 0.6, 3)  # some poses out of reach, some behind joint 1
-        q_now = rng.uniform(-1.0, 1.0, 6)
-        for branch in branches:
-            fast, full = solve(IRB2000, T, q_now, branch), select(IRB2000, inverse(IRB2000, T), q_now, branch)
-            assert fast.reason == full.reason
-            assert (fast.q is None and full.q is None) or np.array_equal(fast.q, full.q)
-            reasons.add(fast.reason)
-    assert len(reasons) >= 3  # reachable, and refused for more than one reason
+        solve_many(ARM, np.eye(4), READY_Q_RAD)

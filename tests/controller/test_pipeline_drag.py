@@ -35,7 +35,7 @@ def _run(planner, flight, frames, latency_s=0.06, seen=lambda k, cam: True):
     for k in range(frames):
         t = k / 30.0
         uv = {cam: project(Pc, flight(t)[:3]) for cam, Pc in P.items() if seen(k, cam)}
-        decisions.append(planner.plan(t, uv, latency_s))
+        decisions.append(planner.plan(t, uv, latency_s=latency_s))
     return decisions
 
 
@@ -73,7 +73,7 @@ def test_the_catch_is_reached_in_the_replayed_motion_when_the_planner_says_on_ti
     # The motion the robot controller makes of these commands, each taking effect 60 ms late.
     robot = CommandedMotion(np.deg2rad(READY_Q_DEG))
     for k, d in enumerate(decisions):
-        robot.command(k / 30.0 + 0.06, np.deg2rad(d.q_deg), d.t_arrive_s)
+        robot.command(k / 30.0 + 0.06, np.deg2rad(d.q_deg), t_arrive_s=d.t_arrive_s)
     last = decisions[-1]
     T_world_tool = T_WORLD_BASE @ forward(IRB2000, robot.state_at(last.crossing.t_P).q)
     miss = np.linalg.norm(T_world_tool[:3, 3] - flight(last.crossing.t_P)[:3])
@@ -88,7 +88,7 @@ def test_lost_frames_keep_the_last_command_with_its_timing():
     flight = _flight(throw, 0.014)
     planner = CatchPlanner(RIG, CATCHER)
     decisions = _run(planner, flight, 8)
-    lost = planner.plan(8 / 30.0, {}, 0.06)
+    lost = planner.plan(8 / 30.0, {}, latency_s=0.06)
     assert lost.status is DecisionStatus.SAMPLE_LOST
     np.testing.assert_array_equal(lost.q_deg, decisions[-1].q_deg)
     assert (lost.t_arrive_s, lost.t_close_s) == (decisions[-1].t_arrive_s, decisions[-1].t_close_s)
@@ -132,8 +132,8 @@ def test_on_rendered_frames_it_runs_every_stage():
     ("kwargs", "match"),
     [
         ({"planner": Planner.INTERCEPT}, "planner intercept needs estimator drag"),
-        ({"planner": "intercept"}, "planner must be a Planner"),
-        ({"estimator": Estimator.DRAG, "latency_s": -0.01}, r"latency_s must be in \[0, 1\] s"),
+        ({"planner": "intercept"}, "planner must be one of Planner"),
+        ({"estimator": Estimator.DRAG, "latency_s": -0.01}, r"latency must be in \[0, 1000\] ms"),
         ({"estimator": Estimator.DRAG, "drag_first_observations": 3}, "drag_first_observations must be >="),
     ],
 )

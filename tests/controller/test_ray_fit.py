@@ -93,5 +93,5 @@ def test_bad_shapes_are_programmer_errors(t, Ps, uvs, match):
 
 
 def test_unknown_estimator_is_rejected():
-    with pytest.raises(ValueError, match="estimator must be an Estimator"):
+    with pytest.raises(ValueError, match="estimator must be one of Estimator"):
         PlannerConfig(estimator="kalman")

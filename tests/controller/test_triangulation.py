@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from protocol.conventions import projection
-from vision_controller.cameras.triangulation import triangulate, triangulate_many
+from vision_controller.cameras.triangulation import StereoPair, triangulate
 from world_server.cell.layout import CAMERA_K, CAMERA_SIZE, T_WORLD_CAMERA
 
 P_A = projection(CAMERA_K["cam2"], T_WORLD_CAMERA["cam2"])
@@ -27,6 +27,14 @@ def visible_points(seed, n):
     return p[keep][:n]
 
 
+def triangulate_all(P_a, P_b, uv_a, uv_b):
+    """Every pair of detections through one ``StereoPair``: the points (NaN where none), and which."""
+    pair = StereoPair(P_a, P_b)
+    points = [pair.triangulate(a, b) for a, b in zip(uv_a, uv_b)]
+    valid = np.array([p is not None for p in points], dtype=bool)
+    return np.array([np.full(3, np.nan) if p is None else p for p in points]).reshape(-1, 3), valid
+
+
 def opencv_triangulate(uv_a, uv_b):
     h = cv2.triangulatePoints(P_A, P_B, uv_a.T.copy(), uv_b.T.copy())
     return (h[:3] / h[3]).T
@@ -40,23 +48,12 @@ def test_noise_free_projections_triangulate_back_to_the_point():
         np.testing.assert_allclose(triangulate(P_A, P_B, a, b), p, rtol=0, atol=1e-9)
 
 
-def test_many_agrees_with_single():
-    rng = np.random.default_rng(2)
-    p_world = visible_points(seed=2, n=300)
-    uv_a = project(P_A, p_world)[0] + rng.normal(0.0, 0.3, (300, 2))
-    uv_b = project(P_B, p_world)[0] + rng.normal(0.0, 0.3, (300, 2))
-    many, valid = triangulate_many(P_A, P_B, uv_a, uv_b)
-    assert many.shape == (300, 3) and valid.all()
-    single = np.array([triangulate(P_A, P_B, a, b) for a, b in zip(uv_a, uv_b)])
-    np.testing.assert_allclose(many, single, rtol=0, atol=1e-12)
-
-
 def test_scale_of_the_projection_matrices_does_not_matter():
     p_world = visible_points(seed=3, n=50)
     uv_a = project(P_A, p_world)[0] + 0.3
     uv_b = project(P_B, p_world)[0] - 0.3
-    reference, _ = triangulate_many(P_A, P_B, uv_a, uv_b)
-    scaled, valid = triangulate_many(-2.5 * P_A, 1e-3 * P_B, uv_a, uv_b)
+    reference, _ = triangulate_all(P_A, P_B, uv_a, uv_b)
+    scaled, valid = triangulate_all(-2.5 * P_A, 1e-3 * P_B, uv_a, uv_b)
     assert valid.all()
     np.testing.assert_allclose(scaled, reference, rtol=0, atol=1e-12)
 
@@ -65,7 +62,7 @@ def test_agrees_with_opencv_on_noise_free_detections():
     p_world = visible_points(seed=4, n=500)
     uv_a, _ = project(P_A, p_world)
     uv_b, _ = project(P_B, p_world)
-    ours, valid = triangulate_many(P_A, P_B, uv_a, uv_b)
+    ours, valid = triangulate_all(P_A, P_B, uv_a, uv_b)
     assert valid.all()
     np.testing.assert_allclose(ours, opencv_triangulate(uv_a, uv_b), rtol=0, atol=1e-7)
 
@@ -78,7 +75,7 @@ def test_agrees_with_opencv_on_noisy_detections():
     p_world = visible_points(seed=5, n=1000)
     uv_a = project(P_A, p_world)[0] + rng.normal(0.0, 0.3, (1000, 2))
     uv_b = project(P_B, p_world)[0] + rng.normal(0.0, 0.3, (1000, 2))
-    ours, valid = triangulate_many(P_A, P_B, uv_a, uv_b)
+    ours, valid = triangulate_all(P_A, P_B, uv_a, uv_b)
     assert valid.all()
     reference = opencv_triangulate(uv_a, uv_b)
     apart = np.linalg.norm(ours - reference, axis=1)
@@ -111,7 +108,7 @@ def test_identical_cameras_give_none():
         assert triangulate(P_A, P_A, a, a) is None  # the same ray twice: rank 4
         assert triangulate(P_A, P_A, a, a + [0.3, -0.2]) is None  # rays meet only at the centre
     for uv_b in (uv_a, uv_a + 0.3):
-        p, valid = triangulate_many(P_A, P_A, uv_a, uv_b)
+        p, valid = triangulate_all(P_A, P_A, uv_a, uv_b)
         assert not valid.any() and np.isnan(p).all()
 
 
@@ -133,7 +130,7 @@ def test_point_behind_the_cameras_gives_none():
     assert np.all(depth_a < 0) and np.all(depth_b < 0)
     for a, b in zip(uv_a, uv_b):
         assert triangulate(P_A, P_B, a, b) is None
-    p, valid = triangulate_many(P_A, P_B, uv_a, uv_b)
+    p, valid = triangulate_all(P_A, P_B, uv_a, uv_b)
     assert not valid.any()
 
 
@@ -143,14 +140,9 @@ def test_many_flags_only_the_bad_rows():
     uv_b, _ = project(P_B, p_world)
     uv_b[2] = project(P_B, np.array([[3.0, -0.2, 1.0]]))[0][0]
     uv_a[2] = project(P_A, np.array([[3.0, -0.2, 1.0]]))[0][0]
-    p, valid = triangulate_many(P_A, P_B, uv_a, uv_b)
+    p, valid = triangulate_all(P_A, P_B, uv_a, uv_b)
     np.testing.assert_array_equal(valid, [True, True, False, True, True])
     np.testing.assert_allclose(p[valid], p_world[valid], atol=1e-9)
-
-
-def test_empty_batch():
-    p, valid = triangulate_many(P_A, P_B, np.zeros((0, 2)), np.zeros((0, 2)))
-    assert p.shape == (0, 3) and valid.shape == (0,)
 
 
 @pytest.mark.parametrize(
@@ -169,36 +161,12 @@ def test_single_rejects_bad_arguments(args, match):
         triangulate(*args)
 
 
-@pytest.mark.parametrize(
-    ("uv_a", "uv_b", "match"),
-    [
-        (np.zeros(2), np.zeros((1, 2)), r"uv_a: expected .* \(N, 2\), got \(2,\)"),
-        (np.zeros((4, 2)), np.zeros((4, 3)), r"uv_b: expected .* \(N, 2\), got \(4, 3\)"),
-        (np.zeros((4, 2)), np.zeros((5, 2)), r"same number of pairs, got \(4, 2\) and \(5, 2\)"),
-    ],
-)
-def test_many_rejects_bad_arguments(uv_a, uv_b, match):
-    with pytest.raises(ValueError, match=match):
-        triangulate_many(P_A, P_B, uv_a, uv_b)
-
-
-def test_kept_camera_pairs_change_no_result_and_skip_no_check():
-    import vision_controller.cameras.triangulation as triangulation
-
-    p_world = visible_points(seed=5, n=50)
+def test_a_stereo_pair_is_checked_once_and_gives_what_triangulate_gives():
+    p_world = visible_points(seed=8, n=50)
     uv_a, _ = project(P_A, p_world)
     uv_b, _ = project(P_B, p_world)
-    triangulation._PAIRS.clear()
-    first = [triangulate(P_A, P_B, a, b) for a, b in zip(uv_a, uv_b)]
-    assert len(triangulation._PAIRS) == 1
-    for p, a, b in zip(first, uv_a, uv_b):
-        triangulation._PAIRS.clear()
-        assert np.array_equal(triangulate(P_A.copy(), P_B.copy(), a, b), p)
-    # The same bytes in another shape, or a broken matrix, still fail their checks after a hit.
-    with pytest.raises(ValueError, match=r"P_a: expected a 3x4 .* got shape \(4, 3\)"):
-        triangulate(P_A.reshape(4, 3), P_B, uv_a[0], uv_b[0])
+    pair = StereoPair(P_A, P_B)
+    for a, b in zip(uv_a, uv_b):
+        assert np.array_equal(pair.triangulate(a, b), triangulate(P_A, P_B, a, b))
     with pytest.raises(ValueError, match="P_b: contains non-finite"):
-        triangulate(P_A, np.full((3, 4), np.nan), uv_a[0], uv_b[0])
-    for i in range(3 * triangulation._PAIRS_KEPT):
-        triangulate(P_A, P_B * (1.0 + i), uv_a[0], uv_b[0])
-    assert len(triangulation._PAIRS) == triangulation._PAIRS_KEPT
+        StereoPair(P_A, np.full((3, 4), np.nan))

@@ -9,7 +9,7 @@ from harness import RunData
 from harness.report import build_report
 from harness.report_schema import validate_report
 from harness.settings import CONTROLLER, WORLD, RunSettings
-from vision_controller.config import CatchAt, ControllerConfig, Estimator, Planner
+from vision_controller.config import CatchAt, Estimator, Planner, catching_at
 from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
 
@@ -69,9 +69,8 @@ def test_the_controller_catches_where_the_profile_counts_a_catch_unless_told():
     assert catch_at(RunSettings(profile=Profile.THESIS)) == "plane"
     assert catch_at(RunSettings(profile=Profile.REAL)) == "region"
     assert catch_at(RunSettings(profile=Profile.THESIS, catch_at=CatchAt.REGION)) == "region"
-    one_plane = ControllerConfig(estimator=Estimator.DRAG, planner=Planner.INTERCEPT, catch_at=CatchAt.PLANE)
-    assert one_plane.planner_config().intercept.planes_x_m.tolist() == [-3.0]
-    assert len(ControllerConfig().planner_config().intercept.planes_x_m) > 1
+    assert catching_at(CatchAt.PLANE).planes_x_m.tolist() == [-3.0]
+    assert len(catching_at(CatchAt.REGION).planes_x_m) > 1
 
 
 def test_a_wrong_kind_of_setting_is_refused():

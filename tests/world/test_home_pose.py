@@ -5,7 +5,7 @@ import pytest
 
 from harness.settings import CONTROLLER, RunSettings
 from vision_controller.__main__ import cli
-from vision_controller.config import READY_Q_DEG, ControllerConfig
+from vision_controller.config import READY_Q_DEG, PlannerConfig
 from world_server.cell.profile import HOME_Q_DEG, CellConfig, Profile
 from world_server.cell.throws import WINDOWS, Window, generate_throws
 from world_server.lab import Lab
@@ -54,7 +54,7 @@ def test_the_harness_tells_the_controller_the_worlds_home_pose(settings, window)
     args = settings.process_args(CONTROLLER)
     given = [float(q) for q in args[args.index("--ready-pose") + 1].split(",")]
     np.testing.assert_array_equal(given, HOME_Q_DEG[window])  # to the bit
-    config = ControllerConfig(ready_q_deg=tuple(given)).planner_config()
+    config = PlannerConfig(ready_q_deg=tuple(given))
     np.testing.assert_array_equal(config.ready_q_deg, HOME_Q_DEG[window])
 
 
@@ -76,4 +76,4 @@ def test_a_ready_pose_outside_the_arms_ranges_is_a_one_line_error(value, capsys)
     assert cli(["--ready-pose", value, "--calibration-timeout", "0.1"]) == 2
     assert capsys.readouterr().err.startswith("vision-controller: ready pose must be 6 joint angles (deg) in the arm")
     with pytest.raises(ValueError, match="ready pose must be 6 joint angles"):
-        ControllerConfig(ready_q_deg=(0.0,) * 5)
+        PlannerConfig(ready_q_deg=(0.0,) * 5)

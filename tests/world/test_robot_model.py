@@ -10,8 +10,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vision_controller.arm import model as arm
-from vision_controller.arm.ik_selection import FRONT_NOFLIP, branch_of, solve, within_limits
+from vision_controller.arm.ik_selection import branch_of, solve, within_limits
 from vision_controller.arm.kinematics import forward, inverse
+from vision_controller.arm.model import FRONT_NOFLIP, ArmModel
 from world_server.cell import layout
 from world_server.robot import urdf as robot
 
@@ -113,7 +114,7 @@ def test_every_ik_solution_matches_pybullet_fk(bullet):
 
 def test_ready_pose_is_the_front_noflip_solution_at_window_centre():
     T_base_tool = np.linalg.inv(arm.T_WORLD_BASE) @ arm.grasp_pose_world([-3.0, -0.1, 0.8])
-    result = solve(G, T_base_tool, robot.READY_Q_RAD, FRONT_NOFLIP)
+    result = solve(ArmModel(geometry=G), T_base_tool, robot.READY_Q_RAD)
     assert result.ok
     assert np.max(np.abs(np.rad2deg(result.q) - robot.READY_Q_DEG)) <= 0.005 + 1e-9
     in_limits = [q for q in inverse(G, T_base_tool) if branch_of(G, q) == FRONT_NOFLIP and within_limits(G, q)]

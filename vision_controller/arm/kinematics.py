@@ -31,8 +31,6 @@ COS_SLACK = 1e-12
 # Joint vectors closer than this (rad) are one solution: at full stretch / fold the two elbow
 # branches coincide.
 _SAME_SOLUTION_RAD = 1e-12
-# A wrist centre this close (m) to joint 1's axis is on it: front and back are not told apart.
-_ON_AXIS_M = 1e-6
 # A T_base_tool whose rotation is further than this from orthonormal is a caller's bug.
 _ROTATION_TOLERANCE = 1e-6
 
@@ -165,7 +163,7 @@ def _wrist_branches(M: np.ndarray) -> list[tuple[float, float, float]]:
     return [(q4, q5, q6), (q4 + np.pi, -q5, q6 + np.pi)]
 
 
-def inverse(geometry: ArmGeometry, T_base_tool, front_only: bool = False) -> np.ndarray:
+def inverse(geometry: ArmGeometry, T_base_tool) -> np.ndarray:
     """Every joint solution placing the grasp point at a pose.
 
     Parameters
@@ -173,10 +171,6 @@ def inverse(geometry: ArmGeometry, T_base_tool, front_only: bool = False) -> np.
     geometry : ArmGeometry
     T_base_tool : array-like, shape (4, 4)
         The wanted TCP pose in the base frame (rigid transform, m).
-    front_only : bool
-        Only the solutions with the wrist centre in front of joint 1's axis (the same ones, in the
-        same order, as they come first otherwise), unless the wrist centre lies on that axis,
-        where front and back meet: then all.
 
     Returns
     -------
@@ -210,8 +204,7 @@ def inverse(geometry: ArmGeometry, T_base_tool, front_only: bool = False) -> np.
     k = np.hypot(g.c3, g.a2)
     psi = elbow_psi(g)
     solutions: list[np.ndarray] = []
-    reaches = (rho,) if front_only and rho > _ON_AXIS_M else (rho, -rho)  # front, back
-    for r in reaches:
+    for r in (rho, -rho):  # front, back
         q1 = np.arctan2(c[1], c[0]) - np.arctan2(g.b, r)
         dx, dz = r - g.a1, c[2] - g.c1
         cos_phi3 = (dx**2 + dz**2 - g.c2**2 - k**2) / (2.0 * g.c2 * k)

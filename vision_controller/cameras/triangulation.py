@@ -19,11 +19,10 @@ def _check_projection(name: str, P: np.ndarray) -> np.ndarray:
     return P
 
 
-def _check_pixels(name: str, uv: np.ndarray, ndim: int) -> np.ndarray:
+def _check_pixels(name: str, uv: np.ndarray) -> np.ndarray:
     uv = np.asarray(uv, dtype=float)
-    if uv.ndim != ndim or uv.shape[-1] != 2:
-        expected = "(2,)" if ndim == 1 else "(N, 2)"
-        raise ValueError(f"{name}: expected pixel coordinates of shape {expected}, got {uv.shape}")
+    if uv.shape != (2,):
+        raise ValueError(f"{name}: expected pixel coordinates of shape (2,), got {uv.shape}")
     if not np.all(np.isfinite(uv)):
         raise ValueError(f"{name}: contains non-finite values")
     return uv
@@ -96,8 +95,8 @@ class StereoPair:
         ValueError
             If a pixel has the wrong shape or holds non-finite values.
         """
-        uv_a = _check_pixels("uv_a", uv_a, 1)
-        uv_b = _check_pixels("uv_b", uv_b, 1)
+        uv_a = _check_pixels("uv_a", uv_a)
+        uv_b = _check_pixels("uv_b", uv_b)
         C, _, rank, _ = np.linalg.lstsq(self._system(uv_a, uv_b), self._B, rcond=None)
         if rank < 5 or self._same_centre or not np.all(C[3:] * self._depth_signs > 0.0):
             return None
