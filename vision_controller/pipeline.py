@@ -217,7 +217,9 @@ class CatchPlanner:
             return self._keep(DecisionStatus.COLLECTING_SAMPLES, uv, p_world)
         with timed(timings, "identification"):
             t, P, uvs = zip(*self._observations)
-            drag = identify_with_drag(np.array(t), np.array(P), np.array(uvs), self._drag, self._drag_config)
+            drag = identify_with_drag(
+                np.array(t), np.array(P), np.array(uvs), previous=self._drag, config=self._drag_config
+            )
         if drag is None:
             return self._keep(DecisionStatus.IDENTIFICATION_DEGENERATE, uv, p_world)
         self._drag = drag

@@ -64,7 +64,10 @@ def test_controller_answers_pairs_and_survives_bad_images(process_log):
             )
             for cam in frames
         }
-        proc = start_module("vision_controller", "--world", WORLD, "--connect", endpoint(port), log_path=log)
+        # The thesis's pipeline: it answers each pair at once, with no robot state to wait for.
+        proc = start_module(
+            "vision_controller", "--profile", "thesis", "--world", WORLD, "--connect", endpoint(port), log_path=log
+        )
         try:
             token = keys.liveliness(WORLD, keys.ROLE_CONTROLLER)
             assert wait_until(

@@ -41,7 +41,7 @@ def _frame_by_frame(t, Ps, uvs, config=DragFitConfig()):
     estimate = None
     for frame_t in np.unique(t)[1:]:
         seen = t <= frame_t + 1e-12
-        estimate = identify_with_drag(t[seen], Ps[seen], uvs[seen], estimate, config)
+        estimate = identify_with_drag(t[seen], Ps[seen], uvs[seen], previous=estimate, config=config)
     return estimate
 
 
@@ -79,7 +79,7 @@ def test_a_single_outlier_detection_is_rejected():
         # As if that detection had never been made; a plain least-squares fit is thrown.
         others = np.arange(len(t)) != i
         without = _frame_by_frame(t[others], Ps[others], uvs[others])
-        plain = identify_with_drag(t, Ps, bad, None, DragFitConfig(huber_sigmas=1e9, gate_sigmas=1e9))
+        plain = identify_with_drag(t, Ps, bad, config=DragFitConfig(huber_sigmas=1e9, gate_sigmas=1e9))
         p_bad, p_without, p_plain = (e.flight(0.7).at([0.6])[0][0] for e in (estimate, without, plain))
         assert np.linalg.norm(p_bad - p_without) < 5e-4
         assert np.linalg.norm(p_plain - p_without) > 2e-3
@@ -104,7 +104,7 @@ def test_warm_start_reaches_the_cold_fit():
     throw = generate_throws(1, seed=15)[0]
     t, Ps, uvs = _observe(_flight(throw, K_NOMINAL), 15, np.random.default_rng(4), sigma_px=0.5)
     warm = _frame_by_frame(t, Ps, uvs)
-    cold = identify_with_drag(t, Ps, uvs, None, DragFitConfig(first_iterations=20))
+    cold = identify_with_drag(t, Ps, uvs, config=DragFitConfig(first_iterations=20))
     tolerance = np.array([1e-4] * 3 + [1e-3] * 3 + [2e-4])
     assert np.all(np.abs(warm.state - cold.state) <= tolerance), warm.state - cold.state
 
@@ -145,7 +145,7 @@ def test_a_previous_estimate_of_a_later_start_is_rejected():
     t, Ps, uvs = _observe(_flight(throw, K_NOMINAL), 6)
     later = identify_with_drag(t[4:], Ps[4:], uvs[4:])
     with pytest.raises(ValueError, match="is after the first observation"):
-        identify_with_drag(t, Ps, uvs, later)
+        identify_with_drag(t, Ps, uvs, previous=later)
 
 
 @pytest.mark.parametrize(
@@ -200,7 +200,7 @@ def test_early_observations_are_not_gated_against_an_early_estimate():
         estimate = None
         for frame_t in np.unique(t)[1:]:
             seen = t <= frame_t + 1e-12
-            estimate = identify_with_drag(t[seen], Ps[seen], uvs[seen], estimate)
+            estimate = identify_with_drag(t[seen], Ps[seen], uvs[seen], previous=estimate)
             gated += np.count_nonzero(~estimate.inliers)
         sigmas.append(estimate.sigma_px)
     assert gated == 0

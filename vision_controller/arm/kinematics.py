@@ -1,8 +1,5 @@
-"""Closed-form forward and inverse kinematics of an ortho-parallel arm with a spherical wrist.
-
-Frames, zero pose and the derivation: ``docs/robot.md``. Branch choice and joint ranges are
-``ik_selection``'s.
-"""
+"""Closed-form forward and inverse kinematics of an ortho-parallel arm with a spherical wrist;
+frames, zero pose and derivation in ``docs/robot.md``, branch choice in ``ik_selection``."""
 
 from __future__ import annotations
 

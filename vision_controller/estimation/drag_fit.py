@@ -173,6 +173,7 @@ def identify_with_drag(
     t_s,
     P,
     uv,
+    *,
     previous: DragEstimate | None = None,
     config: DragFitConfig = DragFitConfig(),
     g: float = GRAVITY_M_S2,

@@ -23,7 +23,7 @@ def rig_from(infos: dict[str, protocol.CameraInfo]) -> StereoRig:
 
 
 def fetch_calibration(
-    session: zenoh.Session, world_id: str, timeout_s: float, rejections: Rejections
+    session: zenoh.Session, world_id: str, *, timeout_s: float, rejections: Rejections
 ) -> dict[str, protocol.CameraInfo] | None:
     """Ask the world for both cameras' calibration; None if it has not answered within ``timeout_s``.
 

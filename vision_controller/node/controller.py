@@ -140,7 +140,10 @@ class VisionController:
         elif self._world_lost:
             # A world that comes back may have been restarted: take its calibration afresh.
             infos = fetch_calibration(
-                self.session, self.config.world_id, self.config.calibration_timeout_s, self.rejections
+                self.session,
+                self.config.world_id,
+                timeout_s=self.config.calibration_timeout_s,
+                rejections=self.rejections,
             )
             if infos is None:
                 log.error("world is back but sent no calibration; keeping the previous one")
@@ -314,7 +317,9 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
     rejections = Rejections(RateLimitedLog(log))
     with zenoh.open(zenoh_config) as session:
         log.info("fetching calibration of %s from world %r", ", ".join(CAMERA_IDS), config.world_id)
-        infos = fetch_calibration(session, config.world_id, config.calibration_timeout_s, rejections)
+        infos = fetch_calibration(
+            session, config.world_id, timeout_s=config.calibration_timeout_s, rejections=rejections
+        )
         if infos is None:
             log.error(
                 "no camera calibration from world %r within %.0f s", config.world_id, config.calibration_timeout_s

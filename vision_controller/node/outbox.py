@@ -58,7 +58,9 @@ class Outbox:
         )
         self._publisher.put(protocol.encode(command))
         self._trace_publisher.put(
-            protocol.encode(trace_message(throw_id, frame, t_s, decision, timings, self.rejections.total()))
+            protocol.encode(
+                trace_message(throw_id, frame, t_s, decision, timings=timings, rejected=self.rejections.total())
+            )
         )
         if decision.status in (DecisionStatus.PREDICTED, DecisionStatus.TOO_LATE):
             log.debug("throw %d frame %d: grasp %s after %d samples", throw_id, frame, crossing.point, decision.samples)

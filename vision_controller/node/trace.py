@@ -32,7 +32,7 @@ class StageTimes:
 
 
 def trace_message(
-    throw_id: int, frame: int, t_s: float, decision, timings: dict[str, float], rejected: int
+    throw_id: int, frame: int, t_s: float, decision, *, timings: dict[str, float], rejected: int
 ) -> protocol.ControllerTrace:
     e, crossing = decision.estimate, decision.crossing
     return protocol.ControllerTrace(
