@@ -48,7 +48,9 @@ def _measure(world_prefix, controller_prefix, world_zenoh, controller_zenoh, ech
         tmp / "world.log",
     )
     controller = _spawn(
-        controller_prefix, ["-m", "vision_controller", "--world", "bench", *controller_zenoh], tmp / "controller.log"
+        controller_prefix,
+        ["-m", "vision_controller", "--profile", "thesis", "--world", "bench", *controller_zenoh],
+        tmp / "controller.log",
     )
     try:
         if world.wait(600) != 0:

@@ -56,7 +56,8 @@ def recorded(tmp_path_factory) -> Recorded:
                 # comes only once the world is visible from the recorder's session.
                 assert wait_until(lambda: transport.is_alive(session, WORLD, keys.ROLE_WORLD), 20), "no world"
                 controller = start_module(
-                    "vision_controller", "--world", WORLD, "--connect", ep, log_path=out / "controller.log"
+                    *("vision_controller", "--profile", "thesis", "--world", WORLD, "--connect", ep),
+                    log_path=out / "controller.log",
                 )
                 ended = lambda: [protocol.decode(p) for k, p in received if k == keys.throw_event(WORLD)]
                 assert wait_until(lambda: sum(e.event == "end" for e in ended()) == THROWS, 60), "run stalled"
@@ -72,7 +73,9 @@ def recorded(tmp_path_factory) -> Recorded:
 def _replay_into_controller(path: Path, log_path: Path, world: str, **kwargs) -> mcap.ReplayResult:
     """Replay the world side of ``path`` into a fresh controller of world ``world`` on a free port."""
     ep = endpoint(free_port())
-    controller = start_module("vision_controller", "--world", world, "--connect", ep, log_path=log_path)
+    controller = start_module(
+        "vision_controller", "--profile", "thesis", "--world", world, "--connect", ep, log_path=log_path
+    )
     try:
         return mcap.replay(zenoh_config(listen=[ep]), ReplaySettings(path, ReplaySide.WORLD, world, **kwargs))
     finally:

@@ -25,7 +25,9 @@ def test_a_recorded_20_throw_run_replays_bit_exactly_and_reports_from_the_file(t
     assert "throws: 20 started, 20 ended" in inspected.stdout
 
     port = free_port()
-    controller = start_module("vision_controller", "--connect", endpoint(port), log_path=process_log("controller"))
+    controller = start_module(
+        "vision_controller", "--profile", "thesis", "--connect", endpoint(port), log_path=process_log("controller")
+    )
     try:
         replayed = _catchlab("replay", str(mcap), "--only", "world", "--fast", "--check", "--listen", endpoint(port))
     finally:

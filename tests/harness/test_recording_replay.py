@@ -104,7 +104,9 @@ def test_replay_without_a_controller_fails_clearly(recorded):
 
 def test_replay_fails_clearly_when_the_controller_dies_midway(recorded, tmp_path):
     ep = endpoint(free_port())
-    controller = start_module("vision_controller", "--world", WORLD, "--connect", ep, log_path=tmp_path / "c.log")
+    controller = start_module(
+        "vision_controller", "--profile", "thesis", "--world", WORLD, "--connect", ep, log_path=tmp_path / "c.log"
+    )
     answered = []
     try:
         with zenoh.open(zenoh_config(connect=[ep], listen=[endpoint(free_port())])) as session:

@@ -185,6 +185,8 @@ def secured_run(pki, tmp_path, process_log, tag, *, attack=False, world_acl=True
                 assert not states, "the world started throwing for an intruder's liveliness token"
         controller = start_module(
             "vision_controller",
+            "--profile",
+            "thesis",
             "--world",
             WORLD,
             "--zenoh-config",
@@ -289,6 +291,8 @@ def test_the_secured_pair_catches_through_a_router(pki, tmp_path, process_log):
         procs.append(
             start_module(
                 "vision_controller",
+                "--profile",
+                "thesis",
                 "--world",
                 WORLD,
                 "--zenoh-config",

@@ -93,7 +93,14 @@ def _run(out: Path, *, viewer: bool) -> Run:
             with Recorder(mcap, session, WORLD, settings={"throws": THROWS}):
                 assert wait_until(lambda: transport.is_alive(session, WORLD, keys.ROLE_WORLD), 30), "no world"
                 controller = start_module(
-                    "vision_controller", "--world", WORLD, "--connect", ep, log_path=out / "controller.log"
+                    "vision_controller",
+                    "--profile",
+                    "thesis",
+                    "--world",
+                    WORLD,
+                    "--connect",
+                    ep,
+                    log_path=out / "controller.log",
                 )
                 ends = lambda: [p for k, p in heard if k == keys.throw_event(WORLD) and b"end" in p]
                 assert wait_until(lambda: len(ends()) == THROWS, 90), "the run stalled"
@@ -298,7 +305,7 @@ def real_rrd(tmp_path_factory) -> Path:
                 assert wait_until(lambda: transport.is_alive(session, WORLD, keys.ROLE_WORLD), 30), "no world"
                 controller = start_module(
                     "vision_controller",
-                    *("--world", WORLD, "--connect", ep, "--estimator", "drag", "--planner", "intercept"),
+                    *("--profile", "real", "--world", WORLD, "--connect", ep),
                     log_path=out / "controller.log",
                 )
                 assert view.wait_for_throws(THROWS, threading.Event(), timeout_s=120), "the run stalled"

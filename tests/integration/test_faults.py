@@ -102,7 +102,13 @@ class Cell:
         self._controller_runs += 1
         connect = ("--connect", self.ep, *(("--connect", self.own_ep) if linked else ()))
         self.controller = start_module(
-            "vision_controller", "--world", self.world_id, *connect, log_path=self.controller_log()
+            "vision_controller",
+            "--profile",
+            "thesis",
+            "--world",
+            self.world_id,
+            *connect,
+            log_path=self.controller_log(),
         )
 
     def start(self, *, linked: bool = False) -> None:

@@ -50,7 +50,14 @@ def test_world_holds_and_ends_the_throw_when_the_controller_dies_then_carries_on
             )
             controllers.append(
                 start_module(
-                    "vision_controller", "--world", world_id, "--connect", ep, log_path=process_log("controller1")
+                    "vision_controller",
+                    "--profile",
+                    "thesis",
+                    "--world",
+                    world_id,
+                    "--connect",
+                    ep,
+                    log_path=process_log("controller1"),
                 )
             )
             assert _next_event(events).event == "start"
@@ -74,7 +81,14 @@ def test_world_holds_and_ends_the_throw_when_the_controller_dies_then_carries_on
             assert states.try_recv() is None
             controllers.append(
                 start_module(
-                    "vision_controller", "--world", world_id, "--connect", ep, log_path=process_log("controller2")
+                    "vision_controller",
+                    "--profile",
+                    "thesis",
+                    "--world",
+                    world_id,
+                    "--connect",
+                    ep,
+                    log_path=process_log("controller2"),
                 )
             )
             results = []
@@ -95,7 +109,9 @@ def test_controller_starts_afresh_when_the_world_dies_and_returns(process_log):
     ep = endpoint(port)
     world_args = ("--world", world_id, "--throws", "2", "--seed", "5", "--listen", ep)
     controller_log = process_log("controller")
-    controller = start_module("vision_controller", "--world", world_id, "--connect", ep, log_path=controller_log)
+    controller = start_module(
+        "vision_controller", "--profile", "thesis", "--world", world_id, "--connect", ep, log_path=controller_log
+    )
     worlds = [start_module("world_server", *world_args, log_path=process_log("world1"))]
     try:
         with zenoh.open(zenoh_config(connect=[ep])) as session:

@@ -39,6 +39,8 @@ def test_two_worlds_through_one_router_stay_apart(process_log):
                 procs.append(
                     start_module(
                         "vision_controller",
+                        "--profile",
+                        "thesis",
                         "--world",
                         w,
                         "--mode",

@@ -70,7 +70,16 @@ def test_world_and_controller_on_two_hosts_catch_over_tcp(hosts, process_log):
     )
     controller = _start_in(
         hosts.b,
-        ["-m", "vision_controller", "--world", "twohost", "--connect", f"tcp/{ADDR_WORLD}:{PORT}"],
+        [
+            "-m",
+            "vision_controller",
+            "--profile",
+            "thesis",
+            "--world",
+            "twohost",
+            "--connect",
+            f"tcp/{ADDR_WORLD}:{PORT}",
+        ],
         process_log("controller"),
     )
     try:
@@ -116,7 +125,16 @@ def test_a_two_second_link_cut_is_survived(hosts, process_log, tmp_path):
         time.sleep(1.0)  # the probe's subscriptions reach the world
         controller = _start_in(
             hosts.b,
-            ["-m", "vision_controller", "--world", "cut", "--connect", f"tcp/{ADDR_WORLD}:{PORT}"],
+            [
+                "-m",
+                "vision_controller",
+                "--profile",
+                "thesis",
+                "--world",
+                "cut",
+                "--connect",
+                f"tcp/{ADDR_WORLD}:{PORT}",
+            ],
             process_log("controller"),
         )
 

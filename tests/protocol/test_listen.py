@@ -108,7 +108,9 @@ def test_real_processes_listen_only_where_asked(process_log):
         assert wait_until(lambda: ("tcp", "127.0.0.1", port) in listening(world.pid), 60.0), "world never listened"
         assert settled_listening(world.pid) == {("tcp", "127.0.0.1", port)}
         controller_log = process_log("controller")
-        controller = start_module("vision_controller", "--world", "listen", "--connect", ep, log_path=controller_log)
+        controller = start_module(
+            "vision_controller", "--profile", "thesis", "--world", "listen", "--connect", ep, log_path=controller_log
+        )
         assert wait_until(lambda: "ready" in controller_log.read_text(errors="replace"), 60.0)
         assert settled_listening(controller.pid) == set()
     finally:
