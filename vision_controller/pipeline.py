@@ -24,7 +24,7 @@ from vision_controller.estimation.regression import ThrowEstimate, identify, ide
 from vision_controller.perception.tracking import BallTracker, Tracked
 from vision_controller.planning.catch_choice import choose, committed
 from vision_controller.planning.decision import Decision
-from vision_controller.planning.interception import CatchCandidate, candidate_table, still_meets
+from vision_controller.planning.interception import CandidateTable, CatchCandidate, candidate_table, still_meets
 
 __all__ = ["CatchPlanner", "Detected", "StereoRig", "timed"]
 
@@ -234,32 +234,11 @@ class CatchPlanner:
             crossing = Crossing(t_P=t_P, X_P=float(cfg.X_P), Y_P=float(point[1]), Z_P=float(point[2]))
             return self._command_plane(crossing, uv, p_world, estimate, timings, drag_k_per_m=drag.k_per_m)
         with timed(timings, "ik"):
-            kept = None
-            if self._choice is not None:
-                kept = still_meets(
-                    self._choice,
-                    drag,
-                    flight,
-                    motion=self._motion,
-                    t_effect_s=self._t_effect_s,
-                    arm=cfg.arm,
-                    config=cfg.intercept,
-                )
+            kept = None if self._choice is None else self._still_meets(drag, flight)
             if kept is None:
                 # Committed, the choice can only fall on the last one's pose: no other is weighed.
                 is_committed = committed(self._choice, self._t_effect_s, cfg.intercept)
-                options = candidate_table(
-                    drag,
-                    flight,
-                    motion=self._motion,
-                    t_effect_s=self._t_effect_s,
-                    q_near=np.deg2rad(self._q_deg),
-                    arm=cfg.arm,
-                    config=cfg.intercept,
-                    pose_key=self._choice.pose_key if is_committed else None,
-                )
-                row, on_time = choose(options, self._t_effect_s, previous=self._choice, config=cfg.intercept)
-                choice = None if row is None else options.row(row)
+                options, choice, on_time = self._choose(drag, flight, self._choice.pose_key if is_committed else None)
         if kept is not None:
             return self._command_intercept(kept, kept.on_time, uv, p_world, estimate, new_target=False)
         if choice is None:
@@ -272,6 +251,36 @@ class CatchPlanner:
             detail = f"none of {len(options)} catch candidates reachable"
             return self._keep(DecisionStatus.UNREACHABLE, uv, p_world, estimate, detail)
         return self._command_intercept(choice, on_time, uv, p_world, estimate, new_target=True)
+
+    def _still_meets(self, drag: DragEstimate, flight) -> CatchCandidate | None:
+        """The last choice, if keeping its command still catches on the newest estimate."""
+        cfg = self.config
+        return still_meets(
+            self._choice,
+            drag,
+            flight,
+            motion=self._motion,
+            t_effect_s=self._t_effect_s,
+            arm=cfg.arm,
+            config=cfg.intercept,
+        )
+
+    def _choose(self, drag: DragEstimate, flight, pose_key) -> tuple[CandidateTable, CatchCandidate | None, bool]:
+        """This frame's candidates (only those of ``pose_key`` if given), the one to command, and
+        whether it is on time."""
+        cfg = self.config
+        options = candidate_table(
+            drag,
+            flight,
+            motion=self._motion,
+            t_effect_s=self._t_effect_s,
+            q_near=np.deg2rad(self._q_deg),
+            arm=cfg.arm,
+            config=cfg.intercept,
+            pose_key=pose_key,
+        )
+        row, on_time = choose(options, self._t_effect_s, previous=self._choice, config=cfg.intercept)
+        return options, None if row is None else options.row(row), on_time
 
     def _command_intercept(
         self, choice: CatchCandidate, on_time: bool, uv: dict, p_world, estimate: ThrowEstimate, new_target: bool

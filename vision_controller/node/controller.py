@@ -79,16 +79,14 @@ class VisionController:
         # Whether the world's liveliness token is here: only then do throws start. It was when the
         # calibration came; the subscriber below says when it goes (and comes back).
         self._world_present = True
-        self._resources = ExitStack()
-        with ExitStack() as on_failure:
-            on_failure.push(self._resources)
-            self._outbox = self._resources.enter_context(Outbox(session, w, rejections))
-            self.intake = self._resources.enter_context(
+        with ExitStack() as stack:  # all undeclared again if one fails
+            self._outbox = stack.enter_context(Outbox(session, w, rejections))
+            self.intake = stack.enter_context(
                 Intake(session, w, rejections, self._check_image, robot_states=self._uses_state)
             )
             # Declared last: a world that sees the token may rely on the subscriptions above.
-            self._resources.enter_context(session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_CONTROLLER)))
-            on_failure.pop_all()
+            stack.enter_context(session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_CONTROLLER)))
+            self._resources = stack.pop_all()
 
     def __enter__(self) -> VisionController:
         return self

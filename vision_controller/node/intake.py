@@ -56,19 +56,17 @@ class Intake:
         self._kinds = {keys.throw_event(w): protocol.ThrowEvent}
         if robot_states:
             self._kinds[keys.robot_state(w)] = protocol.RobotState
-        self._subscriptions = ExitStack()
-        with ExitStack() as on_failure:
-            on_failure.push(self._subscriptions)
+        with ExitStack() as stack:  # both undeclared again if one fails
             # Only the remote world's: never this session's own commands and traces.
-            self._subscriptions.enter_context(
+            stack.enter_context(
                 session.declare_subscriber(keys.everything(w), self._on_sample, allowed_origin=zenoh.Locality.REMOTE)
             )
-            self._subscriptions.enter_context(
+            stack.enter_context(
                 session.liveliness().declare_subscriber(
                     keys.liveliness(w, keys.ROLE_WORLD), self._on_world_token, history=True
                 )
             )
-            on_failure.pop_all()
+            self._subscriptions = stack.pop_all()
 
     def __enter__(self) -> Intake:
         return self

@@ -25,16 +25,12 @@ class Outbox:
 
     def __init__(self, session: zenoh.Session, world_id: str, rejections: Rejections):
         self.rejections = rejections
-        self._publishers = ExitStack()
-        with ExitStack() as on_failure:
-            on_failure.push(self._publishers)
+        with ExitStack() as stack:  # both undeclared again if one fails
             self._publisher, self._trace_publisher = (
-                self._publishers.enter_context(
-                    session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-                )
+                stack.enter_context(session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK))
                 for key in (keys.robot_command(world_id), keys.controller_trace(world_id))
             )
-            on_failure.pop_all()
+            self._publishers = stack.pop_all()
 
     def __enter__(self) -> Outbox:
         return self
