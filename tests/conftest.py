@@ -1,7 +1,8 @@
 """Shared helpers for tests that run the real processes over Zenoh on loopback.
 
 Starting and stopping processes is the harness's own code (harness.processes), so the tests
-exercise what the harness does.
+exercise what the harness does. A test that starts a process must be marked ``slow``
+(``process_rule`` fails it otherwise), so ``make test-fast`` runs only the rest.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from harness.processes import free_port
 __all__ = ["REPO", "endpoint", "free_port", "start_module", "stop_process", "wait_until", "zenoh_config"]
 
 REPO = Path(__file__).resolve().parents[1]
+
+pytest_plugins = ("pytester", "process_rule")
 
 
 def endpoint(port: int) -> str:
@@ -42,6 +45,8 @@ def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> int:
 
 
 def wait_until(predicate, timeout_s: float, interval_s: float = 0.05):
+    """Poll ``predicate`` until it returns something true or ``timeout_s`` passes; its last value.
+    Assert the result: a timeout returns it false and says nothing itself."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = predicate()

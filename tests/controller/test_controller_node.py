@@ -87,16 +87,16 @@ def test_controller_answers_pairs_and_survives_bad_images(process_log):
                     got.append(sample)
                 return len(got) >= 3
 
-            wait_until(three_answers, 30)
+            assert wait_until(three_answers, 30), f"{len(got)} of 3 commands came"
             assert proc.poll() is None, "controller died"
             answers = [protocol.decode(s.payload.to_bytes(), expected=protocol.JointCommand) for s in got]
             assert [(c.throw_id, c.frame) for c in answers] == [(0, 0), (0, 1), (0, 2)]
             for c in answers:
                 np.testing.assert_array_equal(c.q_deg, READY_Q_DEG)  # fewer than 6 samples: ready pose
                 assert c.grasp_world is None
-            trace = protocol.decode(
-                wait_until(traces.try_recv, 10).payload.to_bytes(), expected=protocol.ControllerTrace
-            )
+            sample = wait_until(traces.try_recv, 10)
+            assert sample is not None, "no trace"
+            trace = protocol.decode(sample.payload.to_bytes(), expected=protocol.ControllerTrace)
             assert trace.frame == 0 and trace.samples == 1 and trace.status == "collecting samples"
             assert np.linalg.norm(trace.uv_cam2 - true_uv["cam2"]) < 0.3
             assert np.linalg.norm(trace.p_world - [-1.2, -0.05, 1.05]) < 5e-3

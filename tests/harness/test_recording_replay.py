@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import re
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -109,11 +110,13 @@ def test_replay_fails_clearly_when_the_controller_dies_midway(recorded, tmp_path
     try:
         with zenoh.open(zenoh_config(connect=[ep], listen=[endpoint(free_port())])) as session:
             session.declare_subscriber(keys.robot_command(WORLD), lambda s: answered.append(s))
-            killer = threading.Thread(target=lambda: wait_until(lambda: len(answered) >= 5, 20) and controller.kill())
-            killer.start()
-            with pytest.raises(mcap.ReplayFailed, match=r"the live controller went away at throw \d+ frame \d+$"):
-                mcap.replay(zenoh_config(listen=[ep]), ReplaySettings(recorded.path, answer_timeout_s=1.0))
-            killer.join()
+            with ThreadPoolExecutor(1) as pool:
+                settings = ReplaySettings(recorded.path, answer_timeout_s=1.0)
+                replaying = pool.submit(mcap.replay, zenoh_config(listen=[ep]), settings)
+                assert wait_until(lambda: len(answered) >= 5, 20), f"{len(answered)} of 5 answers came"
+                controller.kill()
+                with pytest.raises(mcap.ReplayFailed, match=r"the live controller went away at throw \d+ frame \d+$"):
+                    replaying.result(timeout=120)
     finally:
         stop_process(controller)
 

@@ -55,11 +55,11 @@ def test_world_holds_and_ends_the_throw_when_the_controller_dies_then_carries_on
             )
             assert _next_event(events).event == "start"
             # Kill the controller mid-flight (frame 5), the hard way: no goodbye on the wire.
-            wait_until(
+            assert wait_until(
                 lambda: (s := states.try_recv()) is not None and protocol.decode(s.payload.to_bytes()).frame >= 5,
                 30,
                 0.005,
-            )
+            ), "the world never reached frame 5"
             controllers[0].send_signal(signal.SIGKILL)
             killed_at = time.monotonic()
             end = _next_event(events, 10)
@@ -100,11 +100,11 @@ def test_controller_starts_afresh_when_the_world_dies_and_returns(process_log):
     try:
         with zenoh.open(zenoh_config(connect=[ep])) as session:
             states = session.declare_subscriber(keys.robot_state(world_id), zenoh.handlers.FifoChannel(4096))
-            wait_until(
+            assert wait_until(
                 lambda: (s := states.try_recv()) is not None and protocol.decode(s.payload.to_bytes()).frame >= 8,
                 60,
                 0.005,
-            )
+            ), "the world never reached frame 8"
             worlds[0].send_signal(signal.SIGKILL)
             assert wait_until(lambda: "world lost" in controller_log.read_text(), 10)
             assert controller.poll() is None

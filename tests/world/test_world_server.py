@@ -79,7 +79,7 @@ def test_world_serves_calibration_frames_and_follows_commands_at_the_speed_limit
                     infos[info.camera_id] = info
             return len(infos) == 2
 
-        wait_until(fetch_calibration, timeout_s=30.0, interval_s=0.2)
+        assert wait_until(fetch_calibration, timeout_s=30.0, interval_s=0.2), f"calibration of {sorted(infos)} only"
         assert set(infos) == {"cam2", "cam3"}
         for info in infos.values():
             assert (info.width, info.height) == (320, 240)
@@ -159,7 +159,7 @@ def test_an_awaited_observer_holds_the_first_throw_until_its_token_is_there(tmp_
     try:
         with zenoh.open(zenoh_config(connect=[endpoint(port)])) as session:
             events = _fifo(session, keys.throw_event(WORLD))
-            wait_until(lambda: transport.is_alive(session, WORLD, keys.ROLE_WORLD), timeout_s=30.0)
+            assert wait_until(lambda: transport.is_alive(session, WORLD, keys.ROLE_WORLD), timeout_s=30.0), "no world"
             controller = session.liveliness().declare_token(keys.liveliness(WORLD, keys.ROLE_CONTROLLER))
             with pytest.raises(AssertionError, match="nothing received"):
                 _recv(events, timeout_s=1.5)  # a controller alone does not start the run
