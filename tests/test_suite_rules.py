@@ -114,9 +114,8 @@ def test_a_test_that_starts_a_process_unmarked_fails(pytester, monkeypatch):
     result.assert_outcomes(passed=3, failed=1, errors=1)  # a failing setup is an error
     result.stdout.fnmatch_lines(
         [
-            "*test_unmarked_starts_one starts a process but is not marked slow*-c pass",
             "*test_unmarked_uses_the_fixture_a_slow_test_set_up starts a process but is not marked slow*"
             "(fixture server)",
-        ],
-        consecutive=False,
-    )
+            "*test_unmarked_starts_one starts a process but is not marked slow*-c pass",
+        ]
+    )  # pytest lists the errors before the failures
