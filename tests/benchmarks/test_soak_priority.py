@@ -56,6 +56,7 @@ def test_the_prefix_is_restored_when_the_block_fails(monkeypatch, tmp_path):
     assert started == [[sys.executable, "-c", "pass"]]
 
 
+@pytest.mark.slow
 def test_a_prefix_that_fails_says_why():
     with pytest.raises(RuntimeError, match="cannot run processes behind sh -c .*: nope"):
         processes.check_prefix(("sh", "-c", "echo nope >&2; exit 3", "sh"))
@@ -70,6 +71,7 @@ needs_root_and_setpriv = pytest.mark.skipif(
 
 
 @needs_root_and_setpriv
+@pytest.mark.slow
 def test_realtime_scheduling_works_here_and_fails_clearly_without_cap_sys_nice():
     processes.check_prefix(processes.fifo_prefix(10))
     without = ("setpriv", "--bounding-set=-sys_nice", *processes.fifo_prefix(10))
@@ -82,6 +84,7 @@ def _soak(*args: str, prefix: tuple[str, ...] = ()) -> subprocess.CompletedProce
     return subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_the_soak_refuses_a_bad_priority_before_it_starts():
     done = _soak("--priority", "0")
     assert done.returncode == 2
@@ -89,6 +92,7 @@ def test_the_soak_refuses_a_bad_priority_before_it_starts():
 
 
 @needs_root_and_setpriv
+@pytest.mark.slow
 def test_the_soak_says_where_realtime_scheduling_is_not_permitted():
     done = _soak("--priority", "5", prefix=("setpriv", "--bounding-set=-sys_nice"))
     assert done.returncode == 2

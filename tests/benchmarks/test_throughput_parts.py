@@ -190,6 +190,7 @@ def test_stage_times_add_up_and_know_their_stages():
         times.add("thinking", 1.0)
 
 
+@pytest.mark.slow
 def test_a_realtime_run_reports_its_clock_and_a_lockstep_run_does_not():
     realtime = evaluate(RunSettings(throws=2, seed=3, clock=Clock.REALTIME, profile=Profile.THESIS))
     lockstep = evaluate(RunSettings(throws=1, seed=3, profile=Profile.THESIS))
@@ -216,6 +217,7 @@ def _throughput():
 
 
 @pytest.mark.parametrize("profile", list(Profile))
+@pytest.mark.slow
 def test_the_benchmarks_bound_does_the_runs_own_work(profile):
     """The render-and-physics bound replays the run's commands through the world's own episode:
     every throw ends exactly as it did in the run, so the bound renders the same frames."""

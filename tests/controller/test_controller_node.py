@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import zenoh
 from conftest import endpoint, free_port, start_module, stop_process, wait_until, zenoh_config
 
@@ -10,6 +11,8 @@ import protocol
 from protocol import keys
 from vision_controller.config import READY_Q_DEG
 from world_server.lab import Lab
+
+pytestmark = pytest.mark.slow  # every test here starts the real processes
 
 WORLD = "ctest"
 

@@ -81,12 +81,14 @@ def _assert_pngs(paths, names):
         assert width >= 800 and height >= 400, f"{path.name}: {width}x{height} px is too small to read"
 
 
+@pytest.mark.slow
 def test_every_figure_of_a_real_run_is_a_png(run3, tmp_path):
     paths = draw_figures(run3, tmp_path / "figs")
     _assert_pngs(paths, THROW_FIGURES + RUN_FIGURES)
     assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == sorted(THROW_FIGURES + RUN_FIGURES)
 
 
+@pytest.mark.slow
 def test_a_throw_without_kept_images_skips_fig12_and_says_so(run3, tmp_path, caplog):
     throw_id = next(r.throw_id for r in run3.finished if not r.images)
     with caplog.at_level(logging.INFO, logger="harness.figures"):
@@ -108,12 +110,14 @@ def _stripped(data: RunData) -> RunData:
     return data
 
 
+@pytest.mark.slow
 def test_a_throw_with_nothing_recorded_still_draws(run3, tmp_path):
     data = _stripped(run3)
     paths = draw_figures(data, tmp_path, throw_id=data.finished[0].throw_id)
     _assert_pngs(paths, [n for n in THROW_FIGURES if n != "fig12_segmentation.png"] + RUN_FIGURES)
 
 
+@pytest.mark.slow
 def test_an_unfinished_throw_and_missing_calibration_still_draw(run3, tmp_path):
     data = _stripped(run3)
     data.cameras = {}
@@ -140,11 +144,13 @@ def test_a_run_without_throws_draws_only_the_histogram(tmp_path):
     assert paths[0].read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_an_unknown_throw_is_refused(run3, tmp_path):
     with pytest.raises(ValueError, match=r"throw_id 99 is not in the run \(throws \[0, 1, 2\]\)"):
         draw_figures(run3, tmp_path, throw_id=99)
 
 
+@pytest.mark.slow
 def test_draw_sweep_writes_a_png(run3, tmp_path):
     summary = build_report(run3)["summary"]
     rng = np.random.default_rng(3)
@@ -170,6 +176,7 @@ def test_draw_sweep_needs_one_summary_per_level(tmp_path):
         draw_sweep("pixel_noise", [0.0, 1.0], [{}], tmp_path / "x.png")
 
 
+@pytest.mark.slow
 def test_project_world_matches_the_controllers_projection(run3):
     from protocol.conventions import projection
 
@@ -182,6 +189,7 @@ def test_project_world_matches_the_controllers_projection(run3):
         np.testing.assert_allclose(project_world(camera, p_world), uvw[in_front, :2] / uvw[in_front, 2:], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_project_world_drops_points_behind_the_camera_and_checks_shapes(run3):
     camera = run3.cameras["cam2"]
     centre = camera.T_world_camera[:3, 3]
@@ -191,12 +199,14 @@ def test_project_world_drops_points_behind_the_camera_and_checks_shapes(run3):
         project_world(camera, behind)
 
 
+@pytest.mark.slow
 def test_importing_the_figures_leaves_matplotlib_state_alone():
     code = "import sys, harness.figures; print('matplotlib.pyplot' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
 
+@pytest.mark.slow
 def test_every_figure_of_a_real_profile_run_is_a_png(real2, tmp_path):
     for record in real2.finished:
         paths = draw_figures(real2, tmp_path / str(record.throw_id), throw_id=record.throw_id)
@@ -205,6 +215,7 @@ def test_every_figure_of_a_real_profile_run_is_a_png(real2, tmp_path):
         assert _png_size(tmp_path / str(record.throw_id) / "fig16_catch_plane.png")[1] >= 1200
 
 
+@pytest.mark.slow
 def test_a_real_throw_without_an_end_or_ground_truth_still_draws_its_gripper(real2, tmp_path):
     data = copy.deepcopy(real2)
     record = data.finished[0]
@@ -220,6 +231,7 @@ def _joint_lines(ax) -> list:
     return [line for line in ax.get_lines() if line.get_label().startswith("joint ")]
 
 
+@pytest.mark.slow
 def test_the_joint_figure_plots_the_robots_reported_speeds_and_their_differences(real2):
     record = real2.finished[0]
     fig = joint_motion_figure(record, "test")
@@ -236,6 +248,7 @@ def test_the_joint_figure_plots_the_robots_reported_speeds_and_their_differences
         np.testing.assert_allclose(acc_lines[j].get_ydata(), 100.0 * np.array(acc) / robot.JOINT_ACC_RAD_S2[j])
 
 
+@pytest.mark.slow
 def test_the_real_cells_arm_keeps_to_its_limits_and_the_catcher_uses_them(real2):
     peaks = []
     for record in real2.finished:
@@ -292,6 +305,7 @@ def test_the_fingers_close_at_their_stroke_rate():
     assert closed_at(closing, None, 1.0) == 1.0
 
 
+@pytest.mark.slow
 def test_carried_forward_one_frame_the_gripper_and_the_ball_meet_the_next_frame(real2):
     for record in real2.finished:
         states, truth = record.states, record.truth
@@ -307,6 +321,7 @@ def test_carried_forward_one_frame_the_gripper_and_the_ball_meet_the_next_frame(
             assert np.linalg.norm(ball - truth[k + 1].ball_world) < 0.001, (record.throw_id, k)
 
 
+@pytest.mark.slow
 def test_at_the_first_contact_the_ball_touches_the_link_the_world_names(real2):
     contacts = [r for r in real2.finished if r.end.contact_link in robot.GRIPPER_LINKS]
     assert contacts, "no throw touched the gripper"

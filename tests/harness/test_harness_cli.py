@@ -10,9 +10,12 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from conftest import REPO, wait_until
 
 from harness.report import validate_report
+
+pytestmark = pytest.mark.slow  # every test here starts the real processes
 
 
 def _catchlab(*args: str, **kwargs) -> subprocess.Popen:

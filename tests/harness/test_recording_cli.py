@@ -5,7 +5,10 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
 from conftest import REPO, endpoint, free_port, start_module, stop_process
+
+pytestmark = pytest.mark.slow  # every test here starts the real processes
 
 
 def _catchlab(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -41,6 +41,7 @@ def _leaves(value, where=""):
 # --- the real run ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_report_of_a_real_run_validates_and_is_plain_json(report3):
     validate_report(report3)
     for where, value in _leaves(report3):
@@ -51,6 +52,7 @@ def test_report_of_a_real_run_validates_and_is_plain_json(report3):
     validate_report(json.loads(text))
 
 
+@pytest.mark.slow
 def test_every_field_is_present(report3):
     assert report3["schema_version"] == 1
     assert report3["settings"]["seed"] == 1
@@ -92,6 +94,7 @@ def test_every_field_is_present(report3):
     assert set(summary["stage_median_ms"]) == set(STAGES)
 
 
+@pytest.mark.slow
 def test_real_run_numbers_agree_with_the_run_data(run3, report3):
     finished = run3.finished
     summary = report3["summary"]
@@ -129,6 +132,7 @@ def test_real_run_numbers_agree_with_the_run_data(run3, report3):
     assert summary["prediction_error_at_sample_12_m"]["max"] < 0.012
 
 
+@pytest.mark.slow
 def test_write_report_round_trips(report3, tmp_path):
     path = write_report(report3, tmp_path / "out" / "report.json")
     assert json.loads(path.read_text()) == report3

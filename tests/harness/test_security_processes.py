@@ -20,6 +20,8 @@ import protocol
 from harness import net
 from protocol import keys, transport
 
+pytestmark = pytest.mark.slow  # every test here starts the real processes
+
 SEED, THROWS = 5, 3
 
 

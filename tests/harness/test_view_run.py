@@ -37,6 +37,8 @@ from harness.view.settings import Display, ViewOutput, ViewSettings  # noqa: E40
 from protocol import keys, transport  # noqa: E402
 from world_server.robot import urdf as robot  # noqa: E402
 
+pytestmark = pytest.mark.slow  # every test here starts the real processes
+
 WORLD = "view"
 THROWS = 2
 WORLD_ARGS = ["--throws", str(THROWS), "--seed", "3", "--clock", "lockstep"]

@@ -86,6 +86,7 @@ def test_bad_settings_are_refused(make, message):
         make()
 
 
+@pytest.mark.slow
 def test_the_web_viewer_serves_the_stream_after_it_ended_and_stops_when_told(quiet_home):
     output = ViewOutput(display=Display.WEB, web_port=free_port(), grpc_port=free_port())
     rec = open_recording(output, name="web test")

@@ -9,6 +9,8 @@ from harness import RunFailed, RunSettings, run_loopback
 from vision_controller.config import Estimator
 from world_server.cell.profile import Profile
 
+pytestmark = pytest.mark.slow  # every test here starts the real processes
+
 
 def test_catches_at_least_19_of_20_seeded_throws(tmp_path):
     result = run_loopback(RunSettings(throws=20, seed=7, profile=Profile.THESIS, log_dir=tmp_path))

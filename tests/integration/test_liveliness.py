@@ -5,11 +5,14 @@ from __future__ import annotations
 import signal
 import time
 
+import pytest
 import zenoh
 from conftest import endpoint, free_port, start_module, stop_process, wait_until, zenoh_config
 
 import protocol
 from protocol import keys
+
+pytestmark = pytest.mark.slow  # every test here starts the real processes
 
 
 def _events(session, world):

@@ -7,12 +7,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from conftest import REPO
 
 BIN = Path(sys.executable).parent
 PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 
 
+@pytest.mark.slow
 def test_make_demo_catches_and_prints_a_line_per_throw():
     result = subprocess.run(["make", "demo"], cwd=REPO, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -23,6 +25,7 @@ def test_make_demo_catches_and_prints_a_line_per_throw():
     assert caught and int(caught.group(1)) >= 9  # the real cell's extended window (95.5 % of 200 throws)
 
 
+@pytest.mark.slow
 def test_console_scripts_exist_and_document_their_options():
     for script, options in (
         ("world-server", ("--throws-file", "--clock", "--centroid-noise", "--zenoh-config")),
@@ -35,6 +38,7 @@ def test_console_scripts_exist_and_document_their_options():
             assert option in result.stdout, (script, option)
 
 
+@pytest.mark.slow
 def test_every_catchlab_subcommand_in_the_readme_and_docs_exists():
     text = "\n".join(page.read_text() for page in PAGES)
     used = set(re.findall(r"\bcatchlab ([a-z][a-z-]*)\b", text)) - {"is", "the"}

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
 import zenoh
 from conftest import endpoint, free_port, start_module, stop_process, zenoh_config
 
 from protocol import keys
+
+pytestmark = pytest.mark.slow  # every test here starts the real processes
 
 
 def test_two_worlds_through_one_router_stay_apart(process_log):

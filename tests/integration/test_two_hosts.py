@@ -20,10 +20,13 @@ from conftest import REPO, stop_process, wait_until
 from harness import processes
 from harness.net.netns import VethPair, veth_pair
 
-pytestmark = pytest.mark.skipif(
-    os.geteuid() != 0 or shutil.which("ip") is None,
-    reason="needs root and iproute2 to create network namespaces (ip netns, veth)",
-)
+pytestmark = [
+    pytest.mark.slow,  # every test here starts the real processes
+    pytest.mark.skipif(
+        os.geteuid() != 0 or shutil.which("ip") is None,
+        reason="needs root and iproute2 to create network namespaces (ip netns, veth)",
+    ),
+]
 
 ADDR_WORLD, ADDR_CONTROLLER = "10.231.7.1", "10.231.7.2"
 PORT = 7447

@@ -192,6 +192,7 @@ def test_every_module_declares_all():
     assert protocol.keys is sys.modules["protocol.keys"]
 
 
+@pytest.mark.slow
 def test_imports_neither_pybullet_nor_opencv_nor_zenoh_unasked():
     code = (
         "import sys, protocol; assert 'zenoh' not in sys.modules; "

@@ -96,6 +96,7 @@ def test_command_line_defaults_listen_only_where_the_process_says():
     assert told.get_json("listen/endpoints") == "[]"
 
 
+@pytest.mark.slow
 def test_real_processes_listen_only_where_asked(process_log):
     port = free_port()
     ep = endpoint(port)

@@ -163,6 +163,7 @@ def test_two_sessions_exchange_a_message_over_loopback():
         assert decode(sample.payload.to_bytes(), expected=JointCommand) == sent
 
 
+@pytest.mark.slow
 def test_the_documented_client_example_runs(tmp_path):
     """docs/protocol.md's client example, against a stand-in world built from this package."""
     text = (REPO / "docs" / "protocol.md").read_text()

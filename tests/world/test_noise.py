@@ -81,6 +81,7 @@ def test_a_shifted_render_moves_the_detection_and_leaves_the_physics_alone(lab):
     np.testing.assert_array_equal(lab.ball_world(), after_shifted)  # same trajectory, bit for bit
 
 
+@pytest.mark.slow
 def test_lockstep_run_with_lost_frames_completes_without_timeouts(tmp_path):
     data = run_loopback(
         RunSettings(
@@ -101,6 +102,7 @@ def test_lockstep_run_with_lost_frames_completes_without_timeouts(tmp_path):
     assert sum(r.caught for r in data.finished) >= 3
 
 
+@pytest.mark.slow
 def test_a_seeded_lockstep_run_with_lost_frames_is_reproducible(tmp_path):
     runs = [
         run_loopback(

@@ -23,6 +23,8 @@ from world_server.lab import Lab
 from world_server.physics.drag import draw_drag_k
 from world_server.robot import urdf as robot
 
+pytestmark = pytest.mark.slow  # every test here starts the real processes
+
 WORLD = "realtest"
 SEED = 5
 LATENCY_S = 0.060

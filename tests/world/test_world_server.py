@@ -14,6 +14,8 @@ from protocol import keys, transport
 from world_server.cell.throws import Throw, crossing
 from world_server.robot import urdf as robot
 
+pytestmark = pytest.mark.slow  # every test here starts the real processes
+
 WORLD = "itest"
 THROW = Throw(x0=0.02, y0=-0.03, z0=1.01, v0=6.3, theta=np.deg2rad(16.0), phi=np.deg2rad(92.0))
 FRAME_STEP_DEG = np.rad2deg(robot.JOINT_SPEED_RAD_S) / 30.0  # per-frame motion at the speed limit
