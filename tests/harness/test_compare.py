@@ -64,6 +64,7 @@ def test_prediction_errors_are_binned_by_the_time_left_at_their_frame():
     assert rows[0]["median_m"] is None and rows[-1]["to_s"] is None and not math.isinf(rows[-2]["to_s"])
 
 
+@pytest.mark.slow
 def test_both_pipelines_run_every_condition_on_the_same_throws(tmp_path):
     run = RunSettings(throws=2, seed=4)
     grid = conditions([Profile.THESIS], [Window.STANDARD], [0.0, 1.0], [0.0])

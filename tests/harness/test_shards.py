@@ -50,6 +50,7 @@ def single():
     return evaluation
 
 
+@pytest.mark.slow
 def test_two_jobs_give_the_single_pairs_report_throw_for_throw(single, tmp_path):
     seen = []
     parallel = evaluate(dataclasses.replace(SETTINGS, jobs=2, report=tmp_path / "r.json"), seen.append)
@@ -62,6 +63,7 @@ def test_two_jobs_give_the_single_pairs_report_throw_for_throw(single, tmp_path)
     assert parallel.data.world_stats["throws"] == 4 and sorted(parallel.data.throws) == [0, 1, 2, 3]
 
 
+@pytest.mark.slow
 def test_ray_tasks_give_the_single_pairs_report(single, monkeypatch):
     ray = pytest.importorskip("ray")
     monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
@@ -76,6 +78,7 @@ def test_ray_tasks_give_the_single_pairs_report(single, monkeypatch):
     assert _differences(on_ray.report, single.report) == []
 
 
+@pytest.mark.slow
 def test_a_throws_file_is_shared_as_it_is(tmp_path):
     """A shard's world reads the same file and serves its slice (the file's throws are not copied)."""
     throws = [
@@ -212,6 +215,7 @@ def test_the_command_line_refuses_a_recording_of_several_pairs(capsys, tmp_path)
     assert not (tmp_path / "r.mcap").exists()
 
 
+@pytest.mark.slow
 def test_the_learning_catcher_run_per_throw_gives_the_single_pairs_report_on_two_jobs():
     settings = RunSettings(
         throws=4,
