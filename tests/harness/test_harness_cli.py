@@ -82,6 +82,8 @@ def test_a_killed_controller_fails_the_run_with_a_message_not_a_hang(tmp_path):
             proc.kill()
     assert proc.returncode == 1
     assert "run failed" in err and "vision controller exited" in err
+    # The duration is the feature (a failure, not a hang): the 200 throws would take minutes; 60 s
+    # leaves a loaded 2-core machine ample time to notice the exit and stop the world.
     assert time.monotonic() - started < 60
 
 

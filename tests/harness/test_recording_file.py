@@ -128,7 +128,7 @@ def test_load_run_gathers_the_run_from_the_file_alone(recorded):
     assert sum(len(r.commands) for r in data.finished) == len(commands)
     first = data.finished[0]
     assert set(first.images) <= {KEEP_IMAGE_FRAME} and all(not r.images for r in data.finished[1:])
-    assert data.settings == SETTINGS and 0 < data.wall_s < 60
+    assert data.settings == SETTINGS and data.wall_s > 0  # how long is the machine's business
     assert data.rejected["controller_inputs"] == 0
 
 

@@ -121,6 +121,8 @@ def test_record_stops_after_its_duration(tmp_path):
     started = time.monotonic()
     settings = RecordSettings(path, "quiet", duration_s=0.3, run_settings={"seed": 4})
     assert mcap.record(zenoh_config(listen=[endpoint(free_port())]), settings, threading.Event()) == 0
+    # The duration is the feature: it records at least its 0.3 s, then stops by itself; the 5 s
+    # bound only tells stopping from hanging, with room for a session's start on a loaded machine.
     assert 0.3 <= time.monotonic() - started < 5
     inspection = mcap.inspect(path)
     assert not inspection.end.truncated and inspection.messages == 0

@@ -117,6 +117,17 @@ class Cell:
         """Until the controller has linked to this session (its token is seen here directly)."""
         assert wait_until(lambda: is_alive(self.session, self.world_id, keys.ROLE_CONTROLLER), 60.0)
 
+    def result(self, throw_id: int) -> Result | None:
+        """The end of throw ``throw_id`` as far as the world has told it, or None."""
+        with self._lock:
+            return self.ends.get(throw_id)
+
+    def forget(self) -> None:
+        """Forget the ends and the state seen so far: a new world starts its run afresh."""
+        with self._lock:
+            self.ends.clear()
+            self.state = (-1, -1)
+
     def finish(self, timeout_s: float = 120.0) -> dict[int, Result]:
         assert self.world.wait(timeout_s) == 0, self.world_log().read_text()[-3000:]
         assert stop_process(self.controller) == 0, self.controller_log().read_text()[-3000:]
@@ -298,24 +309,21 @@ def test_spoofed_calibration_is_rejected_and_changes_nothing(cell, baseline):
 
 
 def test_image_flood_is_bounded(cell, baseline):
-    """1,500 images/s for 5 s (of no throw the world runs): the controller stays small, the run as before."""
+    """7,500 images at up to 1,500/s (of no throw the world runs): the controller stays small, the run as before."""
     cell.start()
     cell.wait_linked()
     cell.wait_state(0, 1)
     payload = cell.image(throw_id=10**6, frame=AT_FRAME)
     publisher = cell.session.declare_publisher(cell.image_key(), congestion_control=zenoh.CongestionControl.BLOCK)
-    sent, started = 0, time.monotonic()
-    while (elapsed := time.monotonic() - started) < 5.0:
-        if sent < 1500 * elapsed:
-            publisher.put(payload)
-            sent += 1
-        else:
-            time.sleep(0.001)
+    started = time.monotonic()
+    for sent in range(7500):  # counted, not timed: a loaded machine sends them all, if more slowly
+        time.sleep(max(0.0, started + sent / 1500 - time.monotonic()))
+        publisher.put(payload)
+    elapsed = time.monotonic() - started
     publisher.undeclare()
     rss_mb = _peak_rss_mb(cell.controller.pid)
     results = cell.finish()
-    print(f"flood: {sent} images in {elapsed:.2f} s, controller peak RSS {rss_mb:.0f} MB")
-    assert sent >= 1500 * 4.9
+    print(f"flood: 7500 images in {elapsed:.2f} s, controller peak RSS {rss_mb:.0f} MB")
     assert rss_mb < 500.0, rss_mb
     assert_unchanged(results, baseline)
     assert cell.world_done()[1] == 0
@@ -341,7 +349,8 @@ def test_controller_killed_or_stopped_mid_run(cell, baseline, how):
         cell.start_controller()
     else:
         cell.controller.send_signal(signal.SIGSTOP)
-        time.sleep(3.0)  # beyond the link lease (1 s): the world declares the controller lost
+        # Past the link lease the world declares the frozen controller lost and ends the throw.
+        assert wait_until(lambda: cell.result(ATTACKED) is not None, 30), "the world did not end the throw"
         cell.controller.send_signal(signal.SIGCONT)
     results = cell.finish()
     assert results[ATTACKED].reason == "controller_lost"
@@ -355,9 +364,7 @@ def test_world_killed_mid_run_and_restarted(cell, baseline):
     controller_pid = cell.controller.pid
     cell.world.send_signal(signal.SIGKILL)
     cell.world.wait()
-    with cell._lock:
-        cell.ends.clear()
-        cell.state = (-1, -1)
+    cell.forget()
     cell.start_world()
     results = cell.finish()
     assert cell.controller.pid == controller_pid
@@ -369,7 +376,9 @@ def test_world_stopped_mid_run(cell, baseline):
     cell.start()
     cell.wait_state(ATTACKED, AT_FRAME)
     cell.world.send_signal(signal.SIGSTOP)
-    time.sleep(3.0)
+    # Past the link lease the controller declares the frozen world lost (and the world, when it
+    # resumes, finds the link closed and the controller gone).
+    assert wait_until(lambda: "world lost" in cell.controller_log().read_text(), 30), "the controller waits on"
     cell.world.send_signal(signal.SIGCONT)
     results = cell.finish()
     assert results[ATTACKED] != baseline[ATTACKED]

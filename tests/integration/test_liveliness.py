@@ -11,6 +11,7 @@ from conftest import endpoint, free_port, start_module, stop_process, wait_until
 
 import protocol
 from protocol import keys
+from protocol.transport import LINK_LEASE_MS
 
 pytestmark = pytest.mark.slow  # every test here starts the real processes
 
@@ -68,7 +69,11 @@ def test_world_holds_and_ends_the_throw_when_the_controller_dies_then_carries_on
             end = _next_event(events, 10)
             noticed_s = time.monotonic() - killed_at
             assert end.event == "end" and end.throw_id == 0 and end.reason == "controller_lost"
-            assert end.caught is False and noticed_s < 1.5
+            assert end.caught is False
+            # The duration is the feature: a dead controller stops the robot within the link lease
+            # (LINK_LEASE_MS, 1 s; a killed process's socket even closes at once). The 0.5 s beyond
+            # it is for a loaded 2-core machine, where the world's event loop may wait its turn.
+            assert noticed_s < LINK_LEASE_MS / 1000 + 0.5, noticed_s
             # No frames while nobody is there to catch.
             time.sleep(1.0)
             while states.try_recv() is not None:
