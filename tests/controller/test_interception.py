@@ -157,7 +157,7 @@ def test_the_last_command_is_kept_while_it_still_meets_the_ball():
     # The same estimate: kept, meeting the ball where the arm will be.
     kept = still_meets(first, estimate, flight, motion, 0.2, CONFIG)
     assert kept is not None and kept.pose_key == first.pose_key
-    assert kept.miss_m < 1e-6 or not kept.on_time
+    assert kept.on_time and kept.miss_m < 1e-6  # the arm, on its way in time, meets the ball exactly
     # Estimates a few millimetres apart keep it; centimetres apart do not.
     for shift_m, keeps in ((0.004, True), (0.05, False)):
         moved = _estimate(throw, 0.014)

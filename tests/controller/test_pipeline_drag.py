@@ -1,6 +1,7 @@
 """The catcher (estimator drag, planner intercept) through the pipeline, without Zenoh."""
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -39,6 +40,20 @@ def _run(planner, flight, frames, latency_s=0.06, seen=lambda k, cam: True):
     return decisions
 
 
+def _assert_a_plan(decision, truth, within_m):
+    """What either outcome of a planned frame pair must satisfy: its crossing lies on the true
+    flight (``truth(t)[:3]``, the world position at t) within ``within_m``; PREDICTED says nothing
+    more, TOO_LATE says how late the arm arrives (the command is a best effort)."""
+    assert decision.status in (DecisionStatus.PREDICTED, DecisionStatus.TOO_LATE), decision.status
+    crossing = decision.crossing
+    miss_m = np.linalg.norm(np.asarray(crossing.point) - truth(crossing.t_P)[:3])
+    assert miss_m < within_m, (decision.status, miss_m)
+    if decision.status is DecisionStatus.PREDICTED:
+        assert decision.detail == ""
+    else:
+        assert re.fullmatch(r"best effort: the arm arrives -?\d+ ms late", decision.detail), decision.detail
+
+
 def test_the_catcher_moves_from_the_second_frame_pair_and_ends_on_the_ball_facing_it():
     rng = np.random.default_rng(1)
     for throw in generate_throws(6, seed=31):
@@ -48,7 +63,8 @@ def test_the_catcher_moves_from_the_second_frame_pair_and_ends_on_the_ball_facin
         assert decisions[0].status is DecisionStatus.COLLECTING_SAMPLES
         np.testing.assert_array_equal(decisions[0].q_deg, READY_Q_DEG)
         assert decisions[0].t_arrive_s is None and decisions[0].t_close_s is None
-        assert all(d.status in (DecisionStatus.PREDICTED, DecisionStatus.TOO_LATE) for d in decisions[1:])
+        for decision in decisions[1:]:
+            _assert_a_plan(decision, flight, within_m=0.01)  # exact pixels: within 1 cm
         last = decisions[-1]
         t_catch = last.crossing.t_P
         # The commanded pose puts the TCP where the ball will be then (or, the command kept, close
@@ -97,8 +113,10 @@ def test_lost_frames_keep_the_last_command_with_its_timing():
 def test_one_camera_frames_keep_it_predicting():
     throw = generate_throws(1, seed=34)[0]
     planner = CatchPlanner(RIG, CATCHER)
-    decisions = _run(planner, _flight(throw, 0.014), 12, seen=lambda k, cam: k < 3 or cam == ("cam2", "cam3")[k % 2])
-    assert all(d.status in (DecisionStatus.PREDICTED, DecisionStatus.TOO_LATE) for d in decisions[3:])
+    flight = _flight(throw, 0.014)
+    decisions = _run(planner, flight, 12, seen=lambda k, cam: k < 3 or cam == ("cam2", "cam3")[k % 2])
+    for decision in decisions[3:]:
+        _assert_a_plan(decision, flight, within_m=0.01)
 
 
 def test_drag_with_the_plane_planner_catches_at_the_thesis_plane():
@@ -122,7 +140,7 @@ def test_on_rendered_frames_it_runs_every_stage():
         for k in range(10):
             lab.place_ball(position(throw, k / 30.0))
             decision = planner.step(k / 30.0, {cam: lab.render(cam) for cam in ("cam2", "cam3")})
-    assert decision.status in (DecisionStatus.PREDICTED, DecisionStatus.TOO_LATE)
+    _assert_a_plan(decision, lambda t: position(throw, t), within_m=0.05)  # a vacuum throw, detected in renders
     assert decision.latency_s == CATCHER.latency_s  # no measurement given: the prior
     assert decision.drag_k_per_m < 0.014  # a vacuum throw pulls k below the prior
     assert set(planner.timings) >= {"segmentation", "identification", "prediction", "ik", "frame_pair"}

@@ -101,7 +101,7 @@ def test_pixel_rows_count_from_the_top():
     np.testing.assert_allclose(triangulate(P_A, P_B, uv_a, uv_b), p_high[0], rtol=0, atol=1e-9)
     height = CAMERA_SIZE[1]
     from_bottom = triangulate(P_A, P_B, [uv_a[0], height - uv_a[1]], [uv_b[0], height - uv_b[1]])
-    assert from_bottom is None or np.linalg.norm(from_bottom - p_high[0]) > 0.1
+    assert from_bottom is not None and np.linalg.norm(from_bottom - p_high[0]) > 0.1  # the rays meet, lower down
 
 
 def test_identical_cameras_give_none():

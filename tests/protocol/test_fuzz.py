@@ -172,7 +172,10 @@ def test_deep_structures_anywhere(msg, depth, opener, data):
     deep = msgpack.packb(name) + opener * depth + b"\xc0"
     at = payload.rindex(nil_value)
     result = decodes_cleanly(payload[:at] + deep + payload[at + len(nil_value) :])
-    assert result is None or name == "unknown"
+    if name == "unknown":  # skipped, the message is the one sent; or refused as too deep
+        assert result is None or result == msg
+    else:
+        assert result is None
 
 
 @settings(FUZZ, max_examples=40)
@@ -197,7 +200,7 @@ def test_element_counts_beyond_int64_are_rejected(shape, data_len):
     wire = wire_of(JointCommand(0, 0, np.zeros(6)))
     wire["q_deg"] = {"dtype": "<f8", "shape": shape, "data": b"\0" * data_len}
     msg = decodes_cleanly(pack(wire))
-    assert msg is None or (shape == [6] and data_len == 48)
+    assert (msg is not None) == (shape == [6] and data_len == 48), msg  # only the true six doubles decode
 
 
 def test_empty_arrays_with_huge_other_dimensions_are_rejected():
