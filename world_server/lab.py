@@ -238,6 +238,11 @@ class Lab:
         """Whether nothing has touched the ball since its release (drag on)."""
         return self._free
 
+    @property
+    def client_id(self) -> int:
+        """The PyBullet physics client of this lab, for queries the lab does not wrap."""
+        return self._client
+
     def render(self, camera_id: str, ball_shift_px: np.ndarray | None = None, *, cached: bool = True) -> np.ndarray:
         """One camera frame; with ``ball_shift_px`` this camera sees the ball moved by that many
         pixels (same depth), the ball's physical state being restored afterwards.

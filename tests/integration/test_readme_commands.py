@@ -11,13 +11,18 @@ import pytest
 from conftest import REPO
 
 BIN = Path(sys.executable).parent
+STAMP = ".venv/.installed"  # the Makefile's mark of an installed environment
 PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 
 
 @pytest.mark.slow
 def test_make_demo_catches_and_prints_a_line_per_throw():
-    result = subprocess.run(["make", "demo"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    # In the environment this test runs in, as installed: ``-o`` keeps make from installing it
+    # again (so no package registry is reached), BIN runs the demo with this interpreter.
+    command = ["make", "-o", STAMP, "demo", f"BIN={BIN}"]
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.splitlines()[0] == f"{BIN}/python -m harness run --throws 10 --seed 1"  # nothing else ran
     lines = [line for line in result.stdout.splitlines() if re.match(r"throw +\d+ +(CAUGHT|missed)", line)]
     assert len(lines) == 10
     assert all("miss" in line and "final prediction error" in line and "samples" in line for line in lines)

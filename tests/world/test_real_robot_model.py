@@ -18,7 +18,7 @@ def lab():
 
 
 def _links(lab):
-    c = lab._client
+    c = lab.client_id
     return {
         p.getJointInfo(lab.robot, j, physicsClientId=c)[12].decode(): j
         for j in range(p.getNumJoints(lab.robot, physicsClientId=c))
@@ -29,7 +29,7 @@ def _ray(lab, start_tool, end_tool):
     """(link name, hit point in the tool frame) of the first robot surface on a segment in the tool frame."""
     T = lab.T_world_tool()
     to_world = lambda v: (T[:3, 3] + T[:3, :3] @ np.asarray(v)).tolist()
-    body, link, _, hit, _ = p.rayTest(to_world(start_tool), to_world(end_tool), physicsClientId=lab._client)[0]
+    body, link, _, hit, _ = p.rayTest(to_world(start_tool), to_world(end_tool), physicsClientId=lab.client_id)[0]
     assert body == lab.robot
     names = {j: n for n, j in _links(lab).items()}
     return names[link], T[:3, :3].T @ (np.array(hit) - T[:3, 3])
@@ -37,7 +37,7 @@ def _ray(lab, start_tool, end_tool):
 
 def test_urdf_fingers_are_prismatic_with_the_stroke_force_and_speed():
     with Lab(CELL) as lab:
-        c = lab._client
+        c = lab.client_id
         joints = {
             info[1].decode(): info
             for info in (
@@ -81,7 +81,7 @@ def test_surfaces_sit_where_the_contract_puts_them(lab):
         assert link == finger and hit[2] == pytest.approx(robot.FINGER_TIP_Z_M, abs=1e-6)
         link, hit = _ray(lab, [-0.1, side * 0.07, 0.0], [0.1, side * 0.07, 0.0])  # across its width
         assert link == finger and hit[0] == pytest.approx(-0.5 * robot.FINGER_WIDTH_M, abs=1e-6)
-    c = lab._client
+    c = lab.client_id
     fingers = [_links(lab)[name] for name in robot.FINGER_LINKS]
     for j in fingers:
         p.resetJointState(lab.robot, j, robot.FINGER_STROKE_M, physicsClientId=c)
@@ -96,7 +96,7 @@ def test_the_cameras_see_the_fingers_move(lab):
     lab.set_joints(robot.READY_Q_RAD)
     lab.place_ball([3.0, 0.0, 1.0])  # out of view
     open_images = {cam: lab.render(cam) for cam in lab.cameras}
-    c = lab._client
+    c = lab.client_id
     for name in robot.FINGER_LINKS:
         p.resetJointState(lab.robot, _links(lab)[name], robot.FINGER_STROKE_M, physicsClientId=c)
     for cam, image in open_images.items():
