@@ -1,4 +1,4 @@
-"""The realtime soak's diagnostics (issue 13): the /proc parsers on sample text, the sampler on a
+"""The realtime soak's diagnostics: the /proc parsers on sample text, the sampler on a
 made-up /proc, the late frames dated by the world's ledger, the intervals and their contrast around
 the late frames, the hiccup sleeper, and the soak's printout of it all. No wall-clock asserts."""
 

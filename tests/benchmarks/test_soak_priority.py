@@ -1,4 +1,4 @@
-"""Realtime scheduling for the soak (issue 13): the SCHED_FIFO prefix, every process a run starts
+"""Realtime scheduling for the soak: the SCHED_FIFO prefix, every process a run starts
 put behind it, and clear failures for a bad priority or a system that refuses it."""
 
 from __future__ import annotations

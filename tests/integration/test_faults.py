@@ -1,4 +1,4 @@
-"""Faults and hostile peers against the real processes (issue 10).
+"""Faults and hostile peers against the real processes.
 
 A lockstep world and a controller run three seeded throws on loopback; a third Zenoh session beside
 them (listening on a loopback port of its own, so that the controller, which listens nowhere, links
@@ -208,7 +208,7 @@ def assert_unchanged(results: dict[int, Result], baseline: dict[int, Result], ex
 
 
 def _huge_shape(cell: Cell) -> None:
-    """The freeze of issue 10: ~1 MB array maps with a 10^5-entry shape, to both processes."""
+    """~1 MB array maps with a 10^5-entry shape (once a decoder freeze), to both processes."""
     shape = {"dtype": "<f8", "shape": [2**62 + 1] * 100_000, "data": b""}
     image = msgpack.unpackb(cell.image(), raw=False)
     cell.put(cell.image_key(), msgpack.packb({**image, "data": shape}, use_bin_type=True))
