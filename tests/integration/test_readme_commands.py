@@ -19,7 +19,7 @@ PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 def test_make_demo_catches_and_prints_a_line_per_throw():
     # In the environment this test runs in, as installed: ``-o`` keeps make from installing it
     # again (so no package registry is reached), BIN runs the demo with this interpreter.
-    command = ["make", "-o", STAMP, "demo", f"BIN={BIN}"]
+    command = ["make", "--no-print-directory", "-o", STAMP, "demo", f"BIN={BIN}"]
     result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     assert result.stdout.splitlines()[0] == f"{BIN}/python -m harness run --throws 10 --seed 1"  # nothing else ran
