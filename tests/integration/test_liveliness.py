@@ -5,11 +5,15 @@ from __future__ import annotations
 import signal
 import time
 
+import pytest
 import zenoh
 from conftest import endpoint, free_port, start_module, stop_process, wait_until, zenoh_config
 
 import protocol
 from protocol import keys
+from protocol.transport import LINK_LEASE_MS
+
+pytestmark = pytest.mark.slow  # every test here starts the real processes
 
 
 def _events(session, world):
@@ -64,17 +68,21 @@ def test_world_holds_and_ends_the_throw_when_the_controller_dies_then_carries_on
             )
             assert _next_event(events).event == "start"
             # Kill the controller mid-flight (frame 5), the hard way: no goodbye on the wire.
-            wait_until(
+            assert wait_until(
                 lambda: (s := states.try_recv()) is not None and protocol.decode(s.payload.to_bytes()).frame >= 5,
                 30,
                 0.005,
-            )
+            ), "the world never reached frame 5"
             controllers[0].send_signal(signal.SIGKILL)
             killed_at = time.monotonic()
             end = _next_event(events, 10)
             noticed_s = time.monotonic() - killed_at
             assert end.event == "end" and end.throw_id == 0 and end.reason == "controller_lost"
-            assert end.caught is False and noticed_s < 1.5
+            assert end.caught is False
+            # The duration is the feature: a dead controller stops the robot within the link lease
+            # (LINK_LEASE_MS, 1 s; a killed process's socket even closes at once). The 0.5 s beyond
+            # it is for a loaded 2-core machine, where the world's event loop may wait its turn.
+            assert noticed_s < LINK_LEASE_MS / 1000 + 0.5, noticed_s
             # No frames while nobody is there to catch.
             time.sleep(1.0)
             while states.try_recv() is not None:
@@ -118,11 +126,11 @@ def test_controller_starts_afresh_when_the_world_dies_and_returns(process_log):
     try:
         with zenoh.open(zenoh_config(connect=[ep])) as session:
             states = session.declare_subscriber(keys.robot_state(world_id), zenoh.handlers.FifoChannel(4096))
-            wait_until(
+            assert wait_until(
                 lambda: (s := states.try_recv()) is not None and protocol.decode(s.payload.to_bytes()).frame >= 8,
                 60,
                 0.005,
-            )
+            ), "the world never reached frame 8"
             worlds[0].send_signal(signal.SIGKILL)
             assert wait_until(lambda: "world lost" in controller_log.read_text(), 10)
             assert controller.poll() is None
