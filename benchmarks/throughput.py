@@ -1,21 +1,5 @@
-"""Throughput on the same seeded throws, in one run (issue 13): the render-and-physics bound, the
-lockstep harness with --jobs 1 and --jobs N, their ratios, where the world's time goes and the
-controller's, for each profile; a table on stdout and the figures as JSON.
-
-    .venv/bin/python benchmarks/throughput.py [--throws 40] [--seed 11] [--jobs 2] [--json FILE] [--egl]
-
-The bound is the world's own ``Lab`` and ``Episode`` stepping the run's throws: both cameras
-rendered every frame, every physics step simulated, no Zenoh, no controller. The commands the
-``--jobs 1`` run's controller sent are replayed from memory at the steps the lockstep world
-applied them, so the bound renders the very frames the run rendered (checked: every throw ends
-exactly as it ended in the run). Issue 13 first measured the bound with the arm held still; that
-figure is printed too ("arm still"), but with the ball-free render kept while the arm stands
-(world_server.lab) a still arm costs little to render, so only the replayed bound does the run's
-work. Ratios are given end to end (the run's wall time, processes' start-up included) and steady
-(from the world's first throw to its last, ``serving_s``).
-
-``--egl`` also compares PyBullet's EGL renderer plugin with TinyRenderer on the same frames (in
-child processes: the plugin needs libEGL, and a software one where there is no GPU).
+"""Throughput on the same seeded throws, in one run: the render-and-physics bound, lockstep --jobs 1
+and --jobs N, their ratios and where the world's time goes, per profile. Method: docs/speed.md.
 """
 
 from __future__ import annotations

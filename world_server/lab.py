@@ -24,6 +24,7 @@ __all__ = ["Lab", "PHYSICS_HZ", "REST_SPEED_M_S", "make_cameras"]
 PHYSICS_HZ = THESIS_PHYSICS_HZ
 # Big enough that no ball contact slows a driven joint noticeably (they are reset every step).
 _ARM_MOTOR_FORCE = 1e6
+_REACH_M = 3.0  # farther than any point of the robot is from any of its joint axes
 REST_SPEED_M_S = 1e-3  # a ball and fingers slower than this on every axis are at rest
 
 
@@ -88,8 +89,13 @@ class Lab:
     def pose_joints(self, q_rad: np.ndarray, qd_rad_s: np.ndarray | None = None) -> None:
         """``set_joints``, written into Bullet only when the lab next steps, renders or reads the
         arm (a step of the ghost alone leaves the arm unwritten)."""
-        qd = [[0.0]] * len(self._joints) if qd_rad_s is None else [[float(v)] for v in qd_rad_s]
-        self._posed = ([[float(q)] for q in q_rad], qd)
+        q = np.asarray(q_rad, dtype=float).reshape(-1, 1).tolist()
+        qd = (
+            [[0.0]] * len(self._joints)
+            if qd_rad_s is None
+            else np.asarray(qd_rad_s, dtype=float).reshape(-1, 1).tolist()
+        )
+        self._posed = (q, qd)
 
     def _write_joints(self) -> None:
         if self._posed is not None:
@@ -103,9 +109,10 @@ class Lab:
         simulates contacts; a step in which the ball is far from everything needs no arm dynamics."""
         self._drive = (np.asarray(q_rad, dtype=float), np.asarray(qd_rad_s, dtype=float))
 
-    def _apply_drive(self) -> None:
+    def _apply_drive(self) -> np.ndarray | None:
+        """Set the driven joint motion for the step; the joint velocities, or None if none was given."""
         if self._drive is None:
-            return
+            return None
         q, qd = self._drive
         self._drive = None
         self.set_joints(q, qd)  # over any posed state: the step starts here
@@ -117,6 +124,7 @@ class Lab:
             forces=[_ARM_MOTOR_FORCE] * len(self._joints),
             physicsClientId=self._client,
         )
+        return qd
 
     # -- the gripper (CellConfig.gripper) ------------------------------------------------------
 
@@ -255,11 +263,13 @@ class Lab:
             self._stale, self._touching, self.last_step_clear = True, [], True
             return
         self._sync_ball()
-        self._apply_drive()
+        qd = self._apply_drive()
         self._write_joints()
         k = self._drag_k or 0.0
         v_before = self.ball_velocity()
-        substeps = self._contacts.substeps(self.ball_world(), v_before, self.dt_s) if self.cell.gripper else 1
+        substeps = 1
+        if self.cell.gripper:
+            substeps = self._contacts.substeps(self.ball_world(), v_before, self.dt_s, self._surface_speed(qd))
         if substeps > 1:
             pybullet.setTimeStep(self.dt_s / substeps, physicsClientId=c)
         touching: dict[str, Contact] = {}
@@ -308,6 +318,14 @@ class Lab:
         if self._ahead is None or self._ahead_i == len(self._ahead[0]):
             p, v = self._ghost
             self._ahead, self._ahead_i = rk4_flight(p, v, self._drag_k or 0.0, self.dt_s, self.cell.steps_per_frame), 0
+
+    def _surface_speed(self, qd_rad_s: np.ndarray | None) -> float | None:
+        """A bound on the speed of every point of the robot in the coming step (m/s): each joint
+        turns it at most its rate times the arm's reach, and the fingers slide; None unknown."""
+        if qd_rad_s is None:
+            return None
+        states = pybullet.getJointStates(self.robot, self._fingers, physicsClientId=self._client)
+        return _REACH_M * float(np.sum(np.abs(qd_rad_s))) + max((abs(s[1]) for s in states), default=0.0)
 
     def _advance_ghost(self) -> None:
         self._integrate_ahead()

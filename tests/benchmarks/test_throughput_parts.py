@@ -1,4 +1,4 @@
-"""The parts that make the world fast and honest about time (issue 13): frames built from a kept
+"""The parts that make the world fast and honest about time: frames built from a kept
 ball-free render are the full render, pixel for pixel; the sphere's image bound it relies on; the
 realtime ledger's deadlines; the world's timing as a run reports it; and the throughput
 benchmark's bound, which must do the run's own work."""
@@ -65,10 +65,24 @@ def test_a_frame_built_on_a_kept_ball_free_render_is_the_full_render(profile):
         stats = lab.render_cache_stats()
     assert len(compared) >= 150 and all(compared)
     assert stats["hits"] + stats["misses"] == len(compared)  # no frame fell back to a full render
-    if profile is Profile.THESIS:
-        # The arm stands still often enough (the ready pose, held targets) for the cache to work;
-        # with the real gripper its fingers' position motors move them a little every step.
-        assert stats["hits"] >= 0.3 * len(compared)
+    # The arm stands still often enough (the ready pose, held targets) for the cache to work; the
+    # real cell's interpolator takes longer to arrive at each held target.
+    assert stats["hits"] >= (0.3 if profile is Profile.THESIS else 0.05) * len(compared)
+
+
+def test_a_real_cell_arm_standing_still_renders_from_the_kept_ball_free_render():
+    """The real gripper's fingers are held exactly open until the close starts: with the arm at rest
+    every frame after the throw's first is a kept render plus the ball's patch."""
+    cell = CellConfig.for_profile(Profile.REAL)
+    throw = generate_throws(1, 8, WINDOWS[cell.window])[0]
+    with Lab(cell) as lab:
+        episode = Episode(lab, cell, 0, throw, 8)
+        for _ in range(12):
+            for cam in lab.cameras:
+                lab.render(cam)
+            for _ in range(cell.steps_per_frame):
+                episode.step()
+        assert lab.render_cache_stats() == {"hits": 22, "misses": 2}
 
 
 def test_the_ball_free_render_of_a_pose_is_kept_across_throws():

@@ -1,4 +1,4 @@
-"""Loop latency (issue 11, part 2): a command answering frame k changes nothing before t_k + L."""
+"""Loop latency: a command answering frame k changes nothing before t_k + L."""
 
 import numpy as np
 import pytest

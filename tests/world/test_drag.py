@@ -1,4 +1,4 @@
-"""The ball in air (issue 11, part 1): the lab's flight against a tight ODE reference."""
+"""The ball in air: the lab's flight against a tight ODE reference."""
 
 import math
 

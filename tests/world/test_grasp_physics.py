@@ -1,4 +1,4 @@
-"""The gripper (issue 11, part 4): scripted grasps in the lab itself, and contacts that do not tunnel.
+"""The gripper: scripted grasps in the lab itself, and contacts that do not tunnel.
 
 The arm stands at its ready pose; each ball is launched so that its free path reaches the grasp
 point along -z_tool (the approach axis) at ``T_ARRIVE``, with the real profile's drag. "Perfect"

@@ -1,4 +1,4 @@
-"""The robot controller's interpolator (issue 11, part 3): limits, synchronisation, arrival times."""
+"""The robot controller's interpolator: limits, synchronisation, arrival times."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The physical verdict (issue 11, part 4) on scripted contact sequences, without physics."""
+"""The physical verdict on scripted contact sequences, without physics."""
 
 import numpy as np
 import pytest

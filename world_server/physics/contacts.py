@@ -120,11 +120,17 @@ class BallContacts:
         reach = travel + _ARM_SURFACE_SPEED_M_S * len(path_world) * dt_s + _NEAR_M
         return not pybullet.getClosestPoints(self._ball, self._robot, reach, physicsClientId=self._client)
 
-    def substeps(self, p_ball: np.ndarray, v_ball: np.ndarray, dt_s: float) -> int:
+    def substeps(
+        self, p_ball: np.ndarray, v_ball: np.ndarray, dt_s: float, surface_speed_m_s: float | None = None
+    ) -> int:
         """How many substeps the next step of ``dt_s`` needs so that the ball (at ``p_ball``, moving
-        at ``v_ball``) travels at most ``MAX_TRAVEL_M`` toward any surface it may reach in it."""
+        at ``v_ball``) travels at most ``MAX_TRAVEL_M`` toward any surface it may reach in it;
+        ``surface_speed_m_s``, a bound on the robot's surface speeds if known, may spare the query."""
+        speed = math.sqrt(float(v_ball @ v_ball))
+        if surface_speed_m_s is not None and (speed + surface_speed_m_s) * dt_s <= MAX_TRAVEL_M:
+            return 1  # no relative speed can need more
         fastest = abs(v_ball[2]) if p_ball[2] - BALL_RADIUS_M < abs(v_ball[2]) * dt_s + _NEAR_M else 0.0
-        reach = (math.sqrt(float(v_ball @ v_ball)) + _ARM_SURFACE_SPEED_M_S) * dt_s + _NEAR_M
+        reach = (speed + _ARM_SURFACE_SPEED_M_S) * dt_s + _NEAR_M
         motion = _LinkMotion(self._client, self._robot)
         for point in pybullet.getClosestPoints(self._ball, self._robot, reach, physicsClientId=self._client):
             link, position, distance = point[4], point[6], point[8]
