@@ -356,17 +356,9 @@ class Lab:
 
     def render(self, camera_id: str, ball_shift_px: np.ndarray | None = None, *, cached: bool = True) -> np.ndarray:
         """One camera frame; with ``ball_shift_px`` this camera sees the ball moved by that many
-        pixels (same depth), the ball's physical state being restored afterwards.
-
-        The ball's neighbourhood is supersampled (``rendering.BALL_SUPERSAMPLING``^2
-        samples a pixel), so its edge pixels blend ball and background as a real sensor's do;
-        TinyRenderer alone samples each pixel once, which limits any centroid to about 0.15 px
-        and the stereo depth at the catch plane to about 7 mm. Re-rendering only that patch keeps
-        a frame at about 1.5x the cost of a plain one instead of 16x.
-
-        Nothing outside that patch depends on the ball (TinyRenderer draws no shadows here), so
-        while the arm stands where it stood at an earlier frame the rest is that frame's ball-free
-        render again, pixel for pixel; ``cached=False`` renders it afresh (``render_cache_stats``)."""
+        pixels (same depth), the ball's physical state being restored afterwards. The ball's patch is
+        supersampled and, while the arm stands where it stood, the rest is a kept ball-free render
+        (docs/lab.md, "Camera frames"); ``cached=False`` renders it afresh (``render_cache_stats``)."""
         camera = self.cameras[camera_id]
         self._sync_ball()
         self._write_joints()
