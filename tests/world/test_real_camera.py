@@ -124,12 +124,12 @@ def test_the_layered_background_is_the_full_render_of_the_room(lab):
             camera = rig._render_cameras[cam]
             layered = rig._renderer.background(camera)
             hidden = (lab.ball, rig._clutter.cable)
-            colours = [pybullet.getVisualShapeData(b, physicsClientId=lab.client)[0][7] for b in hidden]
+            colours = [pybullet.getVisualShapeData(b, physicsClientId=lab.client_id)[0][7] for b in hidden]
             for body in hidden:
-                pybullet.changeVisualShape(body, -1, rgbaColor=(0, 0, 0, 0), physicsClientId=lab.client)
-            full = camera.render(pybullet, lab.client)
+                pybullet.changeVisualShape(body, -1, rgbaColor=(0, 0, 0, 0), physicsClientId=lab.client_id)
+            full = camera.render(pybullet, lab.client_id)
             for body, rgba in zip(hidden, colours):
-                pybullet.changeVisualShape(body, -1, rgbaColor=rgba, physicsClientId=lab.client)
+                pybullet.changeVisualShape(body, -1, rgbaColor=rgba, physicsClientId=lab.client_id)
             np.testing.assert_array_equal(layered, full)
     finally:
         lab.set_joints(CELL.home_q_rad)

@@ -117,7 +117,7 @@ class RealCameras:
         self.T_world_base = self.cell.T_world_base if self.cell else T_WORLD_BASE
         if self.cell is not None:
             self._move_base(self.cell.T_world_base)
-        c = lab.client
+        c = lab.client_id
         self._clutter = add_clutter(c, config.cell_seed) if config.distractors else None
         # In a textured room a full render is dear: the room is kept once, the arm laid over it per pose.
         if self._clutter is None:
@@ -135,7 +135,7 @@ class RealCameras:
 
     def _move_base(self, T_world_base: np.ndarray) -> None:
         """Move the arm's fixed base from the drawing's pose to ``T_world_base``."""
-        c, arm = self.lab.client, self.lab.robot
+        c, arm = self.lab.client_id, self.lab.robot
         T_now = _transform(*pybullet.getBasePositionAndOrientation(arm, physicsClientId=c))
         T_new = T_world_base @ np.linalg.inv(T_WORLD_BASE) @ T_now
         q_xyzw = Rotation.from_matrix(T_new[:3, :3]).as_quat().tolist()
@@ -187,8 +187,8 @@ class RealCameras:
     def render(self, camera_id: str, frame: int, t_s: float) -> CameraFrame:
         """The image camera ``camera_id`` delivers at tick ``frame`` (time ``t_s``), with its truth."""
         n, t_mid, stamp = self.exposure(camera_id, frame, t_s)
-        lab, c = self.lab, self.lab.client
-        lab.settle()
+        lab, c = self.lab, self.lab.client_id
+        lab.T_world_tool()  # writes the arm's posed joints into Bullet; the ball is placed by the patches
         pose = pybullet.getBasePositionAndOrientation(lab.ball, physicsClientId=c)
         velocity = pybullet.getBaseVelocity(lab.ball, physicsClientId=c)
         try:
@@ -214,7 +214,7 @@ class RealCameras:
         """The wide ideal render at ``t_mid``: the kept still background, the cable's patch, the
         ball's patch averaged over the exposure's sub-frames."""
         started = _clocks()
-        camera, c, ball = self._render_cameras[camera_id], self.lab.client, self.lab.ball
+        camera, c, ball = self._render_cameras[camera_id], self.lab.client_id, self.lab.ball
         clutter = self._clutter
         image = self._renderer.background(camera)
         if clutter is not None:
