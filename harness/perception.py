@@ -63,4 +63,3 @@ def detection_summary(records: Iterable[ThrowRecord]) -> dict | None:
         },
         "match_radius_px": MATCH_RADIUS_PX,
     }
-
