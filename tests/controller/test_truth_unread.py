@@ -1,6 +1,8 @@
 """The controller never reads ground truth: of every key the world publishes, its intake takes only
 images, throw events and robot states, and its calibration query reaches camera infos only."""
 
+import contextlib
+
 import numpy as np
 import zenoh
 
@@ -21,7 +23,7 @@ class _Session:
 
     def declare_subscriber(self, key, callback, **_):
         self.subscribed.append(key)
-        return object()
+        return contextlib.nullcontext()
 
     def liveliness(self):
         return self
