@@ -71,6 +71,8 @@ def _publish_rules(role: str, world_ids: Sequence[str]) -> list[tuple[str, list[
                 keys.robot_state(w),
                 keys.throw_event(w),
                 keys.truth(w),
+                keys.camera_truths(w),
+                keys.true_calibrations(w),
             )
         ]
         return [
