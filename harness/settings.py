@@ -173,29 +173,15 @@ class RunSettings:
     latency_ms: float | None = passed(
         "--latency-ms", None, WORLD, "loop latency, ms of simulated time (default: the profile's)", "L", kind=float
     )
-    cameras: CameraMode = passed(
-        "--cameras",
-        CameraMode.IDEAL,
-        WORLD,
-        "the world's cameras: ideal pinholes, or real ones (sensor, blur, lens, free-running shutters,"
-        " the cell as built, clutter; docs/cameras.md)",
-    )
+    cameras: CameraMode = passed("--cameras", CameraMode.IDEAL, WORLD, "ideal or real cameras (docs/cameras.md)")
     sensor: Switch | None = passed("--sensor", None, WORLD, "real cameras: the EMVA 1288 sensor", kind=Switch)
     blur: Switch | None = passed("--blur", None, WORLD, "real cameras: the ball's exposure blur", kind=Switch)
     distortion: Switch | None = passed("--distortion", None, WORLD, "real cameras: lens distortion", kind=Switch)
-    shutters: ShutterMode | None = passed(
-        "--shutters", None, WORLD, "real cameras: free-running or synchronised shutters", kind=ShutterMode
-    )
-    cell_as_built: Switch | None = passed(
-        "--cell-as-built", None, WORLD, "real cameras: cameras and robot base as built, not as drawn", kind=Switch
-    )
-    distractors: Switch | None = passed(
-        "--distractors", None, WORLD, "real cameras: the lab's clutter and the swinging cable", kind=Switch
-    )
+    shutters: ShutterMode | None = passed("--shutters", None, WORLD, "real cameras: free or synced", kind=ShutterMode)
+    cell_as_built: Switch | None = passed("--cell-as-built", None, WORLD, "real cameras: as built", kind=Switch)
+    distractors: Switch | None = passed("--distractors", None, WORLD, "real cameras: clutter, cable", kind=Switch)
     cell_seed: int | None = passed("--cell-seed", None, WORLD, "real cameras: which build of the cell", "N", kind=int)
-    exposure_ms: float | None = passed(
-        "--exposure-ms", None, WORLD, "real cameras: each frame's exposure, ms", "MS", kind=float
-    )
+    exposure_ms: float | None = passed("--exposure-ms", None, WORLD, "real cameras: exposure, ms", "MS", kind=float)
     world_id: str = "lab"
     log_dir: Path | None = None
     world_args: tuple[str, ...] = ()
