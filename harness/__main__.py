@@ -151,7 +151,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     try:
         cells = conditions(args.profiles, args.windows, args.noise_levels, args.drop_levels, args.camera_modes)
-        settings = CompareSettings(options.run_settings(args), cells, tuple(args.pipelines), report=args.report)
+        # The real cameras' part switches are the run's when some condition has real cameras.
+        real = CameraMode.REAL if CameraMode.REAL in args.camera_modes else CameraMode.IDEAL
+        run = options.run_settings(args, cameras=real)
+        settings = CompareSettings(run, cells, tuple(args.pipelines), report=args.report)
         result = compare(settings, on_cell, lambda record: progress.update(record))
     except (RunFailed, ValueError, OSError) as exc:
         return _fail("compare", exc)

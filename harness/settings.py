@@ -22,7 +22,7 @@ from protocol.conventions import Clock
 from vision_controller.config import CatchAt, Estimator, Learning, Planner
 from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import Window
-from world_server.imaging.camera_model import CameraMode, ShutterMode, Switch
+from world_server.imaging.camera_model import CameraMode, ShutterMode, Switch, check_camera_values
 
 from .view.settings import ViewOutput
 
@@ -206,6 +206,8 @@ class RunSettings:
             for name in CAMERA_PARTS[1:]:
                 if getattr(self, name) is not None:
                     raise ValueError(f"{name}: a part of the real cameras, needs cameras real")
+        else:
+            check_camera_values(self.cell_seed, self.exposure_ms)  # the world's checks, before a process starts
         if self.throws_file is None and self.throws < 1:
             raise ValueError(f"throws: expected at least 1, got {self.throws}")
         if not self.stall_timeout_s > 0:

@@ -9,7 +9,7 @@ from enum import Enum
 
 from world_server.cell.as_built import DEFAULT_CELL_SEED
 
-__all__ = ["DEFAULT_EXPOSURE_S", "CameraMode", "CameraModelConfig", "ShutterMode", "Switch"]
+__all__ = ["DEFAULT_EXPOSURE_S", "CameraMode", "CameraModelConfig", "ShutterMode", "Switch", "check_camera_values"]
 
 # A short exposure keeps the smear near a pixel at 8 m/s (an assumption, docs/cameras.md).
 DEFAULT_EXPOSURE_S = 0.002
@@ -86,3 +86,13 @@ class CameraModelConfig:
     @property
     def real(self) -> bool:
         return self.mode is CameraMode.REAL
+
+
+def check_camera_values(cell_seed: int | None, exposure_ms: float | None) -> None:
+    """ValueError if a cell seed or an exposure (ms) given is one ``CameraModelConfig`` refuses (None:
+    the default): a launcher's check before any process starts."""
+    default = CameraModelConfig()
+    CameraModelConfig(
+        cell_seed=default.cell_seed if cell_seed is None else cell_seed,
+        exposure_s=default.exposure_s if exposure_ms is None else 1e-3 * exposure_ms,
+    )
