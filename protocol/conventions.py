@@ -1,5 +1,5 @@
 """Facts both processes and the harness share beyond the messages, each kept here once: camera ids, the
-pinhole projection, the controller's stage names and decision statuses, the send-time attachment."""
+cell profiles, the pinhole projection, the controller's stage names and decision statuses, the send-time attachment."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ __all__ = [
     "Clock",
     "STAGES",
     "DecisionStatus",
+    "Profile",
     "pack_send_time",
     "projection",
     "project",
@@ -36,6 +37,14 @@ class Clock(enum.Enum):
 
     LOCKSTEP = "lockstep"
     REALTIME = "realtime"
+
+
+class Profile(enum.Enum):
+    """The cell a run simulates and serves: the thesis's virtual lab, or a real robot cell with its
+    catcher (docs/lab.md); the world and the controller take the same choice."""
+
+    THESIS = "thesis"
+    REAL = "real"
 
 
 class DecisionStatus(enum.Enum):

@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from protocol.conventions import Profile
 from vision_controller.arm.ik_selection import within_limits
 from vision_controller.arm.model import ArmModel
 from vision_controller.estimation.drag_fit import DragFitConfig
@@ -68,13 +69,6 @@ class Learning(enum.Enum):
     # Nothing: every throw starts from the priors alone, so its result does not depend on the
     # throws before it (and a run split into shards gives the single run's results).
     PER_THROW = "per-throw"
-
-
-class Profile(enum.Enum):
-    """Which cell the controller serves: the thesis's lab, or the real cell with its catcher."""
-
-    THESIS = "thesis"
-    REAL = "real"
 
 
 @dataclass(frozen=True)

@@ -95,11 +95,9 @@ def test_bad_process_settings_are_rejected(kwargs, match):
 
 def test_the_real_profile_is_the_real_cell_the_world_simulates():
     from world_server.cell.profile import HOME_Q_DEG, REAL_LATENCY_S, CellConfig
-    from world_server.cell.profile import Profile as WorldProfile
 
-    cell = CellConfig.for_profile(WorldProfile.REAL)
+    cell = CellConfig.for_profile(Profile.REAL)
     real = pipeline_for(Profile.REAL)
     np.testing.assert_array_equal(real.ready_q_deg, cell.home_q_deg)  # to the bit
     np.testing.assert_array_equal(REAL_CELL_READY_Q_DEG, HOME_Q_DEG[cell.window])
     assert real.latency_s == REAL_CELL_LATENCY_S == REAL_LATENCY_S == cell.latency_s
-    assert [p.value for p in Profile] == [p.value for p in WorldProfile]

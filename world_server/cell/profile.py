@@ -6,11 +6,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from enum import Enum
 
 import numpy as np
 
 import world_server.robot.urdf as robot
+from protocol.conventions import Profile
 from world_server.cell.layout import CAMERA_RATE_HZ
 from world_server.cell.throws import Window
 from world_server.robot.interpolator import JointLimits
@@ -41,13 +41,6 @@ REAL_LATENCY_S = 0.060
 _EXTENDED_HOME_Q_DEG = np.array([7.4, 35.4, 30.6, -15.6, -89.2, 6.9])
 _EXTENDED_HOME_Q_DEG.setflags(write=False)
 HOME_Q_DEG = {Window.STANDARD: robot.READY_Q_DEG, Window.EXTENDED: _EXTENDED_HOME_Q_DEG}
-
-
-class Profile(Enum):
-    """The cell simulated: the thesis's virtual lab, or a real robot cell (docs/lab.md)."""
-
-    THESIS = "thesis"
-    REAL = "real"
 
 
 DEFAULT_PROFILE = Profile.REAL  # what every entry point runs unless told --profile thesis
