@@ -10,8 +10,9 @@ from collections.abc import Sequence
 
 from tqdm import tqdm
 
+from .mcap.check import LISTED
 from .mcap.inspection import Inspection
-from .mcap.replay import LISTED, ReplayResult
+from .mcap.replay import ReplayResult
 from .rundata import ThrowRecord
 
 __all__ = [
@@ -248,6 +249,11 @@ def format_replay(result: ReplayResult) -> str:
         lines.append(f"recording truncated: {result.end.reason}; replayed up to byte {result.end.at_byte}")
     if result.interrupted:
         lines.append("interrupted before the end of the recording")
+    if result.settings_differences:
+        lines.append("the live controller's settings differ from the recorded controller's:")
+        lines += [f"  {line}" for line in result.settings_differences]
+    elif result.settings_unchecked is not None:
+        lines.append(f"controller settings not compared: {result.settings_unchecked}")
     if result.checked:
         lines.append(
             f"check: {result.commands_compared} commands compared, {result.mismatch_count} mismatches, "

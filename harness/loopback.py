@@ -118,7 +118,12 @@ def _run(
             if settings.record is not None:
                 from .mcap.recorder import Recorder
 
-                stack.enter_context(Recorder(settings.record, session, world_id, settings=data.settings))
+                started_with = {
+                    keys.ROLE_WORLD: [*settings.throw_args(), *settings.process_args(WORLD)],
+                    keys.ROLE_CONTROLLER: settings.process_args(CONTROLLER),
+                }
+                recorder = Recorder(settings.record, session, world_id, settings=data.settings, options=started_with)
+                stack.enter_context(recorder)
             if settings.view is not None:
                 from .view.live import LiveView  # rerun-sdk: the optional extra catchlab[view]
 

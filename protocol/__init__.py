@@ -8,11 +8,21 @@ from protocol import conventions, keys
 from protocol.codec import SCHEMAS, decode, encode
 from protocol.conventions import DecisionStatus
 from protocol.fields import Message, ProtocolError
-from protocol.messages import CameraInfo, ControllerTrace, GroundTruth, Image, JointCommand, RobotState, ThrowEvent
+from protocol.messages import (
+    CameraInfo,
+    ControllerInfo,
+    ControllerTrace,
+    GroundTruth,
+    Image,
+    JointCommand,
+    RobotState,
+    ThrowEvent,
+)
 
 __all__ = [
     "SCHEMAS",
     "CameraInfo",
+    "ControllerInfo",
     "ControllerTrace",
     "DecisionStatus",
     "GroundTruth",

@@ -29,13 +29,23 @@ import msgpack
 import numpy as np
 
 from protocol.fields import FieldSpec, Message, ProtocolError, field_specs
-from protocol.messages import CameraInfo, ControllerTrace, GroundTruth, Image, JointCommand, RobotState, ThrowEvent
+from protocol.messages import (
+    CameraInfo,
+    ControllerInfo,
+    ControllerTrace,
+    GroundTruth,
+    Image,
+    JointCommand,
+    RobotState,
+    ThrowEvent,
+)
 from protocol.reprs import bounded_repr
 
 __all__ = ["MAX_DIMS", "MAX_FIELDS", "MAX_IMAGE_BYTES", "MAX_MESSAGE_BYTES", "SCHEMAS", "decode", "encode", "max_bytes"]
 
 SCHEMAS: dict[str, type[Message]] = {
-    cls.SCHEMA: cls for cls in (CameraInfo, Image, JointCommand, RobotState, ThrowEvent, GroundTruth, ControllerTrace)
+    cls.SCHEMA: cls
+    for cls in (CameraInfo, Image, JointCommand, RobotState, ThrowEvent, GroundTruth, ControllerTrace, ControllerInfo)
 }
 
 # Size limits per payload, the first thing checked. An Image carries its pixels (a 1920x1080 rgb8

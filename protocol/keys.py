@@ -20,6 +20,7 @@ __all__ = [
     "camera_info",
     "camera_infos",
     "check_chunk",
+    "controller_info",
     "controller_trace",
     "everything",
     "everything_but_images",
@@ -102,6 +103,11 @@ def controller_trace(world: str) -> str:
     return f"{_world(world)}/controller/trace"
 
 
+def controller_info(world: str) -> str:
+    """``catch/<world>/controller/info``: ControllerInfo, the controller's settings (a queryable)."""
+    return f"{_world(world)}/controller/info"
+
+
 def truth(world: str) -> str:
     """``catch/<world>/truth``: GroundTruth, for judging and logs."""
     return f"{_world(world)}/truth"
@@ -121,6 +127,7 @@ def everything_but_images(world: str) -> tuple[str, ...]:
         robot_state(world),
         throw_event(world),
         controller_trace(world),
+        controller_info(world),
         truth(world),
     )
 

@@ -9,6 +9,7 @@ y horizontal, z up; times in seconds of simulated time since the throw's release
 radians, except joint angles, which are in degrees because the robot takes degrees.
 """
 
+import json
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -20,6 +21,7 @@ from protocol.reprs import bounded_repr
 
 __all__ = [
     "CameraInfo",
+    "ControllerInfo",
     "ControllerTrace",
     "GroundTruth",
     "Image",
@@ -286,3 +288,35 @@ class ControllerTrace(Message):
         super().__post_init__()
         if self.status not in _STATUS_VALUES:
             raise ProtocolError(f"ControllerTrace.status: unknown status {bounded_repr(self.status)}")
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerInfo(Message):
+    """The settings that decide a controller's commands, so a recording and a replay can say which ran.
+
+    ``settings_json``: a JSON object, each setting by name (its value a JSON scalar, a list, or a
+    nested object of the same). Names and values are the controller's; a reader compares them and
+    shows them, nothing more. Served by the controller's queryable ``catch/<world>/controller/info``.
+    """
+
+    SCHEMA: ClassVar[str] = "catchlab.ControllerInfo"
+    VERSION: ClassVar[int] = 1
+
+    world_id: str = spec("id")
+    settings_json: str = spec("str")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        try:
+            settings = json.loads(self.settings_json)
+        except ValueError:
+            settings = None
+        if not isinstance(settings, dict):
+            raise ProtocolError(
+                f"ControllerInfo.settings_json: expected a JSON object, got {bounded_repr(self.settings_json)}"
+            )
+
+    @property
+    def settings(self) -> dict:
+        """``settings_json`` decoded."""
+        return json.loads(self.settings_json)

@@ -1,11 +1,14 @@
 """Random valid messages and raw wire maps, shared by the protocol tests (codec, rejections, fuzz)."""
 
+import json
+
 import msgpack
 import numpy as np
 
 from protocol import (
     SCHEMAS,
     CameraInfo,
+    ControllerInfo,
     ControllerTrace,
     GroundTruth,
     Image,
@@ -124,6 +127,9 @@ def random_message(rng: np.random.Generator, cls: type):
             grasp_world=_maybe(rng, rng.normal(size=3)),
             t_P_s=_maybe(rng, float(rng.uniform(0, 1))),
         )
+    if cls is ControllerInfo:
+        settings = {"estimator": str(rng.choice(["thesis", "drag"])), "latency_s": float(rng.uniform(0, 0.1))}
+        return ControllerInfo("lab", json.dumps(settings))
     raise AssertionError(cls)
 
 

@@ -69,10 +69,14 @@ def recorded(tmp_path_factory) -> Recorded:
     return Recorded(path, list(received), ends, recorder.messages)
 
 
-def _replay_into_controller(path: Path, log_path: Path, world: str, **kwargs) -> mcap.ReplayResult:
+def _replay_into_controller(
+    path: Path, log_path: Path, world: str, *, controller_args: tuple[str, ...] = (), **kwargs
+) -> mcap.ReplayResult:
     """Replay the world side of ``path`` into a fresh controller of world ``world`` on a free port."""
     ep = endpoint(free_port())
-    controller = start_module("vision_controller", "--world", world, "--connect", ep, log_path=log_path)
+    controller = start_module(
+        "vision_controller", "--world", world, "--connect", ep, *controller_args, log_path=log_path
+    )
     try:
         return mcap.replay(zenoh_config(listen=[ep]), ReplaySettings(path, ReplaySide.WORLD, world, **kwargs))
     finally:

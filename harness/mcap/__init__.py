@@ -2,7 +2,7 @@
 
 ``format``: what the file holds; ``reader``: the messages of a file and a run's data from it
 (cut files too); ``inspection``: what a file holds, summed up; ``recorder``: recording;
-``replay``: republishing one side and checking a live controller against the file.
+``replay``: republishing one side; ``check``: a live controller against the file (settings, commands).
 """
 
 from .format import RecordingError

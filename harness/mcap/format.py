@@ -38,7 +38,7 @@ SCHEMA_ENCODING = "catchlab-fields/1"
 CHUNK_SIZE = 1024 * 1024
 METADATA_NAME = "catchlab.recording"
 
-# The message types each process publishes.
+# The message types each process publishes (the controller's ControllerInfo is only served on query).
 WORLD_SIDE = (protocol.CameraInfo, protocol.Image, protocol.RobotState, protocol.ThrowEvent, protocol.GroundTruth)
 CONTROLLER_SIDE = (protocol.JointCommand, protocol.ControllerTrace)
 
@@ -79,6 +79,7 @@ _KEY_OF_WORLD = {
     protocol.ThrowEvent: keys.throw_event,
     protocol.GroundTruth: keys.truth,
     protocol.ControllerTrace: keys.controller_trace,
+    protocol.ControllerInfo: keys.controller_info,
 }
 
 

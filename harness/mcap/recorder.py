@@ -7,7 +7,7 @@ import logging
 import queue
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import zenoh
@@ -31,8 +31,7 @@ __all__ = ["Recorder", "record"]
 
 log = logging.getLogger("harness.mcap")
 
-_CALIBRATION_TIMEOUT_S = 2.0
-_ASK_CALIBRATION = object()
+_QUERY_TIMEOUT_S = 2.0
 _CLOSE = object()
 
 
@@ -45,12 +44,23 @@ class Recorder:
     protocol messages are counted in ``skipped`` and logged, not recorded. The world publishes
     its camera calibration once at start-up, likely before a recorder connects, so whenever a
     world's liveliness token appears the recorder also asks its queryable and records the replies
-    (unless identical to the last calibration recorded on that key).
+    (unless identical to the last calibration recorded on that key); likewise the controller's
+    settings (``ControllerInfo``) whenever a controller's token appears.
 
-    Use as a context manager, or call ``close()``: it drains the queue and finishes the file.
+    The file's metadata holds the world id, ``settings`` (how the run was made) and, if given,
+    ``options`` (each process's command-line options, by role). Use as a context manager, or call
+    ``close()``: it drains the queue and finishes the file.
     """
 
-    def __init__(self, path: str | Path, session: zenoh.Session, world_id: str, *, settings: Mapping | None = None):
+    def __init__(
+        self,
+        path: str | Path,
+        session: zenoh.Session,
+        world_id: str,
+        *,
+        settings: Mapping | None = None,
+        options: Mapping[str, Sequence[str]] | None = None,
+    ):
         self.path = Path(path)
         self.world_id = keys.check_chunk(world_id, "world id")
         self.messages = 0
@@ -60,7 +70,7 @@ class Recorder:
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._schemas: dict[type, int] = {}
         self._channels: dict[tuple[str, type], int] = {}
-        self._last_info: dict[str, bytes] = {}
+        self._last_reply: dict[str, bytes] = {}
         self._closed = False
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -69,18 +79,18 @@ class Recorder:
             raise RecordingError(f"{self.path}: cannot write: {exc.strerror}") from None
         self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
         self._writer.start()
-        self._writer.add_metadata(
-            METADATA_NAME, {"world_id": self.world_id, "settings": json.dumps(dict(settings or {}))}
-        )
+        metadata = {"world_id": self.world_id, "settings": json.dumps(dict(settings or {}))}
+        if options is not None:  # the options each process was started with, by role
+            metadata["options"] = json.dumps({role: list(args) for role, args in options.items()})
+        self._writer.add_metadata(METADATA_NAME, metadata)
         self._file.flush()
         self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
         self._thread.start()
-        self._subscriber = self._world_watch = None
+        self._subscriber = self._world_watch = self._controller_watch = None
         try:
             self._subscriber = session.declare_subscriber(keys.everything(self.world_id), self._on_sample)
-            self._world_watch = session.liveliness().declare_subscriber(
-                keys.liveliness(self.world_id, keys.ROLE_WORLD), self._on_world, history=True
-            )
+            self._world_watch = self._watch(keys.ROLE_WORLD, keys.camera_infos(self.world_id))
+            self._controller_watch = self._watch(keys.ROLE_CONTROLLER, keys.controller_info(self.world_id))
         except BaseException:
             self.close()
             raise
@@ -96,25 +106,31 @@ class Recorder:
         if sample.kind == zenoh.SampleKind.PUT:
             self._queue.put((time.time_ns(), str(sample.key_expr), sample.payload.to_bytes(), False))
 
-    def _on_world(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            self._queue.put(_ASK_CALIBRATION)
+    def _watch(self, role: str, ask: str):
+        """Whenever a process of ``role`` appears, ask its queryable ``ask`` (on the writer thread)."""
+
+        def on_token(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._queue.put(ask)
+
+        key = keys.liveliness(self.world_id, role)
+        return self._session.liveliness().declare_subscriber(key, on_token, history=True)
 
     def _drain(self) -> None:
         while (item := self._queue.get()) is not _CLOSE:
             if self.failed is not None:
                 continue  # keep emptying the queue so memory does not grow; close() reports
             try:
-                if item is _ASK_CALIBRATION:
-                    self._ask_calibration()
+                if isinstance(item, str):
+                    self._ask(item)
                 else:
                     self._write(*item)
             except Exception as exc:  # noqa: BLE001 - disk full and the like end the recording, not the process
                 log.error("recording to %s failed: %s", self.path, exc)
                 self.failed = exc
 
-    def _ask_calibration(self) -> None:
-        for reply in self._session.get(keys.camera_infos(self.world_id), timeout=_CALIBRATION_TIMEOUT_S):
+    def _ask(self, key: str) -> None:
+        for reply in self._session.get(key, timeout=_QUERY_TIMEOUT_S):
             if reply.ok is not None:
                 self._write(time.time_ns(), str(reply.ok.key_expr), reply.ok.payload.to_bytes(), True)
 
@@ -132,10 +148,10 @@ class Recorder:
             self.skipped += 1
             log.warning("not recorded: %s on %s: %s", "reply" if is_reply else "sample", topic, exc)
             return
-        if isinstance(message, protocol.CameraInfo):
-            if is_reply and self._last_info.get(topic) == payload:
+        if isinstance(message, (protocol.CameraInfo, protocol.ControllerInfo)):
+            if is_reply and self._last_reply.get(topic) == payload:
                 return
-            self._last_info[topic] = payload
+            self._last_reply[topic] = payload
         channel = self._channel(topic, type(message))
         self._writer.add_message(
             channel, log_time=received_ns, data=payload, publish_time=publish_time_ns(message, received_ns)
@@ -151,7 +167,7 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
-        for declaration in (self._world_watch, self._subscriber):
+        for declaration in (self._controller_watch, self._world_watch, self._subscriber):
             if declaration is not None:
                 declaration.undeclare()
         self._queue.put(_CLOSE)

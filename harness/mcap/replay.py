@@ -10,14 +10,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import zenoh
 
 import protocol
 from protocol import keys, transport
-from protocol.fields import field_specs
 
 from ..settings import ReplaySettings, ReplaySide
+from .check import LISTED, compare_commands, compare_settings
 from .format import CONTROLLER_SIDE, WORLD_SIDE, RecordingError, key_of, world_of
 from .reader import RecordedMessage, RecordingEnd, read_messages
 
@@ -31,7 +30,6 @@ log = logging.getLogger("harness.mcap")
 _SETTLE_S = 0.003
 # A replay loses nothing: publishing waits when the receiver's link is congested.
 _BLOCK = zenoh.CongestionControl.BLOCK
-LISTED = 10  # mismatches kept in a ReplayResult; the rest are only counted
 _PUBLISHED = {
     ReplaySide.WORLD: WORLD_SIDE,
     ReplaySide.CONTROLLER: CONTROLLER_SIDE,
@@ -54,6 +52,8 @@ class ReplayFailed(RuntimeError):
 class ReplayResult:
     """What a replay published and, with ``check``, how the live controller's commands compared.
 
+    ``settings_differences``: the live controller's settings that differ from the recorded
+    controller's, one line each (``settings_unchecked`` says why they could not be compared);
     ``missing``: frames published whose recorded command the live controller never answered;
     ``unrecorded``: live commands for frames with no recorded command (expected past the cut of a
     truncated file, a mismatch otherwise); ``mismatches``: the first few differences, described.
@@ -63,6 +63,8 @@ class ReplayResult:
     frames: int = 0
     wall_s: float = 0.0
     checked: bool = False
+    settings_differences: list[str] = field(default_factory=list)
+    settings_unchecked: str | None = None
     commands_compared: int = 0
     mismatch_count: int = 0
     mismatches: list[str] = field(default_factory=list)
@@ -73,7 +75,7 @@ class ReplayResult:
 
     @property
     def ok(self) -> bool:
-        return not (self.mismatch_count or self.missing or self.interrupted)
+        return not (self.settings_differences or self.mismatch_count or self.missing or self.interrupted)
 
 
 @dataclass
@@ -86,11 +88,12 @@ class _Plan:
     channels: set[tuple[type, str | None]]  # message type and camera id of what will be published
     cameras: set[str]  # the cameras with images: a frame is complete when all of them are in
     end: RecordingEnd
+    controller_info: protocol.ControllerInfo | None  # the recorded controller's settings, the last told
 
 
 def _plan(path: Path, side: ReplaySide) -> _Plan:
     worlds: set[str] = set()
-    infos, commands, channels, cameras, count = {}, {}, set(), set(), 0
+    infos, commands, channels, cameras, count, controller_info = {}, {}, set(), set(), 0, None
     published = _PUBLISHED[side]
     with read_messages(path) as stream:
         for recorded in stream:
@@ -102,6 +105,8 @@ def _plan(path: Path, side: ReplaySide) -> _Plan:
                 commands.setdefault((message.throw_id, message.frame), recorded.payload)
             if isinstance(message, protocol.Image):
                 cameras.add(message.camera_id)
+            if isinstance(message, protocol.ControllerInfo):
+                controller_info = message
             if isinstance(message, published):
                 count += 1
                 channels.add((type(message), getattr(message, "camera_id", None)))
@@ -110,7 +115,7 @@ def _plan(path: Path, side: ReplaySide) -> _Plan:
         raise RecordingError(f"{path}: holds several worlds ({', '.join(sorted(worlds))}); a replay needs one")
     if count == 0:
         raise RecordingError(f"{path}: no {side.value}-side messages to replay")
-    return _Plan(worlds.pop(), infos, commands, channels, cameras, end)
+    return _Plan(worlds.pop(), infos, commands, channels, cameras, end, controller_info)
 
 
 class _Arrivals:
@@ -152,45 +157,17 @@ class _Arrivals:
                     return
 
 
-def _array(value) -> str:
-    return "None" if value is None else np.array2string(np.asarray(value), precision=6, separator=", ")
-
-
-def _difference(key: tuple[int, int], recorded: bytes, live: bytes) -> str:
-    a = protocol.decode(recorded, expected=protocol.JointCommand)
-    b = protocol.decode(live, expected=protocol.JointCommand)
-    parts = []
-    for name, spec in field_specs(protocol.JointCommand):
-        x, y = getattr(a, name), getattr(b, name)
-        same = (x is None and y is None) or (
-            x is not None and y is not None and (np.array_equal(x, y) if spec.kind == "array" else x == y)
-        )
-        if same:
-            continue
-        detail = f"{name}: recorded {_array(x)}, live {_array(y)}"
-        if spec.kind == "array" and x is not None and y is not None:
-            detail += f" (max difference {np.max(np.abs(x - y)):.3g})"
-        parts.append(detail)
-    return f"throw {key[0]} frame {key[1]}: " + ("; ".join(parts) or "payload bytes differ")
-
-
 def _compare(result: ReplayResult, plan: _Plan, live: _Arrivals, published: set[tuple[int, int]]) -> None:
+    found = compare_commands(plan.commands, live.payloads, published, truncated=plan.end.truncated)
     result.checked = True
-    problems = []
-    for key in sorted(plan.commands.keys() & published):
-        answer = live.payloads.get(key)
-        if answer is None:
-            result.missing.append(key)
-            continue
-        result.commands_compared += 1
-        if answer != plan.commands[key]:
-            problems.append(_difference(key, plan.commands[key], answer))
-    result.unrecorded = sorted(live.payloads.keys() - plan.commands.keys())
-    if not plan.end.truncated:
-        # A complete recording holds every command its controller sent: one more is a difference.
-        problems += [f"throw {t} frame {f}: live command, none recorded" for t, f in result.unrecorded]
-    result.mismatch_count = len(problems)
-    result.mismatches = problems[:LISTED]
+    result.commands_compared, result.missing, result.unrecorded = found.compared, found.missing, found.unrecorded
+    result.mismatch_count, result.mismatches = len(found.problems), found.problems[:LISTED]
+
+
+def _compare_settings(result: ReplayResult, plan: _Plan, session: zenoh.Session, world: str) -> None:
+    result.settings_differences, result.settings_unchecked = compare_settings(plan.controller_info, session, world)
+    if result.settings_differences:
+        log.warning("the live controller's settings differ: %s", "; ".join(result.settings_differences))
 
 
 class _Replayer:
@@ -215,6 +192,10 @@ class _Replayer:
         if self.side is not ReplaySide.CONTROLLER:
             infos = {cam: dataclasses.replace(info, world_id=world) for cam, info in plan.infos.items()}
             self._declared.append(transport.serve_camera_infos(session, world, infos))
+        if self.side is not ReplaySide.WORLD and plan.controller_info is not None:
+            info = protocol.encode(dataclasses.replace(plan.controller_info, world_id=world))
+            key = keys.controller_info(world)
+            self._declared.append(session.declare_queryable(key, lambda query: query.reply(key, info)))
         self.peer = _PEER.get(self.side)  # the role of the live counterpart; ALL feeds passive subscribers
         if self.side is ReplaySide.WORLD:
             self._declared.append(session.declare_subscriber(keys.robot_command(world), self.commands.on_sample))
@@ -357,6 +338,8 @@ def replay(zenoh_config: zenoh.Config, settings: ReplaySettings, stop: threading
         replayer = _Replayer(session, plan, settings, stop)
         try:
             replayer.wait_for_peer(settings.peer_timeout_s)
+            if settings.check:
+                _compare_settings(result, plan, session, replayer.world)
             started = time.monotonic()  # wall_s and frames/s measure the replay, not the wait for a peer
             with read_messages(path) as stream:
                 for recorded in stream:

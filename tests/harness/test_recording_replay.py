@@ -23,6 +23,8 @@ from harness.console import format_replay
 from harness.mcap.format import MESSAGE_ENCODING, SCHEMA_ENCODING, schema_data
 from harness.settings import ReplaySettings, ReplaySide
 from protocol import keys, transport
+from vision_controller.config import ControllerConfig
+from vision_controller.node.controller_info import controller_info
 
 pytestmark = pytest.mark.slow
 
@@ -49,8 +51,10 @@ def test_replay_into_a_fresh_controller_reproduces_every_command(recorded, tmp_p
     result = _replay_into_controller(recorded.path, tmp_path / "controller.log", "replayed", check=True)
     commands = sum(k == keys.robot_command(WORLD) for k, _ in recorded.received)
     assert result.ok, format_replay(result)
+    assert (result.settings_differences, result.settings_unchecked) == ([], None)
     assert (result.commands_compared, result.mismatch_count, result.missing, result.unrecorded) == (commands, 0, [], [])
-    world_side = [r for r in mcap.read_messages(recorded.path) if not r.topic.endswith(("/command", "/trace"))]
+    controller_side = ("/command", "/trace", "/controller/info")
+    world_side = [r for r in mcap.read_messages(recorded.path) if not r.topic.endswith(controller_side)]
     assert result.published == len(world_side)
     assert "0 mismatches, 0 missing" in format_replay(result)
 
@@ -71,6 +75,22 @@ def test_check_names_the_frames_whose_commands_differ(recorded, tmp_path):
     expected = r"throw 1 frame 5: q_deg: recorded \[.*\], live \[.*\] \(max difference 1e-09\)$"
     assert re.match(expected, result.mismatches[0])
     assert "mismatch throw 1 frame 5" in format_replay(result)
+
+
+def test_the_recording_holds_the_controller_settings(recorded):
+    infos = [r.message for r in mcap.read_messages(recorded.path) if isinstance(r.message, protocol.ControllerInfo)]
+    assert len(infos) == 1 and infos[0].world_id == WORLD
+    assert infos[0].settings == controller_info(ControllerConfig()).settings  # the recorded controller's defaults
+
+
+def test_check_says_which_controller_settings_differ_before_the_commands(recorded, tmp_path):
+    result = _replay_into_controller(
+        recorded.path, tmp_path / "controller.log", WORLD, controller_args=("--learning", "per-throw"), check=True
+    )
+    assert not result.ok
+    assert result.settings_differences == ["learning: recorded across-throws, live per-throw"]
+    text = format_replay(result)
+    assert text.index("learning: recorded across-throws, live per-throw") < text.index("check:")
 
 
 def test_replay_of_the_controller_side_into_a_fresh_world_reproduces_the_verdicts(recorded, tmp_path):

@@ -36,6 +36,7 @@ def test_registry_holds_every_message_once():
         "catchlab.ThrowEvent",
         "catchlab.GroundTruth",
         "catchlab.ControllerTrace",
+        "catchlab.ControllerInfo",
     }
     assert all(SCHEMAS[cls.SCHEMA] is cls and cls.VERSION == 1 for cls in ALL_TYPES)
 

@@ -35,7 +35,7 @@ def test_everything_but_images_covers_every_data_key_but_the_images():
     }
     data_keys["camera_image"] = keys.camera_image("lab1", "cam2")
     data_keys["camera_info"] = keys.camera_info("lab1", "cam2")
-    assert len(data_keys) == 9
+    assert len(data_keys) == 10
     for name, key in data_keys.items():
         heard = any(f.intersects(zenoh.KeyExpr(key)) for f in followed)
         assert heard == (name not in ("camera_image", "camera_images")), name

@@ -5,6 +5,9 @@
 from .calibration_client import fetch_calibration, rig_from
 from .controller import VisionController, run
 
+# the settings that decide the commands, for recorders and replay checks
+from .controller_info import controller_info, serve_controller_info
+
 # decoded, checked subscriptions into one inbox
 from .intake import Intake, WorldPresence
 
@@ -22,6 +25,8 @@ __all__ = [
     "run",
     "fetch_calibration",
     "rig_from",
+    "controller_info",
+    "serve_controller_info",
     "Intake",
     "WorldPresence",
     "Outbox",

@@ -32,6 +32,7 @@ from protocol.fields import Rejection
 from protocol.guard import RateLimitedLog, Rejections
 from vision_controller.config import ControllerConfig, Learning, Planner, PlannerConfig
 from vision_controller.node.calibration_client import fetch_calibration, rig_from
+from vision_controller.node.controller_info import serve_controller_info
 from vision_controller.node.intake import Intake, WorldPresence
 from vision_controller.node.outbox import Outbox
 from vision_controller.node.robot_feedback import RobotFeedback
@@ -88,6 +89,7 @@ class VisionController:
         # Whether the world's liveliness token is here: only then do throws start. It was when the
         # calibration came; the subscriber below says when it goes (and comes back).
         self._world_present = True
+        self._info = serve_controller_info(session, config)
         # Declared last: a world that sees the token may rely on the subscriptions above.
         self._token = session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_CONTROLLER))
 
@@ -304,6 +306,7 @@ class VisionController:
 
     def close(self) -> None:
         self._token.undeclare()
+        self._info.undeclare()
         self.intake.close()
         self.rejections.flush()
 
