@@ -4,7 +4,18 @@ import numpy as np
 import pytest
 from protocol_samples import N_SAMPLES, f8, pack, random_intrinsics, random_pose, wire_map
 
-from protocol import CameraInfo, GroundTruth, Image, JointCommand, ProtocolError, RobotState, ThrowEvent, decode, encode
+from protocol import (
+    CameraInfo,
+    ControllerInfo,
+    GroundTruth,
+    Image,
+    JointCommand,
+    ProtocolError,
+    RobotState,
+    ThrowEvent,
+    decode,
+    encode,
+)
 
 # --- construction applies the same rules -------------------------------------------------------
 
@@ -195,3 +206,13 @@ def test_calibration_accepts_skew_and_any_translation():
     K = _with(_K, (0, 1), -3.5)
     T = _with(_ROT_Z, (0, 3), -1e6)
     assert CameraInfo("w", "cam2", 320, 240, K, T).K[0, 1] == -3.5
+
+
+@pytest.mark.parametrize("text", ["[1, 2]", "not json", '"a string"', ""])
+def test_controller_info_rejects_settings_that_are_not_a_json_object(text):
+    with pytest.raises(ProtocolError, match=r"^ControllerInfo.settings_json: expected a JSON object"):
+        ControllerInfo("w", text)
+    wire = wire_map(ControllerInfo("w", "{}"))
+    wire["settings_json"] = text
+    with pytest.raises(ProtocolError, match=r"^ControllerInfo.settings_json: expected a JSON object"):
+        decode(pack(wire))
