@@ -10,7 +10,8 @@ from collections.abc import Sequence
 
 from tqdm import tqdm
 
-from .mcap.check import LISTED
+from .catch import catch_prediction_error_m, catch_time_error_s, contact_world
+from .mcap.check import LISTED, flatten
 from .mcap.inspection import Inspection
 from .mcap.replay import ReplayResult
 from .rundata import ThrowRecord
@@ -35,24 +36,34 @@ def _verdict(caught: bool | None) -> str:
 
 
 def throw_line(record: ThrowRecord) -> str:
-    """One line per finished throw: verdict, miss, final prediction error, samples, frames, reason."""
+    """One line per finished throw: the verdict and the figures that decide it in its cell."""
     end = record.end
     last = record.final_prediction
-    # A real cell catches wherever the gripper takes the ball: its miss is the one at the thesis's plane.
-    miss = "miss" if end.caught_geometric is None else "plane miss"
+    counts = f"samples {last.samples if last is not None else 0:2d}  frames {end.frames:2d}"
+    if end.caught_geometric is None:  # the thesis's lab: judged at its plane
+        return (
+            f"throw {record.throw_id:3d}  {_verdict(record.caught)}  miss {_mm(record.miss_m)} mm  "
+            f"final prediction error {_mm(record.final_prediction_error_m)} mm  {counts}  ({end.reason})"
+        )
     return (
-        f"throw {record.throw_id:3d}  {_verdict(record.caught)}  "
-        f"{miss} {_mm(record.miss_m)} mm  final prediction error {_mm(record.final_prediction_error_m)} mm  "
-        f"samples {last.samples if last is not None else 0:2d}  frames {end.frames:2d}  ({_why(end)})"
+        f"throw {record.throw_id:3d}  {_verdict(record.caught)}  {_contact(record)}  "
+        f"catch prediction error {_mm(catch_prediction_error_m(record))} mm{_ms(catch_time_error_s(record))}  "
+        f"{counts}  ({end.miss_reason or end.reason})"
     )
 
 
-def _why(end) -> str:
-    """The end's reason; in the real cell also the geometric verdict and why a miss missed."""
-    if end.caught_geometric is None:
-        return end.reason
-    why = f"{end.reason}, geometric {'caught' if end.caught_geometric else 'missed'}"
-    return why if end.miss_reason is None else f"{why}, {end.miss_reason}"
+def _contact(record: ThrowRecord) -> str:
+    """Where, when, how fast and on what the ball first touched the robot."""
+    end, at = record.end, contact_world(record)
+    if end.contact_link is None:
+        return "no contact with the robot"
+    where = "" if at is None else "at (" + ", ".join(f"{v:+.3f}" for v in at) + ") m "
+    speed = "" if end.contact_speed_m_s is None else f" {end.contact_speed_m_s:.2f} m/s"
+    return f"{where}t {end.contact_t_s:.3f} s{speed} on {end.contact_link}"
+
+
+def _ms(error_s: float | None) -> str:
+    return "" if error_s is None else f", time {1e3 * error_s:+.1f} ms"
 
 
 class Progress:
@@ -88,6 +99,9 @@ class Progress:
         self.close()
 
 
+_P95 = ("median", "p95", "max")
+
+
 def _stat(summary: dict, key: str, part: str, scale: float = 1e3) -> str:
     value = (summary.get(key) or {}).get(part)
     return "-" if value is None else f"{scale * value:.2f}"
@@ -98,10 +112,9 @@ def _stats(summary: dict, key: str, parts: Sequence[str], scale: float = 1e3) ->
 
 
 def summary_table(summary: dict) -> str:
-    """The report summary as a two-column table."""
-    rows = [
-        ("throws", f"{summary['throws']}"),
-        ("caught", f"{summary['caught']} ({100.0 * (summary['catch_rate'] or 0.0):.1f}%)"),
+    """The report summary as a two-column table; in the real cell the catch's figures first and the
+    plane's under a heading of their own (the thesis's geometric judge)."""
+    plane = [
         ("miss [mm] median / p95 / max", _stats(summary, "miss_m", ("median", "p95", "max"))),
         (
             "final prediction error [mm] median / p95 / max",
@@ -111,6 +124,22 @@ def summary_table(summary: dict) -> str:
             "prediction error at sample 12 [mm] median / max",
             _stats(summary, "prediction_error_at_sample_12_m", ("median", "max")),
         ),
+    ]
+    rows = [
+        ("throws", f"{summary['throws']}"),
+        ("caught", f"{summary['caught']} ({100.0 * (summary['catch_rate'] or 0.0):.1f}%)"),
+    ]
+    real = summary.get("caught_geometric") is not None
+    if real:
+        rows += [
+            ("misses by reason", json.dumps(summary.get("miss_reasons") or {})),
+            ("contact speed [m/s] median / p95 / max", _stats(summary, "contact_speed_m_s", _P95, 1.0)),
+            ("catch prediction error [mm] median / p95 / max", _stats(summary, "catch_prediction_error_m", _P95)),
+            ("|catch time error| [ms] median / p95 / max", _stats(summary, "catch_time_error_abs_s", _P95)),
+        ]
+    else:
+        rows += plane
+    rows += [
         (
             "controller frame pair [ms] median / p99",
             _stats(summary, "controller_frame_pair_ms", ("median", "p99"), 1.0),
@@ -119,15 +148,6 @@ def summary_table(summary: dict) -> str:
         ("throws per minute", f"{summary['throws_per_minute']:.1f}" if summary.get("throws_per_minute") else "-"),
         ("rejected messages", json.dumps(summary.get("rejected") or {})),
     ]
-    if summary.get("caught_geometric") is not None:
-        rows.insert(
-            2,
-            (
-                "caught (geometric, thesis: 20 mm at the plane)",
-                f"{summary['caught_geometric']} ({100.0 * (summary['catch_rate_geometric'] or 0.0):.1f}%)",
-            ),
-        )
-        rows.insert(3, ("misses by reason", json.dumps(summary.get("miss_reasons") or {})))
     realtime = summary.get("realtime")
     if realtime is not None:
         rows += [
@@ -138,8 +158,16 @@ def summary_table(summary: dict) -> str:
                 _stats(summary["realtime"], "frame_to_command_ms", ("median", "p99", "max"), 1.0),
             ),
         ]
-    width = max(len(name) for name, _ in rows)
-    return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)
+    judge = []
+    if real:
+        caught = f"{summary['caught_geometric']} ({100.0 * (summary['catch_rate_geometric'] or 0.0):.1f}%)"
+        judge = [("caught (ball within 20 mm of the grasp point there)", caught), *plane]
+    width = max(len(name) for name, _ in rows + judge)
+    lines = [f"{name:<{width}}  {value}" for name, value in rows]
+    if judge:
+        lines += ["", "the thesis's geometric judge, at its plane X = -3 m (not where this cell catches):"]
+        lines += [f"{name:<{width}}  {value}" for name, value in judge]
+    return "\n".join(lines)
 
 
 def sweep_table(kind: str, levels: Sequence[float], summaries: Sequence[dict]) -> str:
@@ -232,10 +260,23 @@ def format_inspection(inspection: Inspection) -> str:
             if t.reason is None:
                 lines.append(f"  throw {t.throw_id:3d}  (its end is not in the recording)")
                 continue
+            if t.real_cell:
+                touched = "no contact" if t.contact_link is None else f"first contact on {t.contact_link}"
+                why = ", ".join(x for x in (t.reason, t.miss_reason) if x)
+                lines.append(
+                    f"  throw {t.throw_id:3d}  {_verdict(t.caught)}  {touched}  plane miss {_mm(t.miss_m)} mm  "
+                    f"{t.frames:3d} frames  ({why})"
+                )
+                continue
             lines.append(
                 f"  throw {t.throw_id:3d}  {_verdict(t.caught)}  miss {_mm(t.miss_m)} mm  {t.frames:3d} frames  "
                 f"({t.reason})"
             )
+    if i.controller_settings is not None:
+        shown = ", ".join(f"{k} {v}" for k, v in flatten(i.controller_settings).items())
+        lines += ["", f"controller settings: {shown}"]
+    for role, args in (i.options or {}).items():
+        lines.append(f"{role} started with: {' '.join(args)}")
     return "\n".join(lines)
 
 
@@ -252,6 +293,8 @@ def format_replay(result: ReplayResult) -> str:
     if result.settings_differences:
         lines.append("the live controller's settings differ from the recorded controller's:")
         lines += [f"  {line}" for line in result.settings_differences]
+        if result.recorded_options is not None:
+            lines.append("  the recorded controller was started with: " + " ".join(result.recorded_options))
     elif result.settings_unchecked is not None:
         lines.append(f"controller settings not compared: {result.settings_unchecked}")
     if result.checked:

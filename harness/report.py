@@ -20,6 +20,7 @@ import numpy as np
 
 from protocol.conventions import STAGES, DecisionStatus
 
+from .catch import catch_prediction_error_m, catch_time_error_s, contact_world
 from .report_schema import SCHEMA_VERSION, validate_report
 from .rundata import RunData, ThrowRecord
 
@@ -127,6 +128,19 @@ def _throw(record: ThrowRecord) -> dict:
         "contact_link": None if end is None else end.contact_link,
         "contact_t_s": None if end is None else _num(end.contact_t_s),
         "contact_speed_m_s": None if end is None else _num(end.contact_speed_m_s),
+        **_real_catch(record),
+    }
+
+
+def _real_catch(record: ThrowRecord) -> dict:
+    """Where the real cell's catch happened and how far the final prediction was off there; all
+    None where the world judges only at the thesis's plane."""
+    if record.end is None or record.end.caught_geometric is None:
+        return dict.fromkeys(("contact_world", "catch_prediction_error_m", "catch_time_error_s"))
+    return {
+        "contact_world": _vec(contact_world(record)),
+        "catch_prediction_error_m": _num(catch_prediction_error_m(record)),
+        "catch_time_error_s": _num(catch_time_error_s(record)),
     }
 
 
@@ -184,16 +198,24 @@ def _summary(data: RunData, throws: list[dict]) -> dict:
 
 
 def _verdicts(finished: list[dict]) -> dict:
-    """The geometric catch rate and the miss reasons, where the world reported them (real cell)."""
+    """Where the world reported them (real cell): the geometric catch rate, the miss reasons, and the
+    contact speed and final prediction's errors at the catch over the throws that have them."""
     judged = [t["caught_geometric"] for t in finished if t["caught_geometric"] is not None]
     reasons: dict[str, int] = {}
     for throw in finished:
         if not throw["caught"] and throw["miss_reason"] is not None:
             reasons[throw["miss_reason"]] = reasons.get(throw["miss_reason"], 0) + 1
+
+    def stats(name: str, of=lambda x: x) -> dict | None:
+        return _stats([of(t[name]) for t in finished if t[name] is not None], {"p95": 95}) if judged else None
+
     return {
         "caught_geometric": sum(judged) if judged else None,
         "catch_rate_geometric": sum(judged) / len(judged) if judged else None,
         "miss_reasons": dict(sorted(reasons.items())) if judged else None,
+        "contact_speed_m_s": stats("contact_speed_m_s"),
+        "catch_prediction_error_m": stats("catch_prediction_error_m"),
+        "catch_time_error_abs_s": stats("catch_time_error_s", abs),
     }
 
 

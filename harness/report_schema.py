@@ -80,6 +80,10 @@ class Throw(_Object):
     contact_link: str | None = None
     contact_t_s: float | None = None
     contact_speed_m_s: Distance | None = None
+    # The real cell's catch: the ball at its first contact, the final prediction's errors there.
+    contact_world: XYZ | None = None
+    catch_prediction_error_m: Distance | None = None
+    catch_time_error_s: float | None = None
 
 
 class Stats95(_Object):
@@ -145,6 +149,9 @@ class Summary(_Object):
     caught_geometric: Count | None = None  # throws whose end reported the geometric verdict
     catch_rate_geometric: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] | None = None
     miss_reasons: dict[str, Count] | None = None  # miss_reason -> throws, over the misses that gave one
+    contact_speed_m_s: Stats95 | None = None  # real cell, over the throws with a contact
+    catch_prediction_error_m: Stats95 | None = None  # real cell, over the throws with that figure
+    catch_time_error_abs_s: Stats95 | None = None  # real cell: |catch_time_error_s|
 
 
 class Report(_Object):

@@ -23,15 +23,15 @@ from scipy.spatial import ConvexHull
 import protocol
 from vision_controller.arm.kinematics import forward
 from vision_controller.arm.model import IRB2000
-from world_server.cell.layout import BALL_RADIUS_M, GRAVITY_M_S2
+from world_server.cell.layout import BALL_RADIUS_M
 from world_server.robot import urdf as robot
 
+from ..catch import ball_at
 from ..rundata import ThrowRecord
 from .canvas import TRUE, note
 
 __all__ = [
     "GripperMoment",
-    "ball_at",
     "ball_path_tool",
     "closed_at",
     "contact_text",
@@ -43,7 +43,6 @@ __all__ = [
     "tool_pose_at",
 ]
 
-_G_WORLD = np.array([0.0, 0.0, -GRAVITY_M_S2])
 _PALM, _FINGER, _TOUCHED = "0.3", "0.6", "tab:red"
 # A stroke this small is Bullet's settling of an open finger, not a close that has begun.
 _OPEN_EPS = 1e-3
@@ -172,22 +171,6 @@ def closed_at(state: protocol.RobotState, t_close_s: float | None, t_s: float) -
     else:
         return float(closed)
     return float(np.clip(closed + max(0.0, t_s - start) / robot.GRIPPER_STROKE_S, 0.0, 1.0))
-
-
-def ball_at(truth: list[protocol.GroundTruth], t_s: float) -> np.ndarray | None:
-    """The ball centre (3,) at ``t_s``, carried forward from the last ground truth at or before it
-    in free flight (velocity from the last two samples, exact for a ballistic arc; drag moves the
-    ball by a fraction of a millimetre in a frame); None without ground truth."""
-    before = [g for g in truth if g.t_s <= t_s] or truth[:1]
-    if not before:
-        return None
-    last = before[-1]
-    tau = max(0.0, t_s - last.t_s)
-    if len(before) < 2 or last.t_s <= before[-2].t_s:
-        return last.ball_world.copy()
-    dt = last.t_s - before[-2].t_s
-    velocity = (last.ball_world - before[-2].ball_world) / dt + 0.5 * _G_WORLD * dt
-    return last.ball_world + velocity * tau + 0.5 * _G_WORLD * tau**2
 
 
 def gripper_moment(record: ThrowRecord) -> GripperMoment | None:

@@ -25,6 +25,7 @@ __all__ = [
     "RecordingError",
     "key_of",
     "publish_time_ns",
+    "recorded_options",
     "schema_data",
     "world_of",
 ]
@@ -101,3 +102,16 @@ def world_of(path, topic: str) -> str:
         return keys.check_chunk(parts[1], "world id")
     except ValueError as exc:
         raise RecordingError(f"{path}: channel {topic!r}: {exc}") from None
+
+
+def recorded_options(metadata: dict[str, dict[str, str]]) -> dict[str, list[str]]:
+    """The command-line options each process of the recorded run was started with, by role, as the
+    recorder noted them (``{}`` when it did not: a recording of processes it did not start)."""
+    text = metadata.get(METADATA_NAME, {}).get("options")
+    try:
+        options = json.loads(text) if text else {}
+    except ValueError:
+        return {}
+    if not isinstance(options, dict):
+        return {}
+    return {str(role): [str(a) for a in args] for role, args in options.items() if isinstance(args, list)}

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import protocol
 
+from .format import recorded_options
 from .reader import RecordingEnd, read_messages
 
 __all__ = ["ChannelStats", "Inspection", "ThrowOutcome", "inspect"]
@@ -30,6 +31,10 @@ class ThrowOutcome:
     miss_m: float | None
     reason: str | None
     frames: int | None
+    # The real cell's: the first link the ball touched, why a miss missed (None in the thesis's lab).
+    contact_link: str | None = None
+    miss_reason: str | None = None
+    real_cell: bool = False
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,8 @@ class Inspection:
     throws: tuple[ThrowOutcome, ...]
     last_log_ns: int | None  # receive time of the last intact message, in file order
     end: RecordingEnd
+    controller_settings: dict | None = None  # the recorded controller's ControllerInfo, the last told
+    options: dict[str, list[str]] | None = None  # each process's start options, by role, where noted
 
 
 def inspect(path: str | Path) -> Inspection:
@@ -55,7 +62,7 @@ def inspect(path: str | Path) -> Inspection:
     sizes: Counter = Counter()
     log_times, sim_times = [], []
     throws: dict[int, ThrowOutcome] = {}
-    last_log_ns = None
+    last_log_ns = controller_settings = None
     with read_messages(path) as stream:
         for recorded in stream:
             channel = (recorded.topic, recorded.schema_name)
@@ -64,6 +71,8 @@ def inspect(path: str | Path) -> Inspection:
             log_times.append(recorded.log_time_ns)
             last_log_ns = recorded.log_time_ns
             message = recorded.message
+            if isinstance(message, protocol.ControllerInfo):
+                controller_settings = message.settings
             if getattr(message, "t_s", None) is not None:
                 sim_times.append(message.t_s)
             if isinstance(message, protocol.ThrowEvent):
@@ -71,9 +80,13 @@ def inspect(path: str | Path) -> Inspection:
                     throws.setdefault(message.throw_id, ThrowOutcome(message.throw_id, None, None, None, None))
                 else:
                     throws[message.throw_id] = ThrowOutcome(
-                        message.throw_id, message.caught, message.miss_m, message.reason, message.frames
+                        *(message.throw_id, message.caught, message.miss_m, message.reason, message.frames),
+                        contact_link=message.contact_link,
+                        miss_reason=message.miss_reason,
+                        real_cell=message.caught_geometric is not None,
                     )
         end = stream.end
+        options = recorded_options(stream.metadata) or None
     return Inspection(
         path=Path(path),
         file_bytes=end.file_bytes,
@@ -86,4 +99,6 @@ def inspect(path: str | Path) -> Inspection:
         throws=tuple(throws[i] for i in sorted(throws)),
         last_log_ns=last_log_ns,
         end=end,
+        controller_settings=controller_settings,
+        options=options,
     )

@@ -17,7 +17,7 @@ from protocol import keys, transport
 
 from ..settings import ReplaySettings, ReplaySide
 from .check import LISTED, compare_commands, compare_settings
-from .format import CONTROLLER_SIDE, WORLD_SIDE, RecordingError, key_of, world_of
+from .format import CONTROLLER_SIDE, WORLD_SIDE, RecordingError, key_of, recorded_options, world_of
 from .reader import RecordedMessage, RecordingEnd, read_messages
 
 __all__ = ["LISTED", "ReplayFailed", "ReplayResult", "replay"]
@@ -65,6 +65,7 @@ class ReplayResult:
     checked: bool = False
     settings_differences: list[str] = field(default_factory=list)
     settings_unchecked: str | None = None
+    recorded_options: list[str] | None = None
     commands_compared: int = 0
     mismatch_count: int = 0
     mismatches: list[str] = field(default_factory=list)
@@ -89,6 +90,7 @@ class _Plan:
     cameras: set[str]  # the cameras with images: a frame is complete when all of them are in
     end: RecordingEnd
     controller_info: protocol.ControllerInfo | None  # the recorded controller's settings, the last told
+    controller_options: list[str] | None  # the options the recorded controller was started with, if noted
 
 
 def _plan(path: Path, side: ReplaySide) -> _Plan:
@@ -111,11 +113,12 @@ def _plan(path: Path, side: ReplaySide) -> _Plan:
                 count += 1
                 channels.add((type(message), getattr(message, "camera_id", None)))
         end = stream.end
+        options = recorded_options(stream.metadata).get(keys.ROLE_CONTROLLER)
     if len(worlds) > 1:
         raise RecordingError(f"{path}: holds several worlds ({', '.join(sorted(worlds))}); a replay needs one")
     if count == 0:
         raise RecordingError(f"{path}: no {side.value}-side messages to replay")
-    return _Plan(worlds.pop(), infos, commands, channels, cameras, end, controller_info)
+    return _Plan(worlds.pop(), infos, commands, channels, cameras, end, controller_info, options)
 
 
 class _Arrivals:
@@ -166,6 +169,7 @@ def _compare(result: ReplayResult, plan: _Plan, live: _Arrivals, published: set[
 
 def _compare_settings(result: ReplayResult, plan: _Plan, session: zenoh.Session, world: str) -> None:
     result.settings_differences, result.settings_unchecked = compare_settings(plan.controller_info, session, world)
+    result.recorded_options = plan.controller_options
     if result.settings_differences:
         log.warning("the live controller's settings differ: %s", "; ".join(result.settings_differences))
 

@@ -17,9 +17,9 @@ import pytest
 
 import protocol
 from harness import RunData, RunSettings, ThrowRecord, run_loopback
+from harness.catch import ball_at
 from harness.figures import draw_figures, draw_sweep, project_world
 from harness.figures.gripper import (
-    ball_at,
     closed_at,
     gripper_boxes_tool,
     gripper_moment,
