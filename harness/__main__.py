@@ -1,8 +1,5 @@
-"""``python -m harness`` / ``catchlab``: run the catcher on loopback, evaluate it, record and replay.
-
-Argparse lives here only: each command turns its options into typed settings (harness.settings)
-and calls one typed function; defaults and choices are read from those definitions.
-"""
+"""``python -m harness`` / ``catchlab``: the command line only; each command turns its options into
+typed settings (harness.settings) and calls one typed function."""
 
 from __future__ import annotations
 

@@ -1,16 +1,4 @@
-"""The shards of a run as Ray tasks (``--ray``), for studies that outgrow one machine.
-
-Each task is ``harness.shards.run_shard``: a world/controller pair on loopback on whichever node
-runs it, ``ray_cpus_per_shard`` CPUs reserved for it. Every throw it finishes is put on a Ray queue
-(without its images) for the progress bar here; the task returns the shard's ``RunData`` and the
-shards are merged as ``--jobs`` merges them. Nodes need the project installed as the driver has it
-(docs/speed.md). Ray is the optional extra ``catchlab[cluster]``, imported only here.
-
-``settings.ray``: "auto" joins the cluster this machine belongs to (``ray start``, or
-``RAY_ADDRESS``), "local" starts a private Ray instance on this machine, anything else is a
-cluster address (``HOST:6379``, or ``ray://HOST:10001`` through Ray Client). A Ray already
-initialised in this process is used as it is.
-"""
+"""The shards of a run as Ray tasks (``--ray``), for studies that outgrow one machine (docs/harness.md#ray)."""
 
 from __future__ import annotations
 

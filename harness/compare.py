@@ -1,12 +1,5 @@
-"""Pipelines side by side on the same seeded throws, condition by condition (``catchlab compare``).
-
-A condition is a cell and its measurement noise: profile, catch window, centroid noise (px) and
-the share of frames lost. Every pipeline (an estimator and a planner) runs every condition on the
-same throws (the run's ``throws`` and ``seed``), each run an ordinary ``evaluate``; what is kept of
-each is its catch rates (physical and, in the real cell, the thesis's geometric verdict), miss
-reasons, the miss and final prediction error, and the prediction error against the time left
-until the ball reaches the catch plane.
-"""
+"""Pipelines side by side on the same seeded throws, condition by condition (``catchlab compare``;
+docs/harness.md#compare)."""
 
 from __future__ import annotations
 

@@ -1,9 +1,5 @@
-"""Evaluate the catcher: a run with its report and figures, and a noise sweep of such runs.
-
-A run is one world/controller pair (``run_loopback``), or its throws shared by several
-(``settings.jobs`` in threads here, ``settings.ray`` on a Ray cluster; harness.shards): the
-merged data is the single pair's, so the report is too, save for timing.
-"""
+"""Evaluate the catcher: a run with its report and figures, and a noise sweep of such runs
+(docs/harness.md#evaluation)."""
 
 from __future__ import annotations
 

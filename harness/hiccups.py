@@ -1,12 +1,5 @@
-"""A sleeper that notices when it is not run on time (a hiccup meter, as jHiccup is for the JVM).
-
-``python -m harness.hiccups --out FILE`` sleeps ``SLEEP_S`` at a time until SIGTERM or SIGINT,
-then writes every wake-up later than ``--threshold-ms`` to FILE as JSON, a list of
-``{"t_s": when it woke (time.monotonic), "late_s": how late}``. Under SCHED_FIFO 99 (``chrt -f 99``)
-nothing in the machine but the kernel itself (interrupts, code that cannot be preempted) or the
-hypervisor (a virtual CPU not run) can hold it back, and it does next to no work: its hiccups that
-coincide with a realtime world's late frames say the machine stopped, not the world.
-"""
+"""A sleeper that notices when it is not run on time, a hiccup meter (``python -m harness.hiccups``;
+docs/harness.md#hiccups)."""
 
 from __future__ import annotations
 

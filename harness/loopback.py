@@ -1,17 +1,5 @@
-"""One loopback run: the world server and the vision controller as separate OS processes over Zenoh.
-
-The harness only starts, watches and stops them; it judges nothing itself. The world's throw
-events carry the verdicts, the controller's commands the predictions.
-
-Everything the run hears arrives through subscriptions whose callbacks only queue the sample: one
-queue, unbounded, so nothing is lost however long the main thread takes. The harness follows every
-key but the camera images (``keys.everything_but_images``): the images are the world's largest
-puts, and with no subscriber of the harness matching them Zenoh does not send them here at all. It
-hears the images only until it holds the frame it keeps for the figures
-(``rundata.KEEP_IMAGE_FRAME``). Each subscription's callback runs on its own thread, so messages
-of different keys may overtake each other; ``RunData`` files those of a throw that come before its
-start event once it comes.
-"""
+"""One loopback run: the world server and the vision controller as separate OS processes over Zenoh,
+started, watched and stopped (docs/harness.md#the-loopback-run)."""
 
 from __future__ import annotations
 

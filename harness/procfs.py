@@ -1,16 +1,5 @@
-"""What the machine and a run's processes did, read from Linux's /proc while the run goes on.
-
-A realtime world that starts a frame late was held back by something: the hypervisor running
-another guest (CPU steal), the disk (iowait), another process on its core (involuntary context
-switches, the machine's runnable count and CPU pressure), page faults, or its own work. A
-``ProcSampler`` thread reads those counters every ``interval_s`` (``time.monotonic``, the clock the
-world dates its overruns with, ``world_server.node.timing``) for the machine and for each child of
-this process that runs one of the given modules. The parsers are pure functions of the files'
-text, so they are tested on sample text.
-
-The counters are cumulative (but the load and the runnable count); ``harness.stalls`` takes
-their differences between samples.
-"""
+"""What the machine and a run's processes did, read from Linux's /proc while a realtime run goes on
+(docs/harness.md#procfs)."""
 
 from __future__ import annotations
 

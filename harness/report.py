@@ -1,14 +1,5 @@
-"""The evaluation report of a run: per-throw results and run statistics as plain JSON.
-
-``build_report`` turns a ``RunData`` into a dict of plain ints, floats, strings, lists and None
-(never NaN, never a numpy type), ``validate_report`` (``harness.report_schema``) checks one
-against the layout and names the first field that breaks it, ``write_report`` validates and
-writes it. The layout is documented field by field in docs/report.md; ``SCHEMA_VERSION``
-changes when a field changes meaning or type.
-
-Units: metres, seconds, milliseconds where the name says ``_ms``; angles in the report are in
-degrees (``theta_deg``, ``phi_deg``) because the report is read by people.
-"""
+"""The evaluation report of a run as plain JSON: per-throw results and run statistics
+(docs/report.md)."""
 
 from __future__ import annotations
 

@@ -1,13 +1,5 @@
-"""The layout of the run report (docs/report.md) as msgspec Structs, and its check.
-
-``validate_report`` names the first field that breaks the layout the way a reader indexes it:
-``throws[3].predictions[0].error_m: expected number or null, got str``. Unknown fields are errors
-(``forbid_unknown_fields``), so the layout and docs/report.md cannot drift apart unnoticed.
-
-To add a field: give it a default of ``None`` (``caught_geometric: bool | None = None``), so
-reports written before it still validate; a field's type or meaning never changes (that would be
-a new ``SCHEMA_VERSION``).
-"""
+"""The layout of the run report as msgspec Structs, and its check naming the first broken field
+(docs/report.md)."""
 
 from __future__ import annotations
 

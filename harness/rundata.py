@@ -1,8 +1,5 @@
-"""What a run leaves behind, message by message: the input of reports and figures.
-
-Filled live from Zenoh by the loopback run, or from a recording; nothing here knows where the
-messages came from.
-"""
+"""What a run leaves behind, message by message, filled live or from a recording: the input of
+reports and figures."""
 
 from __future__ import annotations
 

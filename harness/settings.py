@@ -1,13 +1,5 @@
-"""The typed settings of the harness's commands: built once from the command line by
-``harness.__main__`` (or by hand in Python) and handed to the library functions, which never see
-an argparse ``Namespace``.
-
-A run setting that the world server or the controller takes is declared once, as a field of
-``RunSettings`` made by ``passed(...)``: its command-line option, default, choices (for an enum)
-and help are read from that field by ``harness.__main__``, the loopback run hands it to the
-process as that same option, and the report's ``settings`` records it under the field's name.
-Adding such a setting is adding one field.
-"""
+"""The typed settings of the harness's commands; a run setting a process takes is one field
+(docs/harness.md#settings)."""
 
 from __future__ import annotations
 
@@ -16,6 +8,7 @@ import enum
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 
 from protocol import keys
 from protocol.conventions import Clock
@@ -339,9 +332,11 @@ class RecordSettings:
     path: Path
     world_id: str = "lab"
     duration_s: float | None = None
-    run_settings: Mapping = field(default_factory=dict)
+    # Left out of the hash (a mapping has none) but compared, so equal settings hash alike.
+    run_settings: Mapping = field(default_factory=dict, hash=False)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "run_settings", MappingProxyType(dict(self.run_settings)))
         keys.check_chunk(self.world_id, "world id")
         if self.duration_s is not None and not self.duration_s > 0:
             raise ValueError(f"duration_s must be positive, got {self.duration_s!r}")

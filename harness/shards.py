@@ -1,16 +1,5 @@
-"""Parallel runs: the throws split into shards, each run by a world/controller pair of its own, and
-the shards' records merged into the run ``--jobs 1`` would have made.
-
-A shard is a contiguous slice of the run's throw list. Its world builds the whole list (the same
-seeded generator, or the same file) and serves only the slice, under the throws' ids in the whole
-list; noise and drag are seeded by throw id and every throw starts from the same cell, so in
-lockstep a shard's throw k is the single run's throw k, message for message.
-
-``run_shard(settings, shard)`` is a plain function of the run's settings and the slice: it runs
-the pair on loopback wherever it is called and returns the shard's ``RunData``. ``run_threads``
-calls it in threads of this process, one pair per job (``--jobs``); ``harness.cluster`` calls it as
-Ray tasks (``--ray``); another engine could call it the same way and ``merge`` what comes back.
-"""
+"""Parallel runs: the throws in slices, each run by a world/controller pair of its own, merged into
+the run ``--jobs 1`` makes (docs/harness.md#shards)."""
 
 from __future__ import annotations
 

@@ -1,18 +1,5 @@
-"""What coincided with a realtime world's late frames and commands: the ``harness.procfs`` samples
-of the machine and the processes laid beside the overruns the world dated (``world_server.node.timing``).
-
-Between two samples lies an interval with its counters' differences: CPU steal, iowait and the
-machine's busy time (ms over all CPUs); the time no tick accounted anywhere (``lost_ms``: the
-interval times the CPUs, less every tick of /proc/stat; virtual CPUs the host did not run, and did
-not report as steal, leave it); CPU pressure (ms a runnable thread waited for a CPU); the runnable
-threads at its end; per process its main thread's context switches, page faults and CPU time; and
-how long a ``harness.hiccups`` sleeper was held back (``probe_stall_ms``).
-
-A late frame was held back somewhere between its previous frame's slot and its own start, its
-*window*; a late command between its frame tick before the deadline and its taking. Intervals
-that overlap a window are *late*, the others *on time*: a cause shows as a counter that grows
-faster in the late ones (``contrast``).
-"""
+"""What coincided with a realtime world's late frames and commands: the /proc samples laid beside
+the overruns the world dated (docs/harness.md#stalls)."""
 
 from __future__ import annotations
 

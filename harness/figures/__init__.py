@@ -1,9 +1,5 @@
-"""The thesis's result figures (chapter 7, figs. 11-19) and the arm's joint motion for one throw
-of a run, plus run-level plots: ``throw`` draws the per-throw figures, ``gripper`` places the real
-cell's gripper and the ball at the first contact (fig. 16), ``joints`` the joint speeds and
-accelerations against their limits, ``run`` the miss histogram and the sweep curves, ``canvas``
-holds what they share. Importing them selects no matplotlib backend and leaves pyplot alone.
-"""
+"""The thesis's result figures (chapter 7, figs. 11-19), the arm's joint motion and the run-level
+plots (docs/report.md#figures); importing them selects no matplotlib backend."""
 
 from __future__ import annotations
 

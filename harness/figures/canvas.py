@@ -1,10 +1,5 @@
-"""The canvas every figure is drawn on, and the small helpers they share.
-
-Figures are drawn on matplotlib's Agg canvas object by object: nothing here selects a global
-backend or touches pyplot state, so importing the figures or calling them from a notebook changes
-nothing else. Image axes follow the camera convention of protocol.CameraInfo: u = column to the
-right, v = row downward, row 0 at the top (the v axis is drawn inverted).
-"""
+"""The canvas every figure is drawn on (matplotlib's Agg, no pyplot state), and the small helpers
+they share (docs/harness.md#figures)."""
 
 from __future__ import annotations
 

@@ -1,14 +1,5 @@
-"""The real cell's gripper at the moment of a catch, for fig. 16: where the palm and the fingers
-were, how far the fingers had closed, and where the ball was, at the ball's first contact.
-
-The world stops publishing frames at the first contact, so the last robot state and ground truth
-are up to one frame (33 ms) older than it; in that time a 6 m/s ball flies 0.2 m and the gripper
-moves centimetres. ``gripper_moment`` carries both forward to the contact time: the ball in free
-flight, the arm with the joint velocities and accelerations the robot reported (the motion of the
-TCP from the arm's kinematics, applied to the reported pose), the fingers at their stroke rate.
-Geometry comes from the world's own numbers (``world_server.robot.urdf``): the fingers from its gripper
-constants, the palm and the housing from the collision boxes of its URDF.
-"""
+"""The real cell's gripper and the ball at the ball's first contact, for fig. 16
+(docs/harness.md#the-gripper-at-the-contact)."""
 
 from __future__ import annotations
 

@@ -1,12 +1,5 @@
-"""The arm's joint speeds and accelerations over one throw against the interpolator's limits.
-
-Sampled where the robot reports, once per camera frame (30 Hz): speeds are ``RobotState.qd_deg_s``
-(differences of ``q_deg`` over the frame interval where a run did not report them, the thesis
-profile), accelerations the differences of those speeds over the frame interval, i.e. the mean
-acceleration of each frame, which can never exceed the largest acceleration inside it. The
-limits are the world's own (``world_server.robot.urdf``: the axis speeds and the interpolator's
-acceleration assumptions).
-"""
+"""The arm's joint speeds and accelerations over one throw against the interpolator's limits
+(docs/harness.md#joint-motion)."""
 
 from __future__ import annotations
 

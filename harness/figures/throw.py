@@ -1,8 +1,5 @@
-"""The thesis's result figures (chapter 7, figs. 11-19) for one throw of a run, and its joint motion.
-
-Each figure draws what the run recorded and says what is missing (no predictions, no kept image,
-no crossing) instead of failing, so a bad run still gets its pictures.
-"""
+"""The thesis's result figures (chapter 7, figs. 11-19) for one throw of a run, and its joint motion;
+each says what is missing instead of failing."""
 
 from __future__ import annotations
 

@@ -1,9 +1,5 @@
-"""Recordings of one world's Zenoh traffic as MCAP files (docs/recording.md).
-
-``format``: what the file holds; ``reader``: the messages of a file and a run's data from it
-(cut files too); ``inspection``: what a file holds, summed up; ``recorder``: recording;
-``replay``: republishing one side; ``check``: a live controller against the file (settings, commands).
-"""
+"""Recordings of one world's Zenoh traffic as MCAP files: format, reader, inspection, recorder,
+replay and the replay check (docs/recording.md)."""
 
 from .format import RecordingError
 from .inspection import Inspection, inspect

@@ -1,11 +1,5 @@
-"""The recording format: what an MCAP file of one world's Zenoh traffic holds (docs/recording.md).
-
-One channel per key expression with message encoding ``msgpack`` (each payload exactly as it
-crossed the wire), one schema per message type named by its protocol schema (``catchlab.Image``)
-whose data is a JSON description of the fields and the version; log time is the recorder's
-receive time, publish time the message's own simulated ``t_s``; a metadata record
-``catchlab.recording`` holds the world id and how the run was made.
-"""
+"""The recording format: channels, schemas, times and metadata of an MCAP file of one world's
+traffic (docs/recording.md#file-layout)."""
 
 from __future__ import annotations
 

@@ -1,9 +1,5 @@
-"""Reading recordings: the messages of an MCAP file in one linear pass, and a run's data from it.
-
-Reading is one pass over the records rather than a seek through the summary, so a file whose
-recorder was killed (no summary, no footer, a chunk cut short) reads the same way up to its last
-intact record, and the reader says where the intact part ends.
-"""
+"""Reading recordings in one linear pass (so a cut file reads up to its last intact record), and a
+run's data from them (docs/recording.md)."""
 
 from __future__ import annotations
 

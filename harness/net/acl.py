@@ -1,15 +1,5 @@
-"""Who may do what: identities (``Principal``) and Zenoh's ``access_control`` section, default deny.
-
-- only the controller's identity may ``put`` joint commands and controller traces, and declare the
-  ``controller`` liveliness token;
-- only the world's identity may ``put`` camera images, camera info, robot state, throw events and
-  ground truth, reply to camera-info queries and declare the ``world`` liveliness token;
-- observers (read-only identities, e.g. a recorder) may subscribe and query, nothing else;
-- anyone else, even with a certificate from the same CA, gets nothing through.
-
-An identity is its certificate's Common Name and, where the session checks passwords (the listening
-side of a link), also its user name: an ACL subject with both matches only a remote that shows both.
-"""
+"""Who may do what: identities (``Principal``) and Zenoh's ``access_control`` section, default deny
+(docs/security.md, docs/harness.md#the-acl)."""
 
 from __future__ import annotations
 

@@ -1,11 +1,5 @@
-"""Zenoh configs for secured links: TLS with mutual authentication, user-password authentication
-and the ACL, for the world, the controller, a hub router and observers (docs/security.md).
-
-The builders return plain dicts that ``write_config`` dumps as JSON (valid JSON5) for
-``--zenoh-config FILE``. The processes then add their usual settings on top
-(``protocol.transport``): command-line endpoints, multicast scouting off, the 1 s link lease. The
-world enforces the ACL on its session, the controller on its own, a router on every link through it.
-"""
+"""Zenoh configs for secured links (TLS with mutual authentication, user-password, the ACL) for the
+world, the controller, a hub router and observers (docs/security.md, docs/harness.md#secured-configs)."""
 
 from __future__ import annotations
 

@@ -1,8 +1,5 @@
-"""The example configs of docs/security.md, as files under docs/examples/ that a test keeps equal
-to what the builders make. After changing a builder, write them again:
-
-    .venv/bin/python -c "from harness.net.examples import write_examples; write_examples('docs/examples')"
-"""
+"""The example configs of docs/security.md as files under docs/examples/, kept equal to the builders'
+output by a test (docs/harness.md#secured-configs says how to write them again)."""
 
 from __future__ import annotations
 

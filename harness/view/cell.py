@@ -1,16 +1,5 @@
-"""The cell as the view draws it once: axes, ground, catch plane, the arm, the cameras.
-
-Everything here is static in Rerun (logged once, on no timeline); ``scene`` calls it and then
-moves the arm with each ``RobotState``.
-
-The arm is drawn from the URDF the world itself uses (``world_server.robot.urdf``), once the first
-``RobotState`` shows which gripper it has: the real cell's, with moving fingers, when the state
-reports ``gripper_closed``; the thesis's rigid one otherwise.
-
-Pixel convention: protocol pixel coordinates put integer values at pixel centres (OpenCV); Rerun
-puts the top-left corner of the image at (0, 0), so pixel centres sit at +0.5. The one conversion
-is ``RERUN_PIXEL_OFFSET``, applied to the intrinsics and to every point drawn on an image.
-"""
+"""The cell as the view draws it once: axes, ground, catch plane, the arm, the cameras
+(docs/harness.md#the-static-cell)."""
 
 from __future__ import annotations
 

@@ -1,11 +1,5 @@
-"""View a running world: every sample of ``catch/<world>/**``, as the recorder hears them, through
-the scene. A passive subscriber: it publishes nothing and never makes the world wait.
-
-Zenoh's callback only queues the payload; one thread decodes and logs, so however slow the
-viewer is, the network never waits for it (the queue grows instead). The world publishes its
-camera calibration once at start-up, likely before a viewer connects, so whenever the world's
-liveliness token appears the view also asks the world's calibration queryable.
-"""
+"""View a running world: a passive subscriber of ``catch/<world>/**`` feeding the scene
+(docs/harness.md#live-view)."""
 
 from __future__ import annotations
 

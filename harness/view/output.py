@@ -1,17 +1,5 @@
-"""Where a view goes: Rerun's native viewer, its web viewer for a browser, an ``.rrd`` file.
-
-Both viewers run as processes of their own, started here with Rerun's command line and fed over
-gRPC: the native viewer (a window) and, for a headless host, ``rerun --serve-web`` (the web
-viewer over HTTP and a gRPC server that buffers the stream for browsers that connect later).
-Either outlives the stream, so a view can end while its viewer stays up.
-
-Rerun's viewer and servers collect anonymous usage analytics unless told otherwise. This version
-offers two switches (``re_analytics``): the config file ``~/.config/rerun/analytics.json`` that
-``rerun analytics disable`` writes (the user's permanent choice, for every program), and the
-environment variable ``CI``: when it is set, to any value, no analytics pipeline starts. Every
-Rerun process the project starts gets the second (``viewer_environment``). Logging into a file
-or into a viewer's port, which is all this process does, sends nothing.
-"""
+"""Where a view goes: Rerun's native viewer, its web viewer for a browser, an ``.rrd`` file
+(docs/harness.md#viewers-and-analytics)."""
 
 from __future__ import annotations
 

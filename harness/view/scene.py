@@ -1,26 +1,5 @@
-"""From protocol messages to Rerun log calls: the one code path behind every view of a run.
-
-``Scene.log(message)`` takes the messages of one world in the order they were received, live from
-Zenoh, from an MCAP recording, or made up by a test, and logs what they show into a Rerun
-recording stream. Nothing here knows where the messages came from.
-
-Timelines (every temporal log call sets all three):
-
-- ``run_time``: simulated seconds over the whole run, the throws one after another with
-  ``THROW_GAP_S`` between one throw's last message and the next release: the movie of the run;
-- ``sim_time``: simulated seconds since the throw's release (the ``t_s`` of the messages): throws
-  line up, to compare them in the plots;
-- ``frame``: the camera frame index k of the throw.
-
-Entity tree (world frame, metres, z up): ``world/`` holds the cell (ground, catch plane, the arm
-from its URDF: shapes under ``cell.arm_entity()``, transforms under ``world/arm``; one pinhole
-camera per ``world/<cam>`` with its image at ``world/<cam>/image``) and the current throw under
-``world/throw`` (cleared at each release); ``plots/`` the time series and ``log/`` the text logs.
-docs/view.md lists every entity.
-
-The static cell (ground, catch plane, the arm's URDF, the camera pinholes) and the pixel
-convention are ``cell``'s; this module logs what each message adds over time.
-"""
+"""From protocol messages to Rerun log calls, the one code path behind every view of a run;
+timelines and entities in docs/harness.md#the-scene and docs/view.md."""
 
 from __future__ import annotations
 

@@ -1,12 +1,5 @@
-"""The ball's path as the controller identified it: thesis eq. 1-3, or the same throw with drag.
-
-The controller reports its identified throw as ``ControllerTrace.estimate = [x0, y0, z0, v0,
-theta, phi]``: the ball's position and velocity (in eq. 1-3's symbols) at a time ``t0_s`` of the
-throw's clock (the clock of ``t_s``, 0 at release). The thesis estimator fits eq. 1-3 on that
-clock, so ``t0_s = 0``; the drag estimator states the throw at its first observation. In vacuum
-the path is eq. 1-3 from ``t0_s``; with a ``drag_k_per_m`` it is the solution of
-``a = g - k |v| v`` from that state, integrated here with fixed-step RK4.
-"""
+"""The ball's path as the controller identified it: thesis eq. 1-3, or the same throw with drag
+(docs/harness.md#the-identified-path)."""
 
 from __future__ import annotations
 
