@@ -32,7 +32,7 @@ from .view.cli import add_run_view_arguments, add_view_arguments
 
 __all__ = ["cli"]
 
-# A person at the command line replays at the recorded pace unless asking for --fast (lockstep).
+# A person at the command line replays at the recorded pace unless asking for --fast (lockstep) or --check.
 _REPLAY_SPEED = 1.0
 
 
@@ -205,9 +205,10 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from .mcap import RecordingError, ReplayFailed, replay
 
     try:
-        settings = ReplaySettings(
-            args.file, side=args.only, world_id=args.world, speed=None if args.fast else args.speed, check=args.check
-        )
+        # A check reproduces commands to the bit, which only lockstep promises: it paces so unless told a speed.
+        lockstep = args.fast or (args.check and args.speed is None)
+        speed = None if lockstep else (_REPLAY_SPEED if args.speed is None else args.speed)
+        settings = ReplaySettings(args.file, side=args.only, world_id=args.world, speed=speed, check=args.check)
         result = replay(transport.config_from_args(args), settings, transport.stop_on_signals())
     except (RecordingError, ReplayFailed, ValueError) as exc:
         return _fail("replay", exc)
@@ -326,7 +327,10 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("file", type=Path, metavar="FILE.mcap")
     pace = rep.add_mutually_exclusive_group()
     pace.add_argument(
-        "--speed", type=float, default=_REPLAY_SPEED, metavar="X", help="original pacing scaled by X (default 1)"
+        "--speed",
+        type=float,
+        metavar="X",
+        help="original pacing scaled by X (default 1; with --check, lockstep)",
     )
     pace.add_argument("--fast", action="store_true", help="as fast as the live side answers (lockstep)")
     side = options.default(ReplaySettings, "side")

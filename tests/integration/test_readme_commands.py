@@ -7,25 +7,65 @@ import subprocess
 import sys
 from pathlib import Path
 
-from conftest import REPO
+import pytest
+from conftest import REPO, endpoint, free_port, start_module, stop_process
+
+from vision_controller.config import ControllerConfig, Planner
 
 BIN = Path(sys.executable).parent
 PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 
 
-def test_make_demo_catches_and_prints_a_line_per_throw():
+@pytest.mark.slow
+def test_make_demo_catches_and_prints_what_decides_a_real_catch():
     result = subprocess.run(["make", "demo"], cwd=REPO, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     lines = [line for line in result.stdout.splitlines() if re.match(r"throw +\d+ +(CAUGHT|missed)", line)]
     assert len(lines) == 10
-    assert all("miss" in line and "final prediction error" in line and "samples" in line for line in lines)
+    # The real cell's line: the contact (or its absence) and the catch's prediction error, not the plane's.
+    assert all("catch prediction error" in line and "samples" in line for line in lines)
+    assert all(re.search(r" on \w+ ", line) or "no contact" in line for line in lines)
+    assert not any("plane miss" in line or "final prediction error" in line for line in lines)
     caught = re.search(r"^caught +(\d+) ", result.stdout, re.MULTILINE)
     assert caught and int(caught.group(1)) >= 9  # the real cell's extended window (95.5 % of 200 throws)
+    summary = result.stdout[caught.start() :]
+    judge = summary.index("the thesis's geometric judge")
+    assert summary.index("catch prediction error") < judge < summary.index("final prediction error")
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    ControllerConfig().planner is not Planner.INTERCEPT,
+    reason="vision-controller does not default to the real cell's catcher yet",
+    strict=True,
+)
+def test_the_readme_replay_check_passes_for_a_default_recording_and_a_default_controller(tmp_path):
+    recording = tmp_path / "run.mcap"
+    run = subprocess.run(
+        [str(BIN / "catchlab"), "run", "--throws", "2", "--record", str(recording)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    ep = endpoint(free_port())
+    controller = start_module("vision_controller", "--connect", ep, log_path=tmp_path / "controller.log")
+    try:
+        replay = subprocess.run(
+            [str(BIN / "catchlab"), "replay", str(recording), "--only", "world", "--check", "--listen", ep],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+    finally:
+        assert stop_process(controller) == 0
+    assert replay.returncode == 0, replay.stdout[-3000:] + replay.stderr[-3000:]
+    assert "settings differ" not in replay.stdout and " 0 mismatches, 0 missing" in replay.stdout
 
 
 def test_console_scripts_exist_and_document_their_options():
     for script, options in (
-        ("world-server", ("--throws-file", "--clock", "--centroid-noise", "--zenoh-config")),
+        ("world-server", ("--profile", "--throws-file", "--clock", "--centroid-noise", "--zenoh-config")),
         ("vision-controller", ("--calibration-timeout", "--estimator", "--connect")),
         ("catchlab", ("run", "sweep", "router", "record", "replay", "view", "inspect", "report", "gen-certs")),
     ):
