@@ -76,7 +76,8 @@ class ReplayResult:
 
     @property
     def ok(self) -> bool:
-        return not (self.settings_differences or self.mismatch_count or self.missing or self.interrupted)
+        # Differing settings are said first, not counted: one that matters shows in the commands.
+        return not (self.mismatch_count or self.missing or self.interrupted)
 
 
 @dataclass

@@ -5,7 +5,11 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
 from conftest import REPO, endpoint, free_port, start_module, stop_process
+
+from harness.mcap import read_messages
+from harness.mcap.format import recorded_options
 
 
 def _catchlab(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -14,6 +18,7 @@ def _catchlab(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_a_recorded_20_throw_run_replays_bit_exactly_and_reports_from_the_file(tmp_path, process_log):
     mcap = tmp_path / "run.mcap"
     run = _catchlab("run", "--profile", "thesis", "--throws", "20", "--seed", "1", "--record", str(mcap))
@@ -24,14 +29,22 @@ def test_a_recorded_20_throw_run_replays_bit_exactly_and_reports_from_the_file(t
     assert "complete (summary and footer present)" in inspected.stdout
     assert "throws: 20 started, 20 ended" in inspected.stdout
 
+    with read_messages(mcap) as stream:
+        for _ in stream:
+            pass
+    options = recorded_options(stream.metadata)["controller"]  # how the run started its controller
+    assert "--estimator" in options and "--planner" in options
+    assert "controller started with: " + " ".join(options) in inspected.stdout
     port = free_port()
-    controller = start_module("vision_controller", "--connect", endpoint(port), log_path=process_log("controller"))
+    controller = start_module(
+        "vision_controller", "--connect", endpoint(port), *options, log_path=process_log("controller")
+    )
     try:
         replayed = _catchlab("replay", str(mcap), "--only", "world", "--fast", "--check", "--listen", endpoint(port))
     finally:
         stop_process(controller)
     assert replayed.returncode == 0, replayed.stdout + replayed.stderr
-    assert " 0 mismatches, 0 missing" in replayed.stdout
+    assert " 0 mismatches, 0 missing" in replayed.stdout and "settings differ" not in replayed.stdout
 
     reported = _catchlab("report", str(mcap), "--plots", str(tmp_path / "plots"), "--report", str(tmp_path / "r.json"))
     assert reported.returncode == 0, reported.stderr

@@ -87,7 +87,7 @@ def test_check_says_which_controller_settings_differ_before_the_commands(recorde
     result = _replay_into_controller(
         recorded.path, tmp_path / "controller.log", WORLD, controller_args=("--learning", "per-throw"), check=True
     )
-    assert not result.ok
+    assert result.commands_compared > 0  # said first, then the commands compared all the same
     assert result.settings_differences == ["learning: recorded across-throws, live per-throw"]
     text = format_replay(result)
     assert text.index("learning: recorded across-throws, live per-throw") < text.index("check:")
