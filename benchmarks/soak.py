@@ -182,7 +182,7 @@ class _Probe:
 def _diagnosis(sampler: ProcSampler, overruns: dict, hiccups: list[dict] | None) -> dict:
     """The samples beside the dated overruns: the contrast of late and on-time intervals, each
     overrun's window sums, the load while sampling and the scheduling each role ran under."""
-    rows = intervals(sampler.samples, sampler.clock_ticks_per_s, tuple(_ROLES), hiccups)
+    rows = intervals(sampler.samples, ticks_per_s=sampler.clock_ticks_per_s, roles=tuple(_ROLES), hiccups=hiccups)
     period_s = 1.0 / CAMERA_RATE_HZ
     windows = {"frames": frame_windows(overruns["frames"], period_s)}
     windows["commands"] = command_windows(overruns["commands"], period_s)

@@ -146,7 +146,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         progress = Progress(settings.run.expected_throws, lines=False)
 
     try:
-        cells = conditions(args.profiles, args.windows, args.noise_levels, args.drop_levels)
+        cells = conditions(
+            profiles=args.profiles, windows=args.windows, noise_px=args.noise_levels, drops=args.drop_levels
+        )
         settings = CompareSettings(options.run_settings(args), cells, tuple(args.pipelines), report=args.report)
         result = compare(settings, on_cell, lambda record: progress.update(record))
     except (RunFailed, ValueError, OSError) as exc:

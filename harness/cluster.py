@@ -41,7 +41,7 @@ def _shard_task(settings: RunSettings, shard: Shard, throws_json: bytes | None, 
             path = Path(tmp) / "throws.json"
             path.write_bytes(throws_json)
             settings = dataclasses.replace(settings, throws_file=path)
-        return run_shard(settings, shard, lambda record: updates.put(dataclasses.replace(record, images={})))
+        return run_shard(settings, shard, on_throw=lambda record: updates.put(dataclasses.replace(record, images={})))
 
 
 def run_on_ray(settings: RunSettings, on_throw: Callable[[ThrowRecord], None] | None = None) -> RunData:

@@ -90,7 +90,7 @@ class Condition:
 
 
 def conditions(
-    profiles: Sequence[Profile], windows: Sequence[Window], noise_px: Sequence[float], drops: Sequence[float]
+    *, profiles: Sequence[Profile], windows: Sequence[Window], noise_px: Sequence[float], drops: Sequence[float]
 ) -> tuple[Condition, ...]:
     """Every combination, profile by profile, window by window, then noise, then frame loss."""
     return tuple(

@@ -83,7 +83,9 @@ def sweep(
         from .figures import draw_sweep
 
         name = f"sweep_{settings.kind.value}.png"
-        plot = draw_sweep(settings.kind.value, list(settings.levels), summaries, Path(settings.plots) / name)
+        plot = draw_sweep(
+            settings.kind.value, levels=list(settings.levels), rows=summaries, path=Path(settings.plots) / name
+        )
     if settings.report is not None:
         document = {"kind": settings.kind.value, "levels": list(settings.levels), "summaries": summaries}
         Path(settings.report).write_text(json.dumps(document, indent=2))

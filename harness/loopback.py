@@ -57,10 +57,10 @@ def run_loopback(
     """
     expected = settings.expected_throws
     if settings.log_dir is not None:
-        return _run(settings, expected, Path(settings.log_dir), on_throw, cancel)
+        return _run(settings, expected=expected, log_dir=Path(settings.log_dir), on_throw=on_throw, cancel=cancel)
     log_dir = Path(tempfile.mkdtemp(prefix="catchlab-"))
     try:
-        data = _run(settings, expected, log_dir, on_throw, cancel)
+        data = _run(settings, expected=expected, log_dir=log_dir, on_throw=on_throw, cancel=cancel)
     except RunFailed as exc:
         raise RunFailed(f"{exc}\n(the processes' logs: {log_dir})") from exc
     shutil.rmtree(log_dir, ignore_errors=True)
@@ -69,6 +69,7 @@ def run_loopback(
 
 def _run(
     settings: RunSettings,
+    *,
     expected: int,
     log_dir: Path,
     on_throw: Callable[[ThrowRecord], None] | None,
@@ -132,7 +133,16 @@ def _run(
             # Both peers' links are up and every subscription above is declared on them: the world
             # may begin.
             stack.callback(session.liveliness().declare_token(keys.liveliness(world_id, keys.ROLE_OBSERVER)).undeclare)
-            _follow(arrived, data, expected, processes, settings.stall_timeout_s, on_throw, cancel, images)
+            _follow(
+                arrived,
+                data,
+                expected=expected,
+                processes=processes,
+                stall_timeout_s=settings.stall_timeout_s,
+                on_throw=on_throw,
+                cancel=cancel,
+                images=images,
+            )
             if controller.poll() is None:
                 controller.terminate()  # its work is done: let it shut down while this session does
         if world.wait(settings.stall_timeout_s) != 0:
@@ -181,6 +191,7 @@ class _KeptImages:
 def _follow(
     arrived: queue.SimpleQueue,
     data: RunData,
+    *,
     expected: int,
     processes: dict[str, tuple[subprocess.Popen, Path]],
     stall_timeout_s: float,

@@ -49,7 +49,7 @@ class Passed:
         return self.kind if self.kind is not None else type(f.default)
 
 
-def passed(option: str, default, to: str, help: str, metavar: str | None = None, kind: type | None = None):
+def passed(option: str, default, *, to: str, help: str, metavar: str | None = None, kind: type | None = None):
     """A ``RunSettings`` field handed to the world (``to=WORLD``) or the controller as ``option``.
 
     A field whose default is None (give its ``kind``) is passed only when set: the process's own
@@ -112,54 +112,67 @@ class RunSettings:
     throws: int = 10
     seed: int = 1
     throws_file: Path | None = None
-    clock: Clock = passed("--clock", Clock.LOCKSTEP, WORLD, "the world's clock")
+    clock: Clock = passed("--clock", Clock.LOCKSTEP, to=WORLD, help="the world's clock")
     centroid_noise_px: float = passed(
-        "--centroid-noise", 0.0, WORLD, "Gaussian displacement of the ball in each image, px", "SIGMA_PX"
+        "--centroid-noise",
+        0.0,
+        to=WORLD,
+        help="Gaussian displacement of the ball in each image, px",
+        metavar="SIGMA_PX",
     )
-    pixel_noise: float = passed("--pixel-noise", 0.0, WORLD, "Gaussian noise on every pixel, 0..255 units", "SIGMA")
-    drop_frames: float = passed("--drop-frames", 0.0, WORLD, "probability that a camera frame is lost", "P")
+    pixel_noise: float = passed(
+        "--pixel-noise", 0.0, to=WORLD, help="Gaussian noise on every pixel, 0..255 units", metavar="SIGMA"
+    )
+    drop_frames: float = passed(
+        "--drop-frames", 0.0, to=WORLD, help="probability that a camera frame is lost", metavar="P"
+    )
     estimator: Estimator | None = passed(
         "--estimator",
         None,
-        CONTROLLER,
-        "the controller's throw identification (see vision-controller --help; default: the profile's:"
+        to=CONTROLLER,
+        help="the controller's throw identification (see vision-controller --help; default: the profile's:"
         " thesis in the thesis's lab, drag in the real cell)",
         kind=Estimator,
     )
     planner: Planner | None = passed(
         "--planner",
         None,
-        CONTROLLER,
-        "the controller's catch planning (see vision-controller --help; default: the profile's:"
+        to=CONTROLLER,
+        help="the controller's catch planning (see vision-controller --help; default: the profile's:"
         " plane in the thesis's lab, intercept in the real cell)",
         kind=Planner,
     )
     catch_at: CatchAt | None = passed(
         "--catch-at",
         None,
-        CONTROLLER,
-        "where the intercept planner may catch (default: the profile's task: plane in the thesis's lab,"
+        to=CONTROLLER,
+        help="where the intercept planner may catch (default: the profile's task: plane in the thesis's lab,"
         " which judges at X = -3, region in the real cell)",
         kind=CatchAt,
     )
     learning: Learning = passed(
         "--learning",
         Learning.ACROSS_THROWS,
-        CONTROLLER,
-        "what the controller carries from throw to throw; per-throw: nothing, so each throw's result"
+        to=CONTROLLER,
+        help="what the controller carries from throw to throw; per-throw: nothing, so each throw's result"
         " is independent of the others and --jobs N gives the one-job run's results",
     )
     profile: Profile = passed(
         "--profile",
         Profile.REAL,
-        WORLD,
-        "the lab: a real cell, or the thesis's, whose pipeline it then runs too, as the thesis did (docs/lab.md)",
+        to=WORLD,
+        help="the lab: a real cell, or the thesis's, whose pipeline it then runs too, as the thesis did (docs/lab.md)",
     )
     window: Window | None = passed(
-        "--window", None, WORLD, "catch window of generated throws (default: the profile's)", kind=Window
+        "--window", None, to=WORLD, help="catch window of generated throws (default: the profile's)", kind=Window
     )
     latency_ms: float | None = passed(
-        "--latency-ms", None, WORLD, "loop latency, ms of simulated time (default: the profile's)", "L", kind=float
+        "--latency-ms",
+        None,
+        to=WORLD,
+        help="loop latency, ms of simulated time (default: the profile's)",
+        metavar="L",
+        kind=float,
     )
     world_id: str = "lab"
     log_dir: Path | None = None

@@ -65,6 +65,7 @@ def shard_settings(settings: RunSettings, shard: Shard) -> RunSettings:
 def run_shard(
     settings: RunSettings,
     shard: Shard,
+    *,
     on_throw: Callable[[ThrowRecord], None] | None = None,
     cancel: threading.Event | None = None,
 ) -> RunData:
@@ -141,7 +142,13 @@ def run_threads(settings: RunSettings, on_throw: Callable[[ThrowRecord], None] |
 
     def work(shard: Shard) -> None:
         try:
-            events.put(("done", shard.index, run_shard(settings, shard, lambda r: events.put(("throw", r)), cancel)))
+            events.put(
+                (
+                    "done",
+                    shard.index,
+                    run_shard(settings, shard, on_throw=lambda r: events.put(("throw", r)), cancel=cancel),
+                )
+            )
         except BaseException as exc:  # handed to the main thread, which raises it
             events.put(("failed", shard.index, exc))
 

@@ -22,6 +22,7 @@ METRICS = _metrics(("world", "controller"))  # and "procs_running", a count at t
 
 def intervals(
     samples: Sequence[Sample],
+    *,
     ticks_per_s: int,
     roles: Sequence[str] = ("world", "controller"),
     hiccups: Sequence[Mapping] | None = None,

@@ -35,6 +35,6 @@ def draw_figures(data: RunData, out_dir: Path, throw_id: int | None = None) -> l
     if throw_id is None:
         log.info("the run has no throw: only the run-level figures are drawn")
     else:
-        written += draw_throw_figures(data, data.throws[throw_id], build_report(data), out_dir)
+        written += draw_throw_figures(data, data.throws[throw_id], report=build_report(data), out_dir=out_dir)
     draw_miss_histogram(data, out_dir / "miss_histogram.png", written)
     return written

@@ -230,14 +230,14 @@ def draw_gripper_in_plane(ax, moment: GripperMoment, touched: str | None) -> Non
         ax.plot(*moment.ball_world[1:], "+", color=TRUE, ms=9, mew=1.5, zorder=4, label=f"ball at the {moment.what}")
 
 
-def _finger_outline(ax, side: int, closed: float, h: int, v: int, **style) -> None:
+def _finger_outline(ax, side: int, *, closed: float, h: int, v: int, **style) -> None:
     """One finger's outline at stroke ``closed`` on the axes of tool coordinates ``h``, ``v`` (mm)."""
     link = robot.FINGER_LINKS[0 if side > 0 else 1]
     lo, hi = (1e3 * c for c in gripper_boxes_tool(closed)[link])
     ax.add_patch(Rectangle((lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v], fill=False, **style))
 
 
-def _tool_view(ax, record: ThrowRecord, moment: GripperMoment, h: int, v: int) -> None:
+def _tool_view(ax, record: ThrowRecord, *, moment: GripperMoment, h: int, v: int) -> None:
     """The gripper in tool coordinates ``h`` (horizontal) and ``v`` (vertical), mm: the links at
     ``moment``, the fingers' open and closed outlines, the ball's path relative to the gripper and
     the ball at ``moment``."""
@@ -249,8 +249,8 @@ def _tool_view(ax, record: ThrowRecord, moment: GripperMoment, h: int, v: int) -
         patch = Rectangle((lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v], fc=colour, alpha=0.7, **_edge(link, touched))
         ax.add_patch(patch)
     for side in (1, -1):
-        _finger_outline(ax, side, 0.0, h, v, ec="0.45", ls="--", lw=0.8)
-        _finger_outline(ax, side, 1.0, h, v, ec="0.45", ls=":", lw=0.8)
+        _finger_outline(ax, side, closed=0.0, h=h, v=v, ec="0.45", ls="--", lw=0.8)
+        _finger_outline(ax, side, closed=1.0, h=h, v=v, ec="0.45", ls=":", lw=0.8)
     ax.plot([], [], "s", color=_FINGER, ms=8, label=f"fingers, {100 * moment.closed:.0f} % closed")
     ax.plot([], [], "--", color="0.45", lw=0.8, label="open")
     ax.plot([], [], ":", color="0.45", lw=0.8, label="closed")
@@ -280,7 +280,7 @@ def _tool_view(ax, record: ThrowRecord, moment: GripperMoment, h: int, v: int) -
     ax.grid(alpha=0.3)
 
 
-def draw_gripper_views(side_ax, front_ax, record: ThrowRecord, moment: GripperMoment | None) -> None:
+def draw_gripper_views(side_ax, front_ax, *, record: ThrowRecord, moment: GripperMoment | None) -> None:
     """The gripper and the ball in the tool frame: from the side (z_tool, the approach axis, across;
     y_tool, the fingers' axis, up) and along the approach axis, as the ball sees it (y_tool across,
     x_tool down)."""
@@ -288,14 +288,14 @@ def draw_gripper_views(side_ax, front_ax, record: ThrowRecord, moment: GripperMo
         for ax in (side_ax, front_ax):
             note(ax, "no robot state: the gripper cannot be placed")
         return
-    _tool_view(side_ax, record, moment, 2, 1)
+    _tool_view(side_ax, record, moment=moment, h=2, v=1)
     side_ax.set_xlabel("z_tool (mm): approach axis, the ball comes in along −z")
     side_ax.set_ylabel("y_tool (mm): the fingers close along it")
     side_ax.set_title(f"Gripper from the side at the {moment.what}")
     # One legend for both views, under them: the views keep their equal aspect at any size.
     handles, labels = side_ax.get_legend_handles_labels()
     side_ax.figure.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8)
-    _tool_view(front_ax, record, moment, 1, 0)
+    _tool_view(front_ax, record, moment=moment, h=1, v=0)
     front_ax.invert_yaxis()  # seen from the ball, with y_tool to the right, x_tool points down
     front_ax.set_xlabel("y_tool (mm)")
     front_ax.set_ylabel("x_tool (mm, down)")

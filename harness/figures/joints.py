@@ -76,7 +76,7 @@ def _events(ax, record: ThrowRecord) -> None:
         ax.axvline(end.t_cross_s, color="0.4", ls=":", lw=1.2, label=f"crossing X = −3 ({end.t_cross_s:.3f} s)")
 
 
-def _panel(ax, t_s: np.ndarray, values: np.ndarray, limits: np.ndarray, unit: str, scale: float) -> None:
+def _panel(ax, *, t_s: np.ndarray, values: np.ndarray, limits: np.ndarray, unit: str, scale: float) -> None:
     """Each joint's ``values`` as a percentage of its limit, labelled with the limit (in ``unit``,
     the SI limit times ``scale``) and the joint's peak."""
     percent = 100.0 * values / limits
@@ -90,7 +90,7 @@ def _panel(ax, t_s: np.ndarray, values: np.ndarray, limits: np.ndarray, unit: st
     ax.set_ylim(-top, top)
 
 
-def draw_joint_motion(record: ThrowRecord, title: str, path: Path, written: list[Path]) -> None:
+def draw_joint_motion(record: ThrowRecord, *, title: str, path: Path, written: list[Path]) -> None:
     """``joint_motion_figure`` saved as ``path``."""
     save(joint_motion_figure(record, title), path, written)
 
@@ -104,11 +104,18 @@ def joint_motion_figure(record: ThrowRecord, title: str) -> Figure:
     speed_ax, acc_ax = axes[0][0], axes[1][0]
     speed_limits, acc_limits = robot.JOINT_SPEED_RAD_S, robot.JOINT_ACC_RAD_S2
     if len(motion.t_speed_s):
-        _panel(speed_ax, motion.t_speed_s, motion.speed_rad_s, speed_limits, "°/s", float(np.rad2deg(1.0)))
+        _panel(
+            speed_ax,
+            t_s=motion.t_speed_s,
+            values=motion.speed_rad_s,
+            limits=speed_limits,
+            unit="°/s",
+            scale=float(np.rad2deg(1.0)),
+        )
     else:
         note(speed_ax, "fewer than two robot states: no joint speed")
     if len(motion.t_acc_s):
-        _panel(acc_ax, motion.t_acc_s, motion.acc_rad_s2, acc_limits, "rad/s²", 1.0)
+        _panel(acc_ax, t_s=motion.t_acc_s, values=motion.acc_rad_s2, limits=acc_limits, unit="rad/s²", scale=1.0)
     else:
         note(acc_ax, "fewer than three robot states: no joint acceleration")
     how = "reported by the robot (RobotState.qd_deg_s)" if motion.reported else "differences of the joint angles"

@@ -69,7 +69,7 @@ def draw_miss_histogram(data: RunData, path: Path, written: list[Path]) -> None:
     save(fig, path, written)
 
 
-def draw_sweep(kind: str, levels: list[float], rows: list[dict], path: Path) -> Path:
+def draw_sweep(kind: str, *, levels: list[float], rows: list[dict], path: Path) -> Path:
     """Robustness curves of a noise sweep: catch rate (%) and miss (mm) vs noise level.
 
     ``rows`` are report summaries (``report["summary"]``), one per level, in the order of ``levels``.

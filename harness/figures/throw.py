@@ -87,7 +87,7 @@ def _image_trajectory(ax, data: RunData, record: ThrowRecord, cam: str, labels: 
     return true_frames, true_uv, frames, uv
 
 
-def _fig11(data: RunData, record: ThrowRecord, path: Path, written: list[Path]) -> None:
+def _fig11(data: RunData, record: ThrowRecord, *, path: Path, written: list[Path]) -> None:
     fig, axes = figure(1, 2, (11, 4.6))
     for ax, cam in zip(axes[0], CAMERA_IDS):
         labels = ("true ball centre (projected)", "detected centroid")
@@ -138,7 +138,7 @@ def _fig12(record: ThrowRecord, path: Path, written: list[Path]) -> None:
     save(fig, path, written)
 
 
-def _fig_trajectory(record: ThrowRecord, plane: str, path: Path, written: list[Path], number: int) -> None:
+def _fig_trajectory(record: ThrowRecord, *, plane: str, path: Path, written: list[Path], number: int) -> None:
     """Reconstructed vs true trajectory in the XY (``plane="y"``) or XZ (``"z"``) plane, and the
     reconstruction error of that coordinate underneath."""
     axis = {"y": 1, "z": 2}[plane]
@@ -228,7 +228,7 @@ def _catch_plane(ax, record: ThrowRecord, yz: np.ndarray) -> None:
     ax.grid(alpha=0.3)
 
 
-def _crossing_zoom(fig, zoom, record: ThrowRecord, yz: np.ndarray, samples: np.ndarray) -> None:
+def _crossing_zoom(fig, zoom, *, record: ThrowRecord, yz: np.ndarray, samples: np.ndarray) -> None:
     """Predicted grasp points and the TCP around the true crossing (mm), with the catch radius."""
     crossing = _crossing(record)
     if crossing is None:
@@ -261,7 +261,7 @@ def _crossing_zoom(fig, zoom, record: ThrowRecord, yz: np.ndarray, samples: np.n
     zoom.grid(alpha=0.3)
 
 
-def _fig16(record: ThrowRecord, predictions: list[dict], path: Path, written: list[Path]) -> None:
+def _fig16(record: ThrowRecord, *, predictions: list[dict], path: Path, written: list[Path]) -> None:
     """The catch plane and the crossing (thesis fig. 16); with the real cell's gripper also the
     gripper at the ball's first contact, in the plane and in its own frame."""
     yz = np.array([[p["Y_P"], p["Z_P"]] for p in predictions]).reshape(-1, 2)
@@ -272,7 +272,7 @@ def _fig16(record: ThrowRecord, predictions: list[dict], path: Path, written: li
         ax, zoom = axes[0]
         _catch_plane(ax, record, yz)
         legend(ax)
-        _crossing_zoom(fig, zoom, record, yz, samples)
+        _crossing_zoom(fig, zoom, record=record, yz=yz, samples=samples)
         fig.suptitle(_throw_title(record, what))
         save(fig, path, written)
         return
@@ -283,14 +283,14 @@ def _fig16(record: ThrowRecord, predictions: list[dict], path: Path, written: li
     if moment is not None:
         draw_gripper_in_plane(ax, moment, None if record.end is None else record.end.contact_link)
     legend(ax, fontsize=7)
-    _crossing_zoom(fig, zoom, record, yz, samples)
-    draw_gripper_views(side_ax, front_ax, record, moment)
+    _crossing_zoom(fig, zoom, record=record, yz=yz, samples=samples)
+    draw_gripper_views(side_ax, front_ax, record=record, moment=moment)
     fig.suptitle(_throw_title(record, f"{what}, the gripper and its contact") + f"\n{contact_text(record.end)}")
     save(fig, path, written)
 
 
 def _fig17(
-    record: ThrowRecord, predictions: list[dict], by_samples: list[dict], path: Path, written: list[Path]
+    record: ThrowRecord, *, predictions: list[dict], by_samples: list[dict], path: Path, written: list[Path]
 ) -> None:
     fig, axes = figure(1, 2, (12, 4.6))
     ax, run_ax = axes[0]
@@ -322,7 +322,7 @@ def _fig17(
     save(fig, path, written)
 
 
-def _fig_noise(data: RunData, record: ThrowRecord, cam: str, path: Path, written: list[Path], number: int) -> None:
+def _fig_noise(data: RunData, record: ThrowRecord, *, cam: str, path: Path, written: list[Path], number: int) -> None:
     fig, axes = figure(1, 2, (12, 4.6))
     ax, res_ax = axes[0]
     labels = ("without noise (true projection)", "measured by the controller")
@@ -351,7 +351,7 @@ def _fig_noise(data: RunData, record: ThrowRecord, cam: str, path: Path, written
     save(fig, path, written)
 
 
-def draw_throw_figures(data: RunData, record: ThrowRecord, report: dict, out_dir: Path) -> list[Path]:
+def draw_throw_figures(data: RunData, record: ThrowRecord, *, report: dict, out_dir: Path) -> list[Path]:
     """Figures 11-19 and the joint motion of ``record`` (one throw of ``data``, whose report is
     ``report``) in ``out_dir``.
 
@@ -359,16 +359,22 @@ def draw_throw_figures(data: RunData, record: ThrowRecord, report: dict, out_dir
     """
     written: list[Path] = []
     predictions = next(t for t in report["throws"] if t["throw_id"] == record.throw_id)["predictions"]
-    _fig11(data, record, out_dir / "fig11_image_trajectories.png", written)
+    _fig11(data, record, path=out_dir / "fig11_image_trajectories.png", written=written)
     _fig12(record, out_dir / "fig12_segmentation.png", written)
-    _fig_trajectory(record, "y", out_dir / "fig13_trajectory_xy.png", written, 13)
-    _fig_trajectory(record, "z", out_dir / "fig14_trajectory_xz.png", written, 14)
+    _fig_trajectory(record, plane="y", path=out_dir / "fig13_trajectory_xy.png", written=written, number=13)
+    _fig_trajectory(record, plane="z", path=out_dir / "fig14_trajectory_xz.png", written=written, number=14)
     _fig15(record, out_dir / "fig15_identification.png", written)
-    _fig16(record, predictions, out_dir / "fig16_catch_plane.png", written)
+    _fig16(record, predictions=predictions, path=out_dir / "fig16_catch_plane.png", written=written)
     by_samples = report["summary"]["prediction_error_by_samples"]
-    _fig17(record, predictions, by_samples, out_dir / "fig17_prediction_error.png", written)
-    _fig_noise(data, record, "cam2", out_dir / "fig18_noise_cam2.png", written, 18)
-    _fig_noise(data, record, "cam3", out_dir / "fig19_noise_cam3.png", written, 19)
+    _fig17(
+        record,
+        predictions=predictions,
+        by_samples=by_samples,
+        path=out_dir / "fig17_prediction_error.png",
+        written=written,
+    )
+    _fig_noise(data, record, cam="cam2", path=out_dir / "fig18_noise_cam2.png", written=written, number=18)
+    _fig_noise(data, record, cam="cam3", path=out_dir / "fig19_noise_cam3.png", written=written, number=19)
     title = _throw_title(record, "the arm's joint speeds and accelerations against their limits")
-    draw_joint_motion(record, title, out_dir / "joint_speed_acceleration.png", written)
+    draw_joint_motion(record, title=title, path=out_dir / "joint_speed_acceleration.png", written=written)
     return written

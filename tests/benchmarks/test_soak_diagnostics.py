@@ -228,7 +228,7 @@ def test_a_process_that_changed_between_two_samples_has_no_interval_metrics():
     samples, _ = _samples(np.random.default_rng(1), 3)
     replaced = ProcessSample(99, 0, 0, 0, 0, 0, 0, 0)
     samples[2] = Sample(samples[2].t_s, samples[2].machine, {"world": replaced})
-    rows = intervals(samples, 100)
+    rows = intervals(samples, ticks_per_s=100)
     assert rows[0]["world_cpu_ms"] is not None
     assert rows[1]["world_cpu_ms"] is None and rows[1]["controller_minflt"] is None
     assert rows[1]["others_cpu_ms"] == rows[1]["busy_ms"]
@@ -242,7 +242,7 @@ def test_windows_cover_the_time_an_overrun_was_held_back():
 def test_the_late_intervals_are_those_a_window_overlaps_and_the_contrast_tells_them_apart():
     samples, _ = _samples(np.random.default_rng(7), 30)
     hiccup = {"t_s": samples[10].t_s - 0.001, "late_s": 0.004}
-    rows = intervals(samples, 100, hiccups=[hiccup])
+    rows = intervals(samples, ticks_per_s=100, hiccups=[hiccup])
     assert rows[9]["probe_stall_ms"] == pytest.approx(4.0)
     assert sum(row["probe_stall_ms"] for row in rows) == pytest.approx(4.0)
     # A window inside interval 9 (between samples 9 and 10), one across 19 and 20, one outside.

@@ -36,7 +36,9 @@ def test_pipelines_are_named_estimator_plus_planner():
 
 
 def test_conditions_are_every_combination_in_order():
-    grid = conditions([Profile.THESIS, Profile.REAL], [Window.STANDARD], [0, 2], [0, 0.2])
+    grid = conditions(
+        profiles=[Profile.THESIS, Profile.REAL], windows=[Window.STANDARD], noise_px=[0, 2], drops=[0, 0.2]
+    )
     assert len(grid) == 8
     assert grid[0] == Condition(Profile.THESIS, Window.STANDARD, 0.0, 0.0)
     assert grid[3].label == "thesis, standard, 2 px, 20 % lost"
@@ -45,7 +47,7 @@ def test_conditions_are_every_combination_in_order():
 
 def test_a_pipeline_the_planner_refuses_is_refused_before_any_run():
     with pytest.raises(ValueError, match="planner intercept needs estimator drag"):
-        cells = conditions([Profile.THESIS], [Window.STANDARD], [0], [0])
+        cells = conditions(profiles=[Profile.THESIS], windows=[Window.STANDARD], noise_px=[0], drops=[0])
         CompareSettings(RunSettings(), cells, (Pipeline(Estimator.RAYS, Planner.INTERCEPT),))
     with pytest.raises(ValueError, match="frame loss not in"):
         CompareSettings(RunSettings(), (Condition(Profile.REAL, Window.STANDARD, 0.0, 1.0),))
@@ -66,7 +68,7 @@ def test_prediction_errors_are_binned_by_the_time_left_at_their_frame():
 
 def test_both_pipelines_run_every_condition_on_the_same_throws(tmp_path):
     run = RunSettings(throws=2, seed=4)
-    grid = conditions([Profile.THESIS], [Window.STANDARD], [0.0, 1.0], [0.0])
+    grid = conditions(profiles=[Profile.THESIS], windows=[Window.STANDARD], noise_px=[0.0, 1.0], drops=[0.0])
     result = compare(CompareSettings(run, grid, report=tmp_path / "c.json"))
     assert [(c.condition.centroid_noise_px, c.pipeline) for c in result.cells] == [
         (0.0, THESIS_PIPELINE),

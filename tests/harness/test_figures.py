@@ -155,19 +155,23 @@ def test_draw_sweep_writes_a_png(run3, tmp_path):
         row["miss_m"] = {"median": 0.004 * level, "p95": 0.009 * level, "max": 0.012 * level}
         rows.append(row)
     rows[-1]["catch_rate"] = None  # a level without finished throws
-    path = draw_sweep("centroid_noise_px", [0.0, 0.5, 1.0, 2.0, 4.0], rows, tmp_path / "sweep" / "noise.png")
+    path = draw_sweep(
+        "centroid_noise_px", levels=[0.0, 0.5, 1.0, 2.0, 4.0], rows=rows, path=tmp_path / "sweep" / "noise.png"
+    )
     assert path == tmp_path / "sweep" / "noise.png"
     assert _png_size(path)[0] >= 800
 
 
 def test_draw_sweep_with_nothing_measured_still_draws(tmp_path):
-    path = draw_sweep("pixel_noise", [1.0], [build_report(RunData())["summary"]], tmp_path / "empty.png")
+    path = draw_sweep(
+        "pixel_noise", levels=[1.0], rows=[build_report(RunData())["summary"]], path=tmp_path / "empty.png"
+    )
     assert path.read_bytes()[:4] == b"\x89PNG"
 
 
 def test_draw_sweep_needs_one_summary_per_level(tmp_path):
     with pytest.raises(ValueError, match=r"expected one summary per level, got 2 levels and 1 summaries"):
-        draw_sweep("pixel_noise", [0.0, 1.0], [{}], tmp_path / "x.png")
+        draw_sweep("pixel_noise", levels=[0.0, 1.0], rows=[{}], path=tmp_path / "x.png")
 
 
 def test_project_world_matches_the_controllers_projection(run3):
