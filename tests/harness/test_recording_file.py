@@ -40,6 +40,7 @@ def test_recording_reads_back_with_the_mcap_reader(recorded):
         keys.throw_event(WORLD),
         keys.truth(WORLD),
         keys.controller_trace(WORLD),
+        keys.controller_info(WORLD),  # the controller's settings, asked when its token appeared
     }
     with open(recorded.path, "rb") as f:
         reader = make_reader(f)
@@ -54,7 +55,7 @@ def test_recording_reads_back_with_the_mcap_reader(recorded):
             assert schema.encoding == SCHEMA_ENCODING
             assert json.loads(schema.data)["version"] == cls.VERSION
         names = [s.name for s in summary.schemas.values()]
-        assert len(names) == len(set(names)) == 7  # one schema per message type
+        assert len(names) == len(set(names)) == 8  # one schema per message type
         by_topic: dict[str, list] = {}
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             by_topic.setdefault(channel.topic, []).append(message)
@@ -67,7 +68,8 @@ def test_recording_reads_back_with_the_mcap_reader(recorded):
     for topic, messages in by_topic.items():
         assert counts[topic] == len(messages)
         if topic.endswith("/info"):
-            # The start-up put came before the recorder connected; it asked the queryable.
+            # Calibration and controller settings: the recorder asked the queryables (the calibration's
+            # start-up put came before it connected).
             assert len(messages) >= 1
             continue
         # Everything else the independent subscriber saw, payload for payload, in order.
