@@ -73,12 +73,16 @@ def test_a_recorder_process_stopped_by_a_signal_leaves_a_readable_file(recorded,
             proc.wait(10)
     finally:
         stop_process(proc)
-    original = [r.message for r in mcap.read_messages(recorded.path) if not isinstance(r.message, protocol.CameraInfo)]
+    # Calibration and controller settings are served on query, not published: recorded when asked.
+    served = (protocol.CameraInfo, protocol.ControllerInfo)
+    everything = [r.message for r in mcap.read_messages(recorded.path)]
+    original = [m for m in everything if not isinstance(m, served)]
     expected = [dataclasses.replace(m, world_id="again") if isinstance(m, protocol.Image) else m for m in original]
     with mcap.read_messages(path) as stream:
-        again = [r.message for r in stream if not isinstance(r.message, protocol.CameraInfo)]
+        again = [r.message for r in stream if not isinstance(r.message, served)]
         end = stream.end
-    assert result.published == recorded.recorder_messages
+    settings_told = sum(isinstance(m, protocol.ControllerInfo) for m in everything)
+    assert settings_told == 1 and result.published == recorded.recorder_messages - settings_told
     if sig == signal.SIGINT:
         assert not end.truncated and again == expected
     else:
