@@ -44,11 +44,25 @@ def _measure(world_prefix, controller_prefix, world_zenoh, controller_zenoh, ech
     """One path: the real pair for ``throws`` throws, then the plain ping-pong on the same path."""
     world = _spawn(
         world_prefix,
-        ["-m", "world_server", "--world", "bench", "--throws", str(throws), "--seed", "1", *world_zenoh],
+        [
+            "-m",
+            "world_server",
+            "--profile",
+            "thesis",
+            "--world",
+            "bench",
+            "--throws",
+            str(throws),
+            "--seed",
+            "1",
+            *world_zenoh,
+        ],
         tmp / "world.log",
     )
     controller = _spawn(
-        controller_prefix, ["-m", "vision_controller", "--world", "bench", *controller_zenoh], tmp / "controller.log"
+        controller_prefix,
+        ["-m", "vision_controller", "--profile", "thesis", "--world", "bench", *controller_zenoh],
+        tmp / "controller.log",
     )
     try:
         if world.wait(600) != 0:

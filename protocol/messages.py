@@ -1,13 +1,5 @@
-"""The messages the world server and the vision controller exchange, one frozen dataclass each.
-
-Every field is declared with a small spec (``FieldSpec``) and each message validates itself from
-those specs when constructed, so building a message and decoding one apply the same rules: a
-message that exists is valid. Arrays are stored as read-only float64 copies of their exact shape.
-
-Conventions (see README.md, section "Wire protocol"): world frame metres, x depth (the ball flies toward -x),
-y horizontal, z up; times in seconds of simulated time since the throw's release; angles in
-radians, except joint angles, which are in degrees because the robot takes degrees.
-"""
+"""The messages the world server and the vision controller exchange, one frozen dataclass each, valid
+by construction; units and frames in docs/protocol.md, "Conventions" and "Messages"."""
 
 import json
 from dataclasses import dataclass
@@ -101,7 +93,7 @@ class Image(Message):
 
     @classmethod
     def from_pixels(
-        cls, world_id: str, camera_id: str, throw_id: int, frame: int, t_s: float, pixels: np.ndarray
+        cls, pixels: np.ndarray, *, world_id: str, camera_id: str, throw_id: int, frame: int, t_s: float
     ) -> "Image":
         """An ``rgb8`` image from an ``(height, width, 3)`` uint8 RGB array, row 0 at the top."""
         if not isinstance(pixels, np.ndarray):
@@ -110,7 +102,17 @@ class Image(Message):
             got = f"{pixels.dtype} {pixels.shape}"
             raise ProtocolError(f"Image.pixels: expected a uint8 array of shape (height, width, 3), got {got}")
         height, width, _ = pixels.shape
-        return cls(world_id, camera_id, throw_id, frame, t_s, "rgb8", height, width, pixels.tobytes())
+        return cls(
+            world_id=world_id,
+            camera_id=camera_id,
+            throw_id=throw_id,
+            frame=frame,
+            t_s=t_s,
+            encoding="rgb8",
+            height=height,
+            width=width,
+            data=pixels.tobytes(),
+        )
 
 
 @dataclass(frozen=True, eq=False)

@@ -25,7 +25,18 @@ THROWS = 3
 SETTINGS = {"throws": THROWS, "seed": 1, "clock": "lockstep", "drop_frames": 0.1}
 # The world drops camera frames (seeded), so the recording holds pairs the controller answered
 # with one image: replay has to reproduce those too.
-WORLD_ARGS = ["--throws", str(THROWS), "--seed", "1", "--clock", "lockstep", "--drop-frames", "0.1"]
+WORLD_ARGS = [
+    "--profile",
+    "thesis",
+    "--throws",
+    str(THROWS),
+    "--seed",
+    "1",
+    "--clock",
+    "lockstep",
+    "--drop-frames",
+    "0.1",
+]
 
 
 @dataclasses.dataclass
@@ -56,7 +67,8 @@ def recorded(tmp_path_factory) -> Recorded:
                 # comes only once the world is visible from the recorder's session.
                 assert wait_until(lambda: transport.is_alive(session, WORLD, keys.ROLE_WORLD), 20), "no world"
                 controller = start_module(
-                    "vision_controller", "--world", WORLD, "--connect", ep, log_path=out / "controller.log"
+                    *("vision_controller", "--profile", "thesis", "--world", WORLD, "--connect", ep),
+                    log_path=out / "controller.log",
                 )
                 ended = lambda: [protocol.decode(p) for k, p in received if k == keys.throw_event(WORLD)]
                 assert wait_until(lambda: sum(e.event == "end" for e in ended()) == THROWS, 60), "run stalled"
@@ -75,7 +87,15 @@ def _replay_into_controller(
     """Replay the world side of ``path`` into a fresh controller of world ``world`` on a free port."""
     ep = endpoint(free_port())
     controller = start_module(
-        "vision_controller", "--world", world, "--connect", ep, *controller_args, log_path=log_path
+        "vision_controller",
+        "--profile",
+        "thesis",
+        "--world",
+        world,
+        "--connect",
+        ep,
+        *controller_args,
+        log_path=log_path,
     )
     try:
         return mcap.replay(zenoh_config(listen=[ep]), ReplaySettings(path, ReplaySide.WORLD, world, **kwargs))

@@ -10,9 +10,12 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from conftest import REPO, wait_until
 
 from harness.report import validate_report
+
+pytestmark = pytest.mark.slow  # every test here starts the real processes
 
 
 def _catchlab(*args: str, **kwargs) -> subprocess.Popen:
@@ -79,6 +82,8 @@ def test_a_killed_controller_fails_the_run_with_a_message_not_a_hang(tmp_path):
             proc.kill()
     assert proc.returncode == 1
     assert "run failed" in err and "vision controller exited" in err
+    # The duration is the feature (a failure, not a hang): the 200 throws would take minutes; 60 s
+    # leaves a loaded 2-core machine ample time to notice the exit and stop the world.
     assert time.monotonic() - started < 60
 
 

@@ -11,6 +11,8 @@ from conftest import REPO, endpoint, free_port, start_module, stop_process
 from harness.mcap import read_messages
 from harness.mcap.format import recorded_options
 
+pytestmark = pytest.mark.slow  # every test here starts the real processes
+
 
 def _catchlab(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run(
@@ -18,7 +20,6 @@ def _catchlab(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     )
 
 
-@pytest.mark.slow
 def test_a_recorded_20_throw_run_replays_bit_exactly_and_reports_from_the_file(tmp_path, process_log):
     mcap = tmp_path / "run.mcap"
     run = _catchlab("run", "--profile", "thesis", "--throws", "20", "--seed", "1", "--record", str(mcap))

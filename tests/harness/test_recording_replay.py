@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import re
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +24,6 @@ from harness.console import format_replay
 from harness.mcap.format import MESSAGE_ENCODING, SCHEMA_ENCODING, schema_data
 from harness.settings import ReplaySettings, ReplaySide
 from protocol import keys, transport
-from vision_controller.config import ControllerConfig
-from vision_controller.node.controller_info import controller_info
 
 pytestmark = pytest.mark.slow
 
@@ -80,7 +79,8 @@ def test_check_names_the_frames_whose_commands_differ(recorded, tmp_path):
 def test_the_recording_holds_the_controller_settings(recorded):
     infos = [r.message for r in mcap.read_messages(recorded.path) if isinstance(r.message, protocol.ControllerInfo)]
     assert len(infos) == 1 and infos[0].world_id == WORLD
-    assert infos[0].settings == controller_info(ControllerConfig()).settings  # the recorded controller's defaults
+    pipeline = infos[0].settings["pipeline"]  # the recorded controller ran the thesis's pipeline
+    assert (pipeline["estimator"], pipeline["planner"]) == ("thesis", "plane")
 
 
 def test_check_says_which_controller_settings_differ_before_the_commands(recorded, tmp_path):
@@ -88,9 +88,9 @@ def test_check_says_which_controller_settings_differ_before_the_commands(recorde
         recorded.path, tmp_path / "controller.log", WORLD, controller_args=("--learning", "per-throw"), check=True
     )
     assert result.commands_compared > 0  # said first, then the commands compared all the same
-    assert result.settings_differences == ["learning: recorded across-throws, live per-throw"]
+    assert result.settings_differences == ["pipeline.learning: recorded across-throws, live per-throw"]
     text = format_replay(result)
-    assert text.index("learning: recorded across-throws, live per-throw") < text.index("check:")
+    assert text.index("pipeline.learning: recorded across-throws, live per-throw") < text.index("check:")
 
 
 def test_replay_of_the_controller_side_into_a_fresh_world_reproduces_the_verdicts(recorded, tmp_path):
@@ -124,16 +124,20 @@ def test_replay_without_a_controller_fails_clearly(recorded):
 
 def test_replay_fails_clearly_when_the_controller_dies_midway(recorded, tmp_path):
     ep = endpoint(free_port())
-    controller = start_module("vision_controller", "--world", WORLD, "--connect", ep, log_path=tmp_path / "c.log")
+    controller = start_module(
+        "vision_controller", "--profile", "thesis", "--world", WORLD, "--connect", ep, log_path=tmp_path / "c.log"
+    )
     answered = []
     try:
         with zenoh.open(zenoh_config(connect=[ep], listen=[endpoint(free_port())])) as session:
             session.declare_subscriber(keys.robot_command(WORLD), lambda s: answered.append(s))
-            killer = threading.Thread(target=lambda: wait_until(lambda: len(answered) >= 5, 20) and controller.kill())
-            killer.start()
-            with pytest.raises(mcap.ReplayFailed, match=r"the live controller went away at throw \d+ frame \d+$"):
-                mcap.replay(zenoh_config(listen=[ep]), ReplaySettings(recorded.path, answer_timeout_s=1.0))
-            killer.join()
+            with ThreadPoolExecutor(1) as pool:
+                settings = ReplaySettings(recorded.path, answer_timeout_s=1.0)
+                replaying = pool.submit(mcap.replay, zenoh_config(listen=[ep]), settings)
+                assert wait_until(lambda: len(answered) >= 5, 20), f"{len(answered)} of 5 answers came"
+                controller.kill()
+                with pytest.raises(mcap.ReplayFailed, match=r"the live controller went away at throw \d+ frame \d+$"):
+                    replaying.result(timeout=120)
     finally:
         stop_process(controller)
 

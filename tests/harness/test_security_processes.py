@@ -20,6 +20,8 @@ import protocol
 from harness import net
 from protocol import keys, transport
 
+pytestmark = pytest.mark.slow  # every test here starts the real processes
+
 SEED, THROWS = 5, 3
 
 
@@ -63,6 +65,8 @@ def test_a_session_without_credentials_cannot_connect_to_the_world(pki, tmp_path
     }
     world = start_module(
         "world_server",
+        "--profile",
+        "thesis",
         "--world",
         WORLD,
         "--throws",
@@ -113,6 +117,8 @@ def secured_run(pki, tmp_path, process_log, tag, *, attack=False, world_acl=True
     run_dir.mkdir()
     world = start_module(
         "world_server",
+        "--profile",
+        "thesis",
         "--world",
         WORLD,
         "--throws",
@@ -185,6 +191,8 @@ def secured_run(pki, tmp_path, process_log, tag, *, attack=False, world_acl=True
                 assert not states, "the world started throwing for an intruder's liveliness token"
         controller = start_module(
             "vision_controller",
+            "--profile",
+            "thesis",
             "--world",
             WORLD,
             "--zenoh-config",
@@ -275,6 +283,8 @@ def test_the_secured_pair_catches_through_a_router(pki, tmp_path, process_log):
         procs.append(
             start_module(
                 "world_server",
+                "--profile",
+                "thesis",
                 "--world",
                 WORLD,
                 "--throws",
@@ -289,6 +299,8 @@ def test_the_secured_pair_catches_through_a_router(pki, tmp_path, process_log):
         procs.append(
             start_module(
                 "vision_controller",
+                "--profile",
+                "thesis",
                 "--world",
                 WORLD,
                 "--zenoh-config",

@@ -10,16 +10,22 @@ from pathlib import Path
 import pytest
 from conftest import REPO, endpoint, free_port, start_module, stop_process
 
-from vision_controller.config import ControllerConfig, Planner
+from vision_controller.config import Planner
+from vision_controller.node.config import ControllerConfig
 
 BIN = Path(sys.executable).parent
+STAMP = ".venv/.installed"  # the Makefile's mark of an installed environment
 PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 
 
 @pytest.mark.slow
 def test_make_demo_catches_and_prints_what_decides_a_real_catch():
-    result = subprocess.run(["make", "demo"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    # In the environment this test runs in, as installed: ``-o`` keeps make from installing it
+    # again (so no package registry is reached), BIN runs the demo with this interpreter.
+    command = ["make", "--no-print-directory", "-o", STAMP, "demo", f"BIN={BIN}"]
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.splitlines()[0] == f"{BIN}/python -m harness run --throws 10 --seed 1"  # nothing else ran
     lines = [line for line in result.stdout.splitlines() if re.match(r"throw +\d+ +(CAUGHT|missed)", line)]
     assert len(lines) == 10
     # The real cell's line: the contact (or its absence) and the catch's prediction error, not the plane's.
@@ -35,7 +41,7 @@ def test_make_demo_catches_and_prints_what_decides_a_real_catch():
 
 @pytest.mark.slow
 @pytest.mark.xfail(
-    ControllerConfig().planner is not Planner.INTERCEPT,
+    ControllerConfig().pipeline.planner is not Planner.INTERCEPT,
     reason="vision-controller does not default to the real cell's catcher yet",
     strict=True,
 )
@@ -63,6 +69,7 @@ def test_the_readme_replay_check_passes_for_a_default_recording_and_a_default_co
     assert "settings differ" not in replay.stdout and " 0 mismatches, 0 missing" in replay.stdout
 
 
+@pytest.mark.slow
 def test_console_scripts_exist_and_document_their_options():
     for script, options in (
         ("world-server", ("--profile", "--throws-file", "--clock", "--centroid-noise", "--zenoh-config")),
@@ -75,6 +82,7 @@ def test_console_scripts_exist_and_document_their_options():
             assert option in result.stdout, (script, option)
 
 
+@pytest.mark.slow
 def test_every_catchlab_subcommand_in_the_readme_and_docs_exists():
     text = "\n".join(page.read_text() for page in PAGES)
     used = set(re.findall(r"\bcatchlab ([a-z][a-z-]*)\b", text)) - {"is", "the"}

@@ -20,10 +20,13 @@ from conftest import REPO, stop_process, wait_until
 from harness import processes
 from harness.net.netns import VethPair, veth_pair
 
-pytestmark = pytest.mark.skipif(
-    os.geteuid() != 0 or shutil.which("ip") is None,
-    reason="needs root and iproute2 to create network namespaces (ip netns, veth)",
-)
+pytestmark = [
+    pytest.mark.slow,  # every test here starts the real processes
+    pytest.mark.skipif(
+        os.geteuid() != 0 or shutil.which("ip") is None,
+        reason="needs root and iproute2 to create network namespaces (ip netns, veth)",
+    ),
+]
 
 ADDR_WORLD, ADDR_CONTROLLER = "10.231.7.1", "10.231.7.2"
 PORT = 7447
@@ -57,6 +60,8 @@ def test_world_and_controller_on_two_hosts_catch_over_tcp(hosts, process_log):
         [
             "-m",
             "world_server",
+            "--profile",
+            "thesis",
             "--world",
             "twohost",
             "--throws",
@@ -70,7 +75,16 @@ def test_world_and_controller_on_two_hosts_catch_over_tcp(hosts, process_log):
     )
     controller = _start_in(
         hosts.b,
-        ["-m", "vision_controller", "--world", "twohost", "--connect", f"tcp/{ADDR_WORLD}:{PORT}"],
+        [
+            "-m",
+            "vision_controller",
+            "--profile",
+            "thesis",
+            "--world",
+            "twohost",
+            "--connect",
+            f"tcp/{ADDR_WORLD}:{PORT}",
+        ],
         process_log("controller"),
     )
     try:
@@ -90,6 +104,8 @@ def test_a_two_second_link_cut_is_survived(hosts, process_log, tmp_path):
         [
             "-m",
             "world_server",
+            "--profile",
+            "thesis",
             "--world",
             "cut",
             "--throws",
@@ -116,7 +132,16 @@ def test_a_two_second_link_cut_is_survived(hosts, process_log, tmp_path):
         time.sleep(1.0)  # the probe's subscriptions reach the world
         controller = _start_in(
             hosts.b,
-            ["-m", "vision_controller", "--world", "cut", "--connect", f"tcp/{ADDR_WORLD}:{PORT}"],
+            [
+                "-m",
+                "vision_controller",
+                "--profile",
+                "thesis",
+                "--world",
+                "cut",
+                "--connect",
+                f"tcp/{ADDR_WORLD}:{PORT}",
+            ],
             process_log("controller"),
         )
 

@@ -96,11 +96,21 @@ def test_command_line_defaults_listen_only_where_the_process_says():
     assert told.get_json("listen/endpoints") == "[]"
 
 
+@pytest.mark.slow
 def test_real_processes_listen_only_where_asked(process_log):
     port = free_port()
     ep = endpoint(port)
     world = start_module(
-        "world_server", "--world", "listen", "--throws", "1", "--listen", ep, log_path=process_log("world")
+        "world_server",
+        "--profile",
+        "thesis",
+        "--world",
+        "listen",
+        "--throws",
+        "1",
+        "--listen",
+        ep,
+        log_path=process_log("world"),
     )
     controller = None
     try:
@@ -108,7 +118,9 @@ def test_real_processes_listen_only_where_asked(process_log):
         assert wait_until(lambda: ("tcp", "127.0.0.1", port) in listening(world.pid), 60.0), "world never listened"
         assert settled_listening(world.pid) == {("tcp", "127.0.0.1", port)}
         controller_log = process_log("controller")
-        controller = start_module("vision_controller", "--world", "listen", "--connect", ep, log_path=controller_log)
+        controller = start_module(
+            "vision_controller", "--profile", "thesis", "--world", "listen", "--connect", ep, log_path=controller_log
+        )
         assert wait_until(lambda: "ready" in controller_log.read_text(errors="replace"), 60.0)
         assert settled_listening(controller.pid) == set()
     finally:

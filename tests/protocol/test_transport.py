@@ -163,6 +163,7 @@ def test_two_sessions_exchange_a_message_over_loopback():
         assert decode(sample.payload.to_bytes(), expected=JointCommand) == sent
 
 
+@pytest.mark.slow
 def test_the_documented_client_example_runs(tmp_path):
     """docs/protocol.md's client example, against a stand-in world built from this package."""
     text = (REPO / "docs" / "protocol.md").read_text()
@@ -191,7 +192,13 @@ def test_the_documented_client_example_runs(tmp_path):
         try:
             frame, deadline = 0, time.monotonic() + 60.0
             while proc.poll() is None and time.monotonic() < deadline:
-                publisher.put(encode(Image.from_pixels(world_id, "cam2", 0, frame, frame / 30.0, pixels)))
+                publisher.put(
+                    encode(
+                        Image.from_pixels(
+                            pixels, world_id=world_id, camera_id="cam2", throw_id=0, frame=frame, t_s=frame / 30.0
+                        )
+                    )
+                )
                 frame += 1
                 time.sleep(1 / 30)
         finally:

@@ -14,6 +14,8 @@ from protocol import keys, transport
 from world_server.cell.throws import Throw, crossing
 from world_server.robot import urdf as robot
 
+pytestmark = pytest.mark.slow  # every test here starts the real processes
+
 WORLD = "itest"
 THROW = Throw(x0=0.02, y0=-0.03, z0=1.01, v0=6.3, theta=np.deg2rad(16.0), phi=np.deg2rad(92.0))
 FRAME_STEP_DEG = np.rad2deg(robot.JOINT_SPEED_RAD_S) / 30.0  # per-frame motion at the speed limit
@@ -26,6 +28,8 @@ def world(tmp_path, process_log):
     port = free_port()
     proc = start_module(
         "world_server",
+        "--profile",
+        "thesis",
         "--world",
         WORLD,
         "--throws-file",
@@ -79,7 +83,7 @@ def test_world_serves_calibration_frames_and_follows_commands_at_the_speed_limit
                     infos[info.camera_id] = info
             return len(infos) == 2
 
-        wait_until(fetch_calibration, timeout_s=30.0, interval_s=0.2)
+        assert wait_until(fetch_calibration, timeout_s=30.0, interval_s=0.2), f"calibration of {sorted(infos)} only"
         assert set(infos) == {"cam2", "cam3"}
         for info in infos.values():
             assert (info.width, info.height) == (320, 240)
@@ -152,6 +156,8 @@ def test_an_awaited_observer_holds_the_first_throw_until_its_token_is_there(tmp_
     port = free_port()
     proc = start_module(
         "world_server",
+        "--profile",
+        "thesis",
         *("--world", WORLD, "--throws-file", str(throws_file), "--listen", endpoint(port)),
         *("--controller-timeout", "60", "--await-observer"),
         log_path=process_log("world"),
@@ -159,7 +165,7 @@ def test_an_awaited_observer_holds_the_first_throw_until_its_token_is_there(tmp_
     try:
         with zenoh.open(zenoh_config(connect=[endpoint(port)])) as session:
             events = _fifo(session, keys.throw_event(WORLD))
-            wait_until(lambda: transport.is_alive(session, WORLD, keys.ROLE_WORLD), timeout_s=30.0)
+            assert wait_until(lambda: transport.is_alive(session, WORLD, keys.ROLE_WORLD), timeout_s=30.0), "no world"
             controller = session.liveliness().declare_token(keys.liveliness(WORLD, keys.ROLE_CONTROLLER))
             with pytest.raises(AssertionError, match="nothing received"):
                 _recv(events, timeout_s=1.5)  # a controller alone does not start the run

@@ -1,23 +1,5 @@
-"""Closed-form kinematics of an ortho-parallel arm with a spherical wrist (ABB joint conventions).
-
-Frames and zero pose (ABB home, all joints 0): the base frame sits on the floor on joint 1's axis,
-z up. The upper arm is vertical, the forearm horizontal along base +x, and the tool frame has
-z (approach) along base +x and x along base -z, so ``R_base_tool(0) = Ry(+90 deg)``.
-Joint 1 turns about base z; joints 2, 3 and 5 about the arm's y axis, positive tilting the upper
-arm forward and the forearm / tool down; joints 4 and 6 about the forearm axis and tool z.
-
-Derivation (our own, following the decoupling of Brandstötter, Angerer and Hofbaur 2014):
-the wrist centre ``c = p - (c4 + tool_length) z_tool`` depends on q1..q3 only. Seen from above
-it fixes q1 up to the front/back choice; in the arm plane the shoulder-to-wrist distance fixes
-the elbow angle by the law of cosines (elbow up/down), then q2; the remaining rotation
-``Rx(q4) Ry(q5) Rx(q6)`` is an X-Y-X Euler decomposition with two wrist branches.
-
-At the wrist singularity (``|sin q5| < 1e-12``) only q4 + q6 is defined; ``inverse`` then sets
-q4 = 0 (and q4 = pi on the flipped branch).
-
-``inverse`` returns every branch with joint limits not applied; naming the branches, applying the
-joint ranges and choosing the joints to command is ``vision_controller.arm.ik_selection``.
-"""
+"""Closed-form forward and inverse kinematics of an ortho-parallel arm with a spherical wrist;
+frames, zero pose and derivation in ``docs/robot.md``, branch choice in ``ik_selection``."""
 
 from __future__ import annotations
 
@@ -46,13 +28,12 @@ COS_SLACK = 1e-12
 # Joint vectors closer than this (rad) are one solution: at full stretch / fold the two elbow
 # branches coincide.
 _SAME_SOLUTION_RAD = 1e-12
-# A wrist centre this close (m) to joint 1's axis is on it: front and back are not told apart.
-_ON_AXIS_M = 1e-6
 # A T_base_tool whose rotation is further than this from orthonormal is a caller's bug.
 _ROTATION_TOLERANCE = 1e-6
 
 # R_base_tool at q = 0: tool z along base +x, tool x along base -z.
 R_BASE_TOOL_HOME = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+R_BASE_TOOL_HOME.setflags(write=False)
 
 
 def _rx(a: float) -> np.ndarray:
@@ -133,8 +114,7 @@ def forward(geometry: ArmGeometry, q) -> np.ndarray:
 
 
 def forward_many(geometry: ArmGeometry, q) -> np.ndarray:
-    """``forward`` of many joint vectors at once, the same arithmetic (elementwise, and one 3x3
-    product per pose as ``forward`` makes it), so each pose is bit for bit ``forward``'s.
+    """The grasp point's pose for many joint vectors at once (``forward`` is one of them).
 
     Parameters
     ----------
@@ -180,7 +160,7 @@ def _wrist_branches(M: np.ndarray) -> list[tuple[float, float, float]]:
     return [(q4, q5, q6), (q4 + np.pi, -q5, q6 + np.pi)]
 
 
-def inverse(geometry: ArmGeometry, T_base_tool, front_only: bool = False) -> np.ndarray:
+def inverse(geometry: ArmGeometry, T_base_tool) -> np.ndarray:
     """Every joint solution placing the grasp point at a pose.
 
     Parameters
@@ -188,10 +168,6 @@ def inverse(geometry: ArmGeometry, T_base_tool, front_only: bool = False) -> np.
     geometry : ArmGeometry
     T_base_tool : array-like, shape (4, 4)
         The wanted TCP pose in the base frame (rigid transform, m).
-    front_only : bool
-        Only the solutions with the wrist centre in front of joint 1's axis (the same ones, in the
-        same order, as they come first otherwise), unless the wrist centre lies on that axis,
-        where front and back meet: then all.
 
     Returns
     -------
@@ -225,8 +201,7 @@ def inverse(geometry: ArmGeometry, T_base_tool, front_only: bool = False) -> np.
     k = np.hypot(g.c3, g.a2)
     psi = elbow_psi(g)
     solutions: list[np.ndarray] = []
-    reaches = (rho,) if front_only and rho > _ON_AXIS_M else (rho, -rho)  # front, back
-    for r in reaches:
+    for r in (rho, -rho):  # front, back
         q1 = np.arctan2(c[1], c[0]) - np.arctan2(g.b, r)
         dx, dz = r - g.a1, c[2] - g.c1
         cos_phi3 = (dx**2 + dz**2 - g.c2**2 - k**2) / (2.0 * g.c2 * k)
@@ -240,8 +215,7 @@ def inverse(geometry: ArmGeometry, T_base_tool, front_only: bool = False) -> np.
             M = (_rz(q1) @ _ry(q2 + q3)).T @ R @ R_BASE_TOOL_HOME.T
             for q4, q5, q6 in _wrist_branches(M):
                 q = wrap_to_pi(np.array([q1, q2, q3, q4, q5, q6]))
-                # A duplicate of one already found (e.g. the two elbows at full stretch): all of
-                # them compared in one go, the same arithmetic per element as one at a time.
+                # A duplicate of one already found (e.g. the two elbows at full stretch).
                 if (
                     not solutions
                     or np.min(np.max(np.abs(wrap_to_pi(q - np.array(solutions))), axis=1)) >= _SAME_SOLUTION_RAD

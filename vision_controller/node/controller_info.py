@@ -11,7 +11,7 @@ import zenoh
 
 import protocol
 from protocol import keys
-from vision_controller.config import ControllerConfig
+from vision_controller.node.config import ControllerConfig
 
 __all__ = ["controller_info", "serve_controller_info"]
 

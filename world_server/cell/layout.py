@@ -1,19 +1,5 @@
-"""The lab of thesis chapter 3, as numbers: where the robot, the cameras and the catch plane are.
-
-World frame (thesis fig. 2): x depth (the ball flies toward -x), y horizontal, z up; metres.
-
-Camera axis convention used everywhere in this project (OpenCV's): camera x right, y down,
-z forward along the optical axis; image row 0 at the top, column 0 at the left, and integer pixel
-coordinates (u, v) at pixel centres. ``T_world_camera`` maps points in that camera frame into the
-world.
-
-The thesis gives each camera's pose as ``camX_transform = [R | t]`` in the virtual world's own
-camera convention (fig. 6): its columns are the camera's x, y, z axes in the world and t its
-position. Reading them shows that convention is OpenGL's: x right, y up, looking along -z (camera 2's
--z column is (-0.9785, 0.2065, 0): toward the robot, turned ~12 degrees toward the centre line). So
-``R_world_cv = R_world_gl @ diag(1, -1, -1)``. The rotations are printed to 4 digits; we replace
-each by its nearest rotation matrix (SVD) before use.
-"""
+"""The lab of thesis chapter 3 as numbers: where the robot, the cameras and the catch plane are, the
+thesis's camera poses converted once to OpenCV's axes (docs/world.md, "Frames and the cameras")."""
 
 from __future__ import annotations
 
@@ -62,7 +48,12 @@ def _pose(r: np.ndarray, t) -> np.ndarray:
     pose = np.eye(4)
     pose[:3, :3] = r
     pose[:3, 3] = t
-    return pose
+    return _read_only(pose)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)  # the lab's constants: no caller can change them for every other
+    return a
 
 
 # Thesis 3.1, robot_Rt: the robot base at (-4, 0, 0), turned 25 degrees clockwise seen from above.
@@ -104,6 +95,6 @@ T_WORLD_CAMERA = {
 
 # Thesis 3.2, cam2_K / cam3_K (pixels, for 320x240 images).
 CAMERA_K = {
-    "cam2": np.array([[456.2578, 0.0, 175.5991], [0.0, 485.4411, 113.8451], [0.0, 0.0, 1.0]]),
-    "cam3": np.array([[629.6043, 0.0, 194.6277], [0.0, 657.8963, 152.6292], [0.0, 0.0, 1.0]]),
+    "cam2": _read_only(np.array([[456.2578, 0.0, 175.5991], [0.0, 485.4411, 113.8451], [0.0, 0.0, 1.0]])),
+    "cam3": _read_only(np.array([[629.6043, 0.0, 194.6277], [0.0, 657.8963, 152.6292], [0.0, 0.0, 1.0]])),
 }
