@@ -1,8 +1,5 @@
-"""``python -m harness`` / ``catchlab``: run the catcher on loopback, evaluate it, record and replay.
-
-Argparse lives here only: each command turns its options into typed settings (harness.settings)
-and calls one typed function; defaults and choices are read from those definitions.
-"""
+"""``python -m harness`` / ``catchlab``: the command line only; each command turns its options into
+typed settings (harness.settings) and calls one typed function."""
 
 from __future__ import annotations
 
@@ -35,7 +32,7 @@ from .view.cli import add_run_view_arguments, add_view_arguments
 
 __all__ = ["cli"]
 
-# A person at the command line replays at the recorded pace unless asking for --fast (lockstep).
+# A person at the command line replays at the recorded pace unless asking for --fast (lockstep) or --check.
 _REPLAY_SPEED = 1.0
 
 
@@ -149,7 +146,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         progress = Progress(settings.run.expected_throws, lines=False)
 
     try:
-        cells = conditions(args.profiles, args.windows, args.noise_levels, args.drop_levels)
+        cells = conditions(
+            profiles=args.profiles, windows=args.windows, noise_px=args.noise_levels, drops=args.drop_levels
+        )
         settings = CompareSettings(options.run_settings(args), cells, tuple(args.pipelines), report=args.report)
         result = compare(settings, on_cell, lambda record: progress.update(record))
     except (RunFailed, ValueError, OSError) as exc:
@@ -208,9 +207,10 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from .mcap import RecordingError, ReplayFailed, replay
 
     try:
-        settings = ReplaySettings(
-            args.file, side=args.only, world_id=args.world, speed=None if args.fast else args.speed, check=args.check
-        )
+        # A check reproduces commands to the bit, which only lockstep promises: it paces so unless told a speed.
+        lockstep = args.fast or (args.check and args.speed is None)
+        speed = None if lockstep else (_REPLAY_SPEED if args.speed is None else args.speed)
+        settings = ReplaySettings(args.file, side=args.only, world_id=args.world, speed=speed, check=args.check)
         result = replay(transport.config_from_args(args), settings, transport.stop_on_signals())
     except (RecordingError, ReplayFailed, ValueError) as exc:
         return _fail("replay", exc)
@@ -329,7 +329,10 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("file", type=Path, metavar="FILE.mcap")
     pace = rep.add_mutually_exclusive_group()
     pace.add_argument(
-        "--speed", type=float, default=_REPLAY_SPEED, metavar="X", help="original pacing scaled by X (default 1)"
+        "--speed",
+        type=float,
+        metavar="X",
+        help="original pacing scaled by X (default 1; with --check, lockstep)",
     )
     pace.add_argument("--fast", action="store_true", help="as fast as the live side answers (lockstep)")
     side = options.default(ReplaySettings, "side")

@@ -1,9 +1,5 @@
-"""Evaluate the catcher: a run with its report and figures, and a noise sweep of such runs.
-
-A run is one world/controller pair (``run_loopback``), or its throws shared by several
-(``settings.jobs`` in threads here, ``settings.ray`` on a Ray cluster; harness.shards): the
-merged data is the single pair's, so the report is too, save for timing.
-"""
+"""Evaluate the catcher: a run with its report and figures, and a noise sweep of such runs
+(docs/harness.md#evaluation)."""
 
 from __future__ import annotations
 
@@ -87,7 +83,9 @@ def sweep(
         from .figures import draw_sweep
 
         name = f"sweep_{settings.kind.value}.png"
-        plot = draw_sweep(settings.kind.value, list(settings.levels), summaries, Path(settings.plots) / name)
+        plot = draw_sweep(
+            settings.kind.value, levels=list(settings.levels), rows=summaries, path=Path(settings.plots) / name
+        )
     if settings.report is not None:
         document = {"kind": settings.kind.value, "levels": list(settings.levels), "summaries": summaries}
         Path(settings.report).write_text(json.dumps(document, indent=2))

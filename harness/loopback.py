@@ -1,17 +1,5 @@
-"""One loopback run: the world server and the vision controller as separate OS processes over Zenoh.
-
-The harness only starts, watches and stops them; it judges nothing itself. The world's throw
-events carry the verdicts, the controller's commands the predictions.
-
-Everything the run hears arrives through subscriptions whose callbacks only queue the sample: one
-queue, unbounded, so nothing is lost however long the main thread takes. The harness follows every
-key but the camera images (``keys.everything_but_images``): the images are the world's largest
-puts, and with no subscriber of the harness matching them Zenoh does not send them here at all. It
-hears the images only until it holds the frame it keeps for the figures
-(``rundata.KEEP_IMAGE_FRAME``). Each subscription's callback runs on its own thread, so messages
-of different keys may overtake each other; ``RunData`` files those of a throw that come before its
-start event once it comes.
-"""
+"""One loopback run: the world server and the vision controller as separate OS processes over Zenoh,
+started, watched and stopped (docs/harness.md#the-loopback-run)."""
 
 from __future__ import annotations
 
@@ -69,10 +57,10 @@ def run_loopback(
     """
     expected = settings.expected_throws
     if settings.log_dir is not None:
-        return _run(settings, expected, Path(settings.log_dir), on_throw, cancel)
+        return _run(settings, expected=expected, log_dir=Path(settings.log_dir), on_throw=on_throw, cancel=cancel)
     log_dir = Path(tempfile.mkdtemp(prefix="catchlab-"))
     try:
-        data = _run(settings, expected, log_dir, on_throw, cancel)
+        data = _run(settings, expected=expected, log_dir=log_dir, on_throw=on_throw, cancel=cancel)
     except RunFailed as exc:
         raise RunFailed(f"{exc}\n(the processes' logs: {log_dir})") from exc
     shutil.rmtree(log_dir, ignore_errors=True)
@@ -81,6 +69,7 @@ def run_loopback(
 
 def _run(
     settings: RunSettings,
+    *,
     expected: int,
     log_dir: Path,
     on_throw: Callable[[ThrowRecord], None] | None,
@@ -118,7 +107,12 @@ def _run(
             if settings.record is not None:
                 from .mcap.recorder import Recorder
 
-                stack.enter_context(Recorder(settings.record, session, world_id, settings=data.settings))
+                started_with = {
+                    keys.ROLE_WORLD: [*settings.throw_args(), *settings.process_args(WORLD)],
+                    keys.ROLE_CONTROLLER: settings.process_args(CONTROLLER),
+                }
+                recorder = Recorder(settings.record, session, world_id, settings=data.settings, options=started_with)
+                stack.enter_context(recorder)
             if settings.view is not None:
                 from .view.live import LiveView  # rerun-sdk: the optional extra catchlab[view]
 
@@ -139,7 +133,16 @@ def _run(
             # Both peers' links are up and every subscription above is declared on them: the world
             # may begin.
             stack.callback(session.liveliness().declare_token(keys.liveliness(world_id, keys.ROLE_OBSERVER)).undeclare)
-            _follow(arrived, data, expected, processes, settings.stall_timeout_s, on_throw, cancel, images)
+            _follow(
+                arrived,
+                data,
+                expected=expected,
+                processes=processes,
+                stall_timeout_s=settings.stall_timeout_s,
+                on_throw=on_throw,
+                cancel=cancel,
+                images=images,
+            )
             if controller.poll() is None:
                 controller.terminate()  # its work is done: let it shut down while this session does
         if world.wait(settings.stall_timeout_s) != 0:
@@ -188,6 +191,7 @@ class _KeptImages:
 def _follow(
     arrived: queue.SimpleQueue,
     data: RunData,
+    *,
     expected: int,
     processes: dict[str, tuple[subprocess.Popen, Path]],
     stall_timeout_s: float,

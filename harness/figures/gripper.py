@@ -1,14 +1,5 @@
-"""The real cell's gripper at the moment of a catch, for fig. 16: where the palm and the fingers
-were, how far the fingers had closed, and where the ball was, at the ball's first contact.
-
-The world stops publishing frames at the first contact, so the last robot state and ground truth
-are up to one frame (33 ms) older than it; in that time a 6 m/s ball flies 0.2 m and the gripper
-moves centimetres. ``gripper_moment`` carries both forward to the contact time: the ball in free
-flight, the arm with the joint velocities and accelerations the robot reported (the motion of the
-TCP from the arm's kinematics, applied to the reported pose), the fingers at their stroke rate.
-Geometry comes from the world's own numbers (``world_server.robot.urdf``): the fingers from its gripper
-constants, the palm and the housing from the collision boxes of its URDF.
-"""
+"""The real cell's gripper and the ball at the ball's first contact, for fig. 16
+(docs/harness.md#the-gripper-at-the-contact)."""
 
 from __future__ import annotations
 
@@ -23,15 +14,15 @@ from scipy.spatial import ConvexHull
 import protocol
 from vision_controller.arm.kinematics import forward
 from vision_controller.arm.model import IRB2000
-from world_server.cell.layout import BALL_RADIUS_M, GRAVITY_M_S2
+from world_server.cell.layout import BALL_RADIUS_M
 from world_server.robot import urdf as robot
 
+from ..catch import ball_at
 from ..rundata import ThrowRecord
 from .canvas import TRUE, note
 
 __all__ = [
     "GripperMoment",
-    "ball_at",
     "ball_path_tool",
     "closed_at",
     "contact_text",
@@ -43,7 +34,6 @@ __all__ = [
     "tool_pose_at",
 ]
 
-_G_WORLD = np.array([0.0, 0.0, -GRAVITY_M_S2])
 _PALM, _FINGER, _TOUCHED = "0.3", "0.6", "tab:red"
 # A stroke this small is Bullet's settling of an open finger, not a close that has begun.
 _OPEN_EPS = 1e-3
@@ -174,22 +164,6 @@ def closed_at(state: protocol.RobotState, t_close_s: float | None, t_s: float) -
     return float(np.clip(closed + max(0.0, t_s - start) / robot.GRIPPER_STROKE_S, 0.0, 1.0))
 
 
-def ball_at(truth: list[protocol.GroundTruth], t_s: float) -> np.ndarray | None:
-    """The ball centre (3,) at ``t_s``, carried forward from the last ground truth at or before it
-    in free flight (velocity from the last two samples, exact for a ballistic arc; drag moves the
-    ball by a fraction of a millimetre in a frame); None without ground truth."""
-    before = [g for g in truth if g.t_s <= t_s] or truth[:1]
-    if not before:
-        return None
-    last = before[-1]
-    tau = max(0.0, t_s - last.t_s)
-    if len(before) < 2 or last.t_s <= before[-2].t_s:
-        return last.ball_world.copy()
-    dt = last.t_s - before[-2].t_s
-    velocity = (last.ball_world - before[-2].ball_world) / dt + 0.5 * _G_WORLD * dt
-    return last.ball_world + velocity * tau + 0.5 * _G_WORLD * tau**2
-
-
 def gripper_moment(record: ThrowRecord) -> GripperMoment | None:
     """The gripper and the ball at the ball's first contact with the robot, or else where the ball
     crossed the catch plane, or else at the last frame; None without robot states."""
@@ -256,14 +230,14 @@ def draw_gripper_in_plane(ax, moment: GripperMoment, touched: str | None) -> Non
         ax.plot(*moment.ball_world[1:], "+", color=TRUE, ms=9, mew=1.5, zorder=4, label=f"ball at the {moment.what}")
 
 
-def _finger_outline(ax, side: int, closed: float, h: int, v: int, **style) -> None:
+def _finger_outline(ax, side: int, *, closed: float, h: int, v: int, **style) -> None:
     """One finger's outline at stroke ``closed`` on the axes of tool coordinates ``h``, ``v`` (mm)."""
     link = robot.FINGER_LINKS[0 if side > 0 else 1]
     lo, hi = (1e3 * c for c in gripper_boxes_tool(closed)[link])
     ax.add_patch(Rectangle((lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v], fill=False, **style))
 
 
-def _tool_view(ax, record: ThrowRecord, moment: GripperMoment, h: int, v: int) -> None:
+def _tool_view(ax, record: ThrowRecord, *, moment: GripperMoment, h: int, v: int) -> None:
     """The gripper in tool coordinates ``h`` (horizontal) and ``v`` (vertical), mm: the links at
     ``moment``, the fingers' open and closed outlines, the ball's path relative to the gripper and
     the ball at ``moment``."""
@@ -275,8 +249,8 @@ def _tool_view(ax, record: ThrowRecord, moment: GripperMoment, h: int, v: int) -
         patch = Rectangle((lo[h], lo[v]), hi[h] - lo[h], hi[v] - lo[v], fc=colour, alpha=0.7, **_edge(link, touched))
         ax.add_patch(patch)
     for side in (1, -1):
-        _finger_outline(ax, side, 0.0, h, v, ec="0.45", ls="--", lw=0.8)
-        _finger_outline(ax, side, 1.0, h, v, ec="0.45", ls=":", lw=0.8)
+        _finger_outline(ax, side, closed=0.0, h=h, v=v, ec="0.45", ls="--", lw=0.8)
+        _finger_outline(ax, side, closed=1.0, h=h, v=v, ec="0.45", ls=":", lw=0.8)
     ax.plot([], [], "s", color=_FINGER, ms=8, label=f"fingers, {100 * moment.closed:.0f} % closed")
     ax.plot([], [], "--", color="0.45", lw=0.8, label="open")
     ax.plot([], [], ":", color="0.45", lw=0.8, label="closed")
@@ -306,7 +280,7 @@ def _tool_view(ax, record: ThrowRecord, moment: GripperMoment, h: int, v: int) -
     ax.grid(alpha=0.3)
 
 
-def draw_gripper_views(side_ax, front_ax, record: ThrowRecord, moment: GripperMoment | None) -> None:
+def draw_gripper_views(side_ax, front_ax, *, record: ThrowRecord, moment: GripperMoment | None) -> None:
     """The gripper and the ball in the tool frame: from the side (z_tool, the approach axis, across;
     y_tool, the fingers' axis, up) and along the approach axis, as the ball sees it (y_tool across,
     x_tool down)."""
@@ -314,14 +288,14 @@ def draw_gripper_views(side_ax, front_ax, record: ThrowRecord, moment: GripperMo
         for ax in (side_ax, front_ax):
             note(ax, "no robot state: the gripper cannot be placed")
         return
-    _tool_view(side_ax, record, moment, 2, 1)
+    _tool_view(side_ax, record, moment=moment, h=2, v=1)
     side_ax.set_xlabel("z_tool (mm): approach axis, the ball comes in along −z")
     side_ax.set_ylabel("y_tool (mm): the fingers close along it")
     side_ax.set_title(f"Gripper from the side at the {moment.what}")
     # One legend for both views, under them: the views keep their equal aspect at any size.
     handles, labels = side_ax.get_legend_handles_labels()
     side_ax.figure.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8)
-    _tool_view(front_ax, record, moment, 1, 0)
+    _tool_view(front_ax, record, moment=moment, h=1, v=0)
     front_ax.invert_yaxis()  # seen from the ball, with y_tool to the right, x_tool points down
     front_ax.set_xlabel("y_tool (mm)")
     front_ax.set_ylabel("x_tool (mm, down)")

@@ -22,6 +22,7 @@ from protocol.guard import RateLimitedLog, Rejections
 from vision_controller.config import Learning, Planner
 from vision_controller.node.calibration_client import fetch_calibration, rig_from
 from vision_controller.node.config import ControllerConfig
+from vision_controller.node.controller_info import serve_controller_info
 from vision_controller.node.intake import Intake, WorldPresence
 from vision_controller.node.outbox import Outbox
 from vision_controller.node.robot_feedback import RobotFeedback
@@ -84,6 +85,7 @@ class VisionController:
             self.intake = stack.enter_context(
                 Intake(session, w, rejections, self._check_image, robot_states=self._uses_state)
             )
+            stack.enter_context(serve_controller_info(session, config))
             # Declared last: a world that sees the token may rely on the subscriptions above.
             stack.enter_context(session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_CONTROLLER)))
             self._resources = stack.pop_all()
