@@ -1,12 +1,5 @@
-"""Pipelines side by side on the same seeded throws, condition by condition (``catchlab compare``).
-
-A condition is a cell and its measurement noise: profile, catch window, centroid noise (px) and
-the share of frames lost. Every pipeline (an estimator and a planner) runs every condition on the
-same throws (the run's ``throws`` and ``seed``), each run an ordinary ``evaluate``; what is kept of
-each is its catch rates (physical and, in the real cell, the thesis's geometric verdict), miss
-reasons, the miss and final prediction error, and the prediction error against the time left
-until the ball reaches the catch plane.
-"""
+"""Pipelines side by side on the same seeded throws, condition by condition (``catchlab compare``;
+docs/harness.md#compare)."""
 
 from __future__ import annotations
 
@@ -101,6 +94,7 @@ class Condition:
 
 
 def conditions(
+    *,
     profiles: Sequence[Profile],
     windows: Sequence[Window],
     noise_px: Sequence[float],
@@ -137,6 +131,12 @@ class CompareSettings:
                 )
         for pipeline in self.pipelines:
             PlannerConfig(estimator=pipeline.estimator, planner=pipeline.planner)  # a bad pairing fails now
+
+    @staticmethod
+    def run_cameras(grid: Sequence[Condition]) -> CameraMode:
+        """The run settings' cameras: real when some condition has real cameras, so that the real
+        cameras' part switches are taken (``cell_run`` gives them to those conditions only)."""
+        return CameraMode.REAL if any(c.cameras is CameraMode.REAL for c in grid) else CameraMode.IDEAL
 
     def cell_run(self, condition: Condition, pipeline: Pipeline) -> RunSettings:
         # The real cameras' part switches apply to the conditions with real cameras only.

@@ -1,13 +1,5 @@
-"""The layout of the run report (docs/report.md) as msgspec Structs, and its check.
-
-``validate_report`` names the first field that breaks the layout the way a reader indexes it:
-``throws[3].predictions[0].error_m: expected number or null, got str``. Unknown fields are errors
-(``forbid_unknown_fields``), so the layout and docs/report.md cannot drift apart unnoticed.
-
-To add a field: give it a default of ``None`` (``caught_geometric: bool | None = None``), so
-reports written before it still validate; a field's type or meaning never changes (that would be
-a new ``SCHEMA_VERSION``).
-"""
+"""The layout of the run report as msgspec Structs, and its check naming the first broken field
+(docs/report.md)."""
 
 from __future__ import annotations
 
@@ -80,6 +72,10 @@ class Throw(_Object):
     contact_link: str | None = None
     contact_t_s: float | None = None
     contact_speed_m_s: Distance | None = None
+    # The real cell's catch: the ball at its first contact, the final prediction's errors there.
+    contact_world: XYZ | None = None
+    catch_prediction_error_m: Distance | None = None
+    catch_time_error_s: float | None = None
 
 
 class Stats95(_Object):
@@ -161,6 +157,9 @@ class Summary(_Object):
     caught_geometric: Count | None = None  # throws whose end reported the geometric verdict
     catch_rate_geometric: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] | None = None
     miss_reasons: dict[str, Count] | None = None  # miss_reason -> throws, over the misses that gave one
+    contact_speed_m_s: Stats95 | None = None  # real cell, over the throws with a contact
+    catch_prediction_error_m: Stats95 | None = None  # real cell, over the throws with that figure
+    catch_time_error_abs_s: Stats95 | None = None  # real cell: |catch_time_error_s|
     detection: Detection | None = None  # real cameras: the controller's detections against the camera truth
 
 

@@ -6,12 +6,22 @@ from protocol.camera_truth import CameraTruth, TrueCalibration
 from protocol.codec import SCHEMAS, decode, encode
 from protocol.conventions import DecisionStatus
 from protocol.fields import Message, ProtocolError
-from protocol.messages import CameraInfo, ControllerTrace, GroundTruth, Image, JointCommand, RobotState, ThrowEvent
+from protocol.messages import (
+    CameraInfo,
+    ControllerInfo,
+    ControllerTrace,
+    GroundTruth,
+    Image,
+    JointCommand,
+    RobotState,
+    ThrowEvent,
+)
 
 __all__ = [
     "SCHEMAS",
     "CameraInfo",
     "CameraTruth",
+    "ControllerInfo",
     "ControllerTrace",
     "DecisionStatus",
     "GroundTruth",

@@ -10,14 +10,23 @@ import numpy as np
 
 from protocol.camera_truth import CameraTruth, TrueCalibration
 from protocol.fields import FieldSpec, Message, ProtocolError, field_specs
-from protocol.messages import CameraInfo, ControllerTrace, GroundTruth, Image, JointCommand, RobotState, ThrowEvent
+from protocol.messages import (
+    CameraInfo,
+    ControllerInfo,
+    ControllerTrace,
+    GroundTruth,
+    Image,
+    JointCommand,
+    RobotState,
+    ThrowEvent,
+)
 from protocol.reprs import bounded_repr
 
 __all__ = ["MAX_DIMS", "MAX_FIELDS", "MAX_IMAGE_BYTES", "MAX_MESSAGE_BYTES", "SCHEMAS", "decode", "encode", "max_bytes"]
 
 SCHEMAS: dict[str, type[Message]] = {
     cls.SCHEMA: cls
-    for cls in (CameraInfo, Image, JointCommand, RobotState, ThrowEvent, GroundTruth, ControllerTrace)
+    for cls in (CameraInfo, Image, JointCommand, RobotState, ThrowEvent, GroundTruth, ControllerTrace, ControllerInfo)
     + (TrueCalibration, CameraTruth)
 }
 

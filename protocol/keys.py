@@ -18,6 +18,7 @@ __all__ = [
     "camera_truth",
     "camera_truths",
     "check_chunk",
+    "controller_info",
     "controller_trace",
     "everything",
     "everything_but_images",
@@ -102,6 +103,11 @@ def controller_trace(world: str) -> str:
     return f"{_world(world)}/controller/trace"
 
 
+def controller_info(world: str) -> str:
+    """``catch/<world>/controller/info``: ControllerInfo, the controller's settings (a queryable)."""
+    return f"{_world(world)}/controller/info"
+
+
 def truth(world: str) -> str:
     """``catch/<world>/truth``: GroundTruth, for judging and logs."""
     return f"{_world(world)}/truth"
@@ -141,6 +147,7 @@ def everything_but_images(world: str) -> tuple[str, ...]:
         robot_state(world),
         throw_event(world),
         controller_trace(world),
+        controller_info(world),
         truth(world),
         camera_truths(world),
         true_calibrations(world),

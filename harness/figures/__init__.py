@@ -1,9 +1,5 @@
-"""The thesis's result figures (chapter 7, figs. 11-19) and the arm's joint motion for one throw
-of a run, plus run-level plots: ``throw`` draws the per-throw figures, ``gripper`` places the real
-cell's gripper and the ball at the first contact (fig. 16), ``joints`` the joint speeds and
-accelerations against their limits, ``run`` the miss histogram and the sweep curves, ``canvas``
-holds what they share. Importing them selects no matplotlib backend and leaves pyplot alone.
-"""
+"""The thesis's result figures (chapter 7, figs. 11-19), the arm's joint motion and the run-level
+plots (docs/report.md#figures); importing them selects no matplotlib backend."""
 
 from __future__ import annotations
 
@@ -39,6 +35,6 @@ def draw_figures(data: RunData, out_dir: Path, throw_id: int | None = None) -> l
     if throw_id is None:
         log.info("the run has no throw: only the run-level figures are drawn")
     else:
-        written += draw_throw_figures(data, data.throws[throw_id], build_report(data), out_dir)
+        written += draw_throw_figures(data, data.throws[throw_id], report=build_report(data), out_dir=out_dir)
     draw_miss_histogram(data, out_dir / "miss_histogram.png", written)
     return written

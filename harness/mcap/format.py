@@ -1,11 +1,5 @@
-"""The recording format: what an MCAP file of one world's Zenoh traffic holds (docs/recording.md).
-
-One channel per key expression with message encoding ``msgpack`` (each payload exactly as it
-crossed the wire), one schema per message type named by its protocol schema (``catchlab.Image``)
-whose data is a JSON description of the fields and the version; log time is the recorder's
-receive time, publish time the message's own simulated ``t_s``; a metadata record
-``catchlab.recording`` holds the world id and how the run was made.
-"""
+"""The recording format: channels, schemas, times and metadata of an MCAP file of one world's
+traffic (docs/recording.md#file-layout)."""
 
 from __future__ import annotations
 
@@ -25,6 +19,7 @@ __all__ = [
     "RecordingError",
     "key_of",
     "publish_time_ns",
+    "recorded_options",
     "schema_data",
     "world_of",
 ]
@@ -38,7 +33,7 @@ SCHEMA_ENCODING = "catchlab-fields/1"
 CHUNK_SIZE = 1024 * 1024
 METADATA_NAME = "catchlab.recording"
 
-# The message types each process publishes.
+# The message types each process publishes (the controller's ControllerInfo is only served on query).
 WORLD_SIDE = (protocol.CameraInfo, protocol.Image, protocol.RobotState, protocol.ThrowEvent, protocol.GroundTruth)
 CONTROLLER_SIDE = (protocol.JointCommand, protocol.ControllerTrace)
 
@@ -79,6 +74,7 @@ _KEY_OF_WORLD = {
     protocol.ThrowEvent: keys.throw_event,
     protocol.GroundTruth: keys.truth,
     protocol.ControllerTrace: keys.controller_trace,
+    protocol.ControllerInfo: keys.controller_info,
 }
 
 
@@ -100,3 +96,16 @@ def world_of(path, topic: str) -> str:
         return keys.check_chunk(parts[1], "world id")
     except ValueError as exc:
         raise RecordingError(f"{path}: channel {topic!r}: {exc}") from None
+
+
+def recorded_options(metadata: dict[str, dict[str, str]]) -> dict[str, list[str]]:
+    """The command-line options each process of the recorded run was started with, by role, as the
+    recorder noted them (``{}`` when it did not: a recording of processes it did not start)."""
+    text = metadata.get(METADATA_NAME, {}).get("options")
+    try:
+        options = json.loads(text) if text else {}
+    except ValueError:
+        return {}
+    if not isinstance(options, dict):
+        return {}
+    return {str(role): [str(a) for a in args] for role, args in options.items() if isinstance(args, list)}

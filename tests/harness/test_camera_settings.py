@@ -46,11 +46,26 @@ def test_bad_camera_settings_are_refused_before_any_process_starts(kwargs, messa
 
 def test_compare_gives_the_parts_to_the_real_camera_conditions_only():
     run = RunSettings(throws=1, cameras=CameraMode.REAL, blur=Switch.OFF)
-    grid = conditions([Profile.REAL], [Window.STANDARD], [0.0], [0.0], [CameraMode.IDEAL, CameraMode.REAL])
+    grid = conditions(
+        profiles=[Profile.REAL],
+        windows=[Window.STANDARD],
+        noise_px=[0.0],
+        drops=[0.0],
+        cameras=[CameraMode.IDEAL, CameraMode.REAL],
+    )
     settings = CompareSettings(run, grid)
     ideal, real = (settings.cell_run(c, settings.pipelines[0]) for c in grid)
     assert (ideal.cameras, ideal.blur) == (CameraMode.IDEAL, None)
     assert (real.cameras, real.blur) == (CameraMode.REAL, Switch.OFF)
     assert [c.label for c in grid] == ["real, standard", "real, standard, real cameras"]
     with pytest.raises(ValueError, match="real cameras take no centroid noise"):
-        CompareSettings(run, conditions([Profile.REAL], [Window.STANDARD], [1.0], [0.0], [CameraMode.REAL]))
+        CompareSettings(
+            run,
+            conditions(
+                profiles=[Profile.REAL],
+                windows=[Window.STANDARD],
+                noise_px=[1.0],
+                drops=[0.0],
+                cameras=[CameraMode.REAL],
+            ),
+        )

@@ -50,8 +50,10 @@ def test_replay_into_a_fresh_controller_reproduces_every_command(recorded, tmp_p
     result = _replay_into_controller(recorded.path, tmp_path / "controller.log", "replayed", check=True)
     commands = sum(k == keys.robot_command(WORLD) for k, _ in recorded.received)
     assert result.ok, format_replay(result)
+    assert (result.settings_differences, result.settings_unchecked) == ([], None)
     assert (result.commands_compared, result.mismatch_count, result.missing, result.unrecorded) == (commands, 0, [], [])
-    world_side = [r for r in mcap.read_messages(recorded.path) if not r.topic.endswith(("/command", "/trace"))]
+    controller_side = ("/command", "/trace", "/controller/info")
+    world_side = [r for r in mcap.read_messages(recorded.path) if not r.topic.endswith(controller_side)]
     assert result.published == len(world_side)
     assert "0 mismatches, 0 missing" in format_replay(result)
 
@@ -72,6 +74,23 @@ def test_check_names_the_frames_whose_commands_differ(recorded, tmp_path):
     expected = r"throw 1 frame 5: q_deg: recorded \[.*\], live \[.*\] \(max difference 1e-09\)$"
     assert re.match(expected, result.mismatches[0])
     assert "mismatch throw 1 frame 5" in format_replay(result)
+
+
+def test_the_recording_holds_the_controller_settings(recorded):
+    infos = [r.message for r in mcap.read_messages(recorded.path) if isinstance(r.message, protocol.ControllerInfo)]
+    assert len(infos) == 1 and infos[0].world_id == WORLD
+    pipeline = infos[0].settings["pipeline"]  # the recorded controller ran the thesis's pipeline
+    assert (pipeline["estimator"], pipeline["planner"]) == ("thesis", "plane")
+
+
+def test_check_says_which_controller_settings_differ_before_the_commands(recorded, tmp_path):
+    result = _replay_into_controller(
+        recorded.path, tmp_path / "controller.log", WORLD, controller_args=("--learning", "per-throw"), check=True
+    )
+    assert result.commands_compared > 0  # said first, then the commands compared all the same
+    assert result.settings_differences == ["pipeline.learning: recorded across-throws, live per-throw"]
+    text = format_replay(result)
+    assert text.index("pipeline.learning: recorded across-throws, live per-throw") < text.index("check:")
 
 
 def test_replay_of_the_controller_side_into_a_fresh_world_reproduces_the_verdicts(recorded, tmp_path):

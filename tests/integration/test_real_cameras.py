@@ -43,7 +43,13 @@ def test_a_real_camera_run_tells_the_controller_the_drawing_and_judges_detection
 
 def test_compare_has_a_cameras_dimension(tmp_path):
     run = RunSettings(throws=1, seed=4, learning=Learning.PER_THROW, log_dir=tmp_path)
-    grid = conditions([Profile.REAL], [Window.STANDARD], [0.0], [0.0], [CameraMode.IDEAL, CameraMode.REAL])
+    grid = conditions(
+        profiles=[Profile.REAL],
+        windows=[Window.STANDARD],
+        noise_px=[0.0],
+        drops=[0.0],
+        cameras=[CameraMode.IDEAL, CameraMode.REAL],
+    )
     result = compare(CompareSettings(run, grid, (Pipeline(Estimator.DRAG, Planner.INTERCEPT),)))
     ideal, real = result.cells
     assert (ideal.condition.cameras, real.condition.cameras) == (CameraMode.IDEAL, CameraMode.REAL)

@@ -8,6 +8,9 @@ from .controller import VisionController, run
 # the cameras' calibration from the world
 from .calibration_client import fetch_calibration, rig_from
 
+# the settings that decide the commands, for recorders and replay checks
+from .controller_info import controller_info, serve_controller_info
+
 # decoded, checked subscriptions into one inbox
 from .intake import Intake, WorldPresence
 
@@ -28,6 +31,8 @@ __all__ = [
     "run",
     "fetch_calibration",
     "rig_from",
+    "controller_info",
+    "serve_controller_info",
     "Intake",
     "WorldPresence",
     "Outbox",
