@@ -19,9 +19,10 @@ from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode
 
+from .camera_settings import CAMERA_PARTS
 from .evaluation import evaluate
 from .rundata import ThrowRecord
-from .settings import CAMERA_PARTS, RunSettings
+from .settings import RunSettings
 
 __all__ = [
     "CATCHER",

@@ -15,12 +15,12 @@ from protocol.conventions import Clock
 from vision_controller.config import CatchAt, Estimator, Learning, Planner
 from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import Window
-from world_server.imaging.camera_model import CameraMode, ShutterMode, Switch, check_camera_values
+from world_server.imaging.camera_model import CameraMode, ShutterMode, Switch
 
+from .camera_settings import CAMERA_PARTS, check_camera_settings
 from .view.settings import ViewOutput
 
 __all__ = [
-    "CAMERA_PARTS",
     "CONTROLLER",
     "WORLD",
     "NoiseKind",
@@ -35,9 +35,6 @@ __all__ = [
 ]
 
 WORLD, CONTROLLER = "world", "controller"  # the process a passed setting goes to
-# The camera settings: recorded in a report only with real cameras.
-CAMERA_PARTS = ("cameras", "sensor", "blur", "distortion", "shutters", "cell_as_built", "distractors", "cell_seed")
-CAMERA_PARTS += ("exposure_ms",)
 
 
 @dataclass(frozen=True)
@@ -179,15 +176,15 @@ class RunSettings:
         metavar="L",
         kind=float,
     )
-    cameras: CameraMode = passed("--cameras", CameraMode.IDEAL, WORLD, "ideal or real cameras (docs/cameras.md)")
-    sensor: Switch | None = passed("--sensor", None, WORLD, "real cameras: the EMVA 1288 sensor", kind=Switch)
-    blur: Switch | None = passed("--blur", None, WORLD, "real cameras: the ball's exposure blur", kind=Switch)
-    distortion: Switch | None = passed("--distortion", None, WORLD, "real cameras: lens distortion", kind=Switch)
-    shutters: ShutterMode | None = passed("--shutters", None, WORLD, "real cameras: free or synced", kind=ShutterMode)
-    cell_as_built: Switch | None = passed("--cell-as-built", None, WORLD, "real cameras: as built", kind=Switch)
-    distractors: Switch | None = passed("--distractors", None, WORLD, "real cameras: clutter, cable", kind=Switch)
-    cell_seed: int | None = passed("--cell-seed", None, WORLD, "real cameras: which build of the cell", "N", kind=int)
-    exposure_ms: float | None = passed("--exposure-ms", None, WORLD, "real cameras: exposure, ms", "MS", kind=float)
+    cameras: CameraMode = passed("--cameras", CameraMode.IDEAL, to=WORLD, help="ideal or real (docs/cameras.md)")
+    sensor: Switch | None = passed("--sensor", None, to=WORLD, help="real cameras: the sensor", kind=Switch)
+    blur: Switch | None = passed("--blur", None, to=WORLD, help="real cameras: exposure blur", kind=Switch)
+    distortion: Switch | None = passed("--distortion", None, to=WORLD, help="real cameras: the lens", kind=Switch)
+    shutters: ShutterMode | None = passed("--shutters", None, to=WORLD, help="real cameras", kind=ShutterMode)
+    cell_as_built: Switch | None = passed("--cell-as-built", None, to=WORLD, help="real cameras", kind=Switch)
+    distractors: Switch | None = passed("--distractors", None, to=WORLD, help="real cameras: clutter", kind=Switch)
+    cell_seed: int | None = passed("--cell-seed", None, to=WORLD, help="real cameras", metavar="N", kind=int)
+    exposure_ms: float | None = passed("--exposure-ms", None, to=WORLD, help="real cameras", metavar="MS", kind=float)
     world_id: str = "lab"
     log_dir: Path | None = None
     world_args: tuple[str, ...] = ()
@@ -208,12 +205,7 @@ class RunSettings:
             if value is not None and issubclass(kind, enum.Enum) and not isinstance(value, kind):
                 raise ValueError(f"{f.name}: expected a {kind.__name__}, got {getattr(self, f.name)!r}")
         keys.check_chunk(self.world_id, "world id")
-        if self.cameras is CameraMode.IDEAL:
-            for name in CAMERA_PARTS[1:]:
-                if getattr(self, name) is not None:
-                    raise ValueError(f"{name}: a part of the real cameras, needs cameras real")
-        else:
-            check_camera_values(self.cell_seed, self.exposure_ms)  # the world's checks, before a process starts
+        check_camera_settings(self)
         if self.throws_file is None and self.throws < 1:
             raise ValueError(f"throws: expected at least 1, got {self.throws}")
         if not self.stall_timeout_s > 0:
