@@ -1,6 +1,77 @@
-"""The cameras as measuring instruments: stereo triangulation."""
+"""The cameras as measuring instruments: stereo triangulation, and the cell's calibration."""
+
+# calibration: board corners and intrinsics, poses against the robot, time offsets, the file, its errors
+from .calibration_error import CameraError, CatchRegionError, camera_error, catch_region_error, distortion_error_px
+from .calibration_file import (
+    CALIBRATION_FORMAT_VERSION,
+    CalibrationFileError,
+    CameraCalibration,
+    CellCalibration,
+    decode_calibration,
+    encode_calibration,
+    read_calibration,
+    write_calibration,
+)
+from .extrinsics import (
+    CATCH_REGION_WORLD_M,
+    CameraModel,
+    ExtrinsicsResult,
+    FlangePlan,
+    calibrate_extrinsics,
+    initial_pose,
+    plan_flange_poses,
+    project_px,
+    target_points,
+)
+from .intrinsics import (
+    INTRINSIC_NAMES,
+    MIN_CORNERS,
+    CornerView,
+    IntrinsicsResult,
+    calibrate_intrinsics,
+    check_view,
+    detect_charuco,
+    undistort_px,
+)
+from .time_offset import MIN_FRAMES, TimeOffsetResult, estimate_time_offset
 
 # stereo triangulation of the ball's centre
 from .triangulation import triangulate, triangulate_many
 
-__all__ = ["triangulate", "triangulate_many"]
+__all__ = [
+    "triangulate",
+    "triangulate_many",
+    "CornerView",
+    "INTRINSIC_NAMES",
+    "IntrinsicsResult",
+    "MIN_CORNERS",
+    "calibrate_intrinsics",
+    "check_view",
+    "detect_charuco",
+    "undistort_px",
+    "CATCH_REGION_WORLD_M",
+    "CameraModel",
+    "ExtrinsicsResult",
+    "FlangePlan",
+    "calibrate_extrinsics",
+    "initial_pose",
+    "plan_flange_poses",
+    "project_px",
+    "target_points",
+    "MIN_FRAMES",
+    "TimeOffsetResult",
+    "estimate_time_offset",
+    "CALIBRATION_FORMAT_VERSION",
+    "CalibrationFileError",
+    "CameraCalibration",
+    "CellCalibration",
+    "decode_calibration",
+    "encode_calibration",
+    "read_calibration",
+    "write_calibration",
+    "CameraError",
+    "CatchRegionError",
+    "camera_error",
+    "catch_region_error",
+    "distortion_error_px",
+]

@@ -1,5 +1,19 @@
 """The lab's cameras: pinhole models, rendering, measurement noise."""
 
+# a ChArUco calibration board as a camera sees it
+from .board import (
+    BOARD_DICTIONARY,
+    BOARD_MARKER_M,
+    BOARD_SQUARE_M,
+    BOARD_SQUARES,
+    PixelRays,
+    board_corners_px,
+    board_poses,
+    make_board,
+    pixel_rays,
+    render_board,
+)
+
 # pinhole cameras through PyBullet's renderer
 from .cameras import PinholeCamera, opengl_projection, opengl_view
 
@@ -19,4 +33,14 @@ __all__ = [
     "FrameNoise",
     "NoiseConfig",
     "add_pixel_noise",
+    "BOARD_DICTIONARY",
+    "BOARD_MARKER_M",
+    "BOARD_SQUARE_M",
+    "BOARD_SQUARES",
+    "PixelRays",
+    "board_corners_px",
+    "board_poses",
+    "make_board",
+    "pixel_rays",
+    "render_board",
 ]
