@@ -26,10 +26,11 @@ __all__ = [
 ]
 
 # A 12x9 board of 40 mm squares (480 x 360 mm): held 0.4-1.2 m from a camera, each view gives many
-# corners (a square is >= 15 px), which pins the principal point to ~1 px (docs/calibration.md).
+# corners (a square is >= 15 px), which pins the principal point to ~1 px; 26 mm markers leave the
+# corner refinement a quiet zone (larger ones bias corners on small squares; docs/calibration.md).
 BOARD_SQUARES = (12, 9)
 BOARD_SQUARE_M = 0.04
-BOARD_MARKER_M = 0.03
+BOARD_MARKER_M = 0.026
 BOARD_DICTIONARY = cv2.aruco.DICT_4X4_100
 
 _TEXELS_PER_SQUARE = 120  # board edges fall on texel edges, so nearest sampling keeps them exact
@@ -132,7 +133,7 @@ def pixel_rays(K: np.ndarray, dist: np.ndarray | None, size: tuple[int, int], su
         Plumb-bob coefficients (k1, k2, p1, p2, k3); the sample pixels are undistorted through them.
     size : (width, height) in pixels
     supersampling : int
-        Samples per pixel along each axis, at the centres of a regular sub-grid.
+        Samples per pixel along each axis.
     """
     K = np.asarray(K, dtype=float)
     if K.shape != (3, 3):
@@ -141,9 +142,15 @@ def pixel_rays(K: np.ndarray, dist: np.ndarray | None, size: tuple[int, int], su
         raise ValueError(f"supersampling must be >= 1, got {supersampling}")
     width, height = size
     s = supersampling
-    u = (np.arange(width * s) + 0.5) / s - 0.5
-    v = (np.arange(height * s) + 0.5) / s - 0.5
-    uv = np.stack(np.meshgrid(u, v), axis=-1).reshape(-1, 2)
+    # Sub-sample (a, b) of a pixel sits at ((a + (b + 0.5) / s) / s, (b + (a + 0.5) / s) / s) from its
+    # corner: a sheared grid ("n-rooks"), so no two samples share a column or a row and an edge's
+    # position is resolved to 1 / s^2 of a pixel, not the 1 / s of a regular grid.
+    col = np.arange(width * s)
+    row = np.arange(height * s)[:, None]
+    a, b = col % s, row % s
+    u = col // s - 0.5 + (a + (b + 0.5) / s) / s
+    v = row // s - 0.5 + (b + (a + 0.5) / s) / s
+    uv = np.stack(np.broadcast_arrays(u, v), axis=-1).reshape(-1, 2).astype(float)
     xy = _undistort(uv, K, _distortion(dist))
     return PixelRays(xy.reshape(height * s, width * s, 2), s)
 
