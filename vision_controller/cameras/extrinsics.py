@@ -168,7 +168,7 @@ def calibrate_extrinsics(
     Each camera's pose starts from PnP of the target's nominal base positions against its
     undistorted pixels; ``scipy.optimize.least_squares`` with a robust ``loss`` then refines all
     cameras' intrinsics, distortion and poses and the target's position on the flange together,
-    held to the board calibration by its standard deviations and to the drawing's target position
+    held to the board calibration by its covariance and to the drawing's target position
     by ``sigma_target_m``. Residuals are whitened (pixel residuals by ``sigma_px``), so the robust
     loss turns linear beyond ~3 sigma.
 
@@ -206,25 +206,25 @@ def calibrate_extrinsics(
             raise ValueError(f"camera {cam!r} saw the target at {np.count_nonzero(seen)} stops, at least 6 needed")
         obs[cam] = (seen, uv_cam[seen])
 
-    x0, prior_sigma = [], []
+    x0, prior_whiten = [], []
     for cam in cams:
         intr = intrinsics[cam]
         T0 = initial_pose(p_base0[obs[cam][0]], obs[cam][1], intr.K, intr.dist)
         x0.append(_camera_params(CameraModel(intr.K, intr.dist, T0)))
-        prior_sigma.append(np.maximum(np.asarray(intr.std, dtype=float), 1e-9))
+        # r = L^T (x - x0) with L L^T = inverse covariance, so r . r is the Mahalanobis distance.
+        prior_whiten.append(np.linalg.cholesky(np.linalg.inv(intr.covariance)).T)
     x0 = np.concatenate([*x0, p0])
-    intrinsic_prior = np.concatenate([x0[c * _PER_CAMERA : c * _PER_CAMERA + 9] for c in range(len(cams))])
-    prior_sigma = np.concatenate(prior_sigma)
+    intrinsic_prior = [x0[c * _PER_CAMERA : c * _PER_CAMERA + 9] for c in range(len(cams))]
 
     def residuals(x: np.ndarray) -> np.ndarray:
         p_base = target_points(T_base_flange, x[-3:])
         out = []
         for c, cam in enumerate(cams):
             seen, uv_seen = obs[cam]
-            predicted = _project(x[c * _PER_CAMERA : (c + 1) * _PER_CAMERA], p_base[seen])
+            params = x[c * _PER_CAMERA : (c + 1) * _PER_CAMERA]
+            predicted = _project(params, p_base[seen])
             out.append(np.nan_to_num((predicted - uv_seen).ravel() / sigma_px, nan=1e6))
-        intr = np.concatenate([x[c * _PER_CAMERA : c * _PER_CAMERA + 9] for c in range(len(cams))])
-        out.append((intr - intrinsic_prior) / prior_sigma)
+            out.append(prior_whiten[c] @ (params[:9] - intrinsic_prior[c]))
         out.append((x[-3:] - p0) / sigma_target_m)
         return np.concatenate(out)
 

@@ -61,8 +61,9 @@ class IntrinsicsResult:
         Plumb bob (k1, k2, p1, p2, k3).
     rms_px : float
         RMS reprojection error over all corners.
-    std : ndarray, shape (9,)
-        Standard deviations of ``INTRINSIC_NAMES`` (fx, fy, cx, cy, k1, k2, p1, p2, k3).
+    covariance : ndarray, shape (9, 9)
+        Of ``INTRINSIC_NAMES`` (fx, fy, cx, cy, k1, k2, p1, p2, k3), the board poses marginalised
+        out; the fit's residuals set its scale.
     T_camera_board : tuple of ndarray, shape (4, 4)
         The board's pose in each view.
     per_view_rms_px : ndarray, shape (V,)
@@ -71,13 +72,18 @@ class IntrinsicsResult:
     K: np.ndarray
     dist: np.ndarray
     rms_px: float
-    std: np.ndarray
+    covariance: np.ndarray
     T_camera_board: tuple[np.ndarray, ...]
     per_view_rms_px: np.ndarray
 
     @property
     def views(self) -> int:
         return len(self.T_camera_board)
+
+    @property
+    def std(self) -> np.ndarray:
+        """Standard deviations of ``INTRINSIC_NAMES``, shape (9,)."""
+        return np.sqrt(np.diag(self.covariance))
 
 
 def _gray(image: np.ndarray) -> np.ndarray:
@@ -162,17 +168,39 @@ def calibrate_intrinsics(
             raise ValueError(f"K_guess: expected a 3x3 camera matrix, got shape {K0.shape}")
         flags |= cv2.CALIB_USE_INTRINSIC_GUESS
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
-    rms, K, dist, rvecs, tvecs, std_intrinsic, _, per_view = cv2.calibrateCameraExtended(
+    rms, K, dist, rvecs, tvecs, _, _, per_view = cv2.calibrateCameraExtended(
         object_points, image_points, tuple(size), K0, np.zeros(5), flags=flags, criteria=criteria
     )
+    dist = np.asarray(dist, dtype=float).ravel()[:5]
     return IntrinsicsResult(
         K=np.asarray(K, dtype=float),
-        dist=np.asarray(dist, dtype=float).ravel()[:5],
+        dist=dist,
         rms_px=float(rms),
-        std=np.asarray(std_intrinsic, dtype=float).ravel()[:9],
+        covariance=_intrinsic_covariance(views, K, dist, rvecs, tvecs),
         T_camera_board=tuple(_pose(r, t) for r, t in zip(rvecs, tvecs)),
         per_view_rms_px=np.asarray(per_view, dtype=float).ravel(),
     )
+
+
+def _intrinsic_covariance(views, K, dist, rvecs, tvecs) -> np.ndarray:
+    """The intrinsics' full covariance, board poses marginalised out (Schur complement).
+
+    OpenCV gives only standard deviations; a later refinement held to the board calibration needs
+    the correlations too (focal length against distortion, principal point against decentering),
+    or it drifts along the directions the board pinned as a combination but not one by one.
+    """
+    information = np.zeros((9, 9))
+    squared, count = 0.0, 0
+    for view, rvec, tvec in zip(views, rvecs, tvecs):
+        uv, J = cv2.projectPoints(view.p_board, rvec, tvec, K, dist)
+        J_pose, J_intr = J[:, :6], J[:, 6:15]  # columns: rvec, tvec, fx, fy, cx, cy, k1, k2, p1, p2, k3
+        A = J_intr.T @ J_intr
+        B = J_intr.T @ J_pose
+        information += A - B @ np.linalg.solve(J_pose.T @ J_pose, B.T)
+        squared += float(np.sum((uv.reshape(-1, 2) - view.uv) ** 2))
+        count += view.uv.size
+    sigma2 = squared / max(count - 9 - 6 * len(views), 1)
+    return np.linalg.inv(information) * sigma2
 
 
 def undistort_px(uv: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
