@@ -76,7 +76,7 @@ class Lab:
         self._posed: tuple[list, list] | None = None  # joint state not yet written (pose_joints)
         self.last_step_clear = False  # the last step was one of the ghost's alone
         self._touching: list[Contact] = []
-        self._frames = FrameRenderer(c, self.ball, self.robot, self.cameras)
+        self._frames = FrameRenderer(c, self.ball, self.robot, self.cameras, cell.arm_windows)
         self.set_joints(cell.home_q_rad)
 
     # -- state -----------------------------------------------------------------------------------

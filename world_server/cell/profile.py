@@ -64,6 +64,8 @@ class CellConfig:
     multiple of the camera rate; None picks 960 Hz with the gripper, 240 Hz without.
     ``home_for_window``: the arm waits for each throw in its window's home pose (``HOME_Q_DEG``),
     as a cell set up for its work does; else in the thesis's start pose whatever the window.
+    ``arm_windows``: a moved arm's ball-free frame is the last one with only the pixels the arm can
+    cover re-rendered, within a grey level of a full render at a few pixels (docs/lab.md).
     """
 
     drag: bool = False
@@ -75,6 +77,7 @@ class CellConfig:
     window: Window = Window.STANDARD
     physics_hz: int | None = None
     home_for_window: bool = False
+    arm_windows: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.drag_spread) and 0.0 <= self.drag_spread < 1.0):
@@ -102,6 +105,7 @@ class CellConfig:
                 gripper=True,
                 window=Window.EXTENDED,
                 home_for_window=True,
+                arm_windows=True,
             )
         elif profile is Profile.THESIS:
             base = cls()

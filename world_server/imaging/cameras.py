@@ -107,6 +107,7 @@ class PinholeCamera:
         """Re-render the pixels ``region`` = (u0, v0, u1, v1) (half-open) of ``image`` at ``factor``
         x ``factor`` samples per pixel and box-filter them, as a sensor integrates light over each
         pixel's area: edge pixels get partial coverage instead of TinyRenderer's all-or-nothing.
+        At ``factor`` 1 it is a plain render of the region's pixels alone.
         """
         u0, v0, u1, v1 = region
         w, h = u1 - u0, v1 - v0
@@ -120,6 +121,9 @@ class PinholeCamera:
         K[0, 2] = factor * (self.K[0, 2] - u0 + 0.5) - 0.5
         K[1, 2] = factor * (self.K[1, 2] - v0 + 0.5) - 0.5
         fine = _render(bullet, client, K, self.T_world_camera, w * factor, h * factor, self.near_m, self.far_m)
+        if factor == 1:
+            image[v0:v1, u0:u1] = fine
+            return
         box = fine.reshape(h, factor, w, factor, 3).mean(axis=(1, 3))
         image[v0:v1, u0:u1] = np.rint(box).astype(np.uint8)
 

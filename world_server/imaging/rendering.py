@@ -1,5 +1,6 @@
 """A lab camera's frame: the ball's neighbourhood supersampled over a ball-free render of the cell kept
-per arm pose (``ball_confined`` says when that is exact). Why it is exact: docs/lab.md ("Camera frames").
+per arm pose (``ball_confined`` says when that is exact), or made from the last one by re-rendering
+only where the arm was or is. Why and how exact: docs/lab.md ("Camera frames").
 """
 
 from __future__ import annotations
@@ -22,6 +23,11 @@ _BACKGROUNDS_PER_CAMERA = 3
 # How far beyond a sphere's exact image TinyRenderer may still fill a pixel: it samples each pixel
 # half a pixel from its centre (cameras.opengl_projection), and a margin for its float rounding.
 _RASTER_SLACK_PX = 1.5
+# Pixels beyond the projected corners of a link's bounding box that may still show the link: the
+# sampling offset and float rounding as above, with room to spare.
+_ARM_SLACK_PX = 2
+# A window bigger than this share of the image is rendered whole: its cost is about the full one's.
+_MAX_WINDOW_SHARE = 0.5
 
 
 def ball_confined(camera: PinholeCamera, ball_world: np.ndarray, region) -> bool:
@@ -46,6 +52,45 @@ def ball_confined(camera: PinholeCamera, ball_world: np.ndarray, region) -> bool
     )
 
 
+_CORNER_SELECT = np.array([[(i >> a) & 1 for a in range(3)] for i in range(8)], dtype=bool)  # box corners
+
+
+def arm_box(camera: PinholeCamera, corners_world: np.ndarray) -> tuple[int, int, int, int] | None:
+    """The pixel box (u0, v0, u1, v1), half-open and not clipped to the image, holding every pixel
+    TinyRenderer could fill with what lies inside the world points' convex hull (the arm's link
+    boxes); None when a point is not in front of the near plane (then no box is trusted).
+
+    Parameters
+    ----------
+    camera : PinholeCamera
+    corners_world : np.ndarray, shape (n, 3)
+        World points (m) whose convex hull holds the geometry.
+    """
+    if np.any(camera.depth(corners_world) <= camera.near_m):
+        return None
+    uv = camera.project(corners_world)
+    (u_min, v_min), (u_max, v_max) = uv.min(axis=0), uv.max(axis=0)
+    s = _ARM_SLACK_PX
+    return (
+        int(np.floor(u_min)) - s,
+        int(np.floor(v_min)) - s,
+        int(np.ceil(u_max)) + 1 + s,
+        int(np.ceil(v_max)) + 1 + s,
+    )
+
+
+def _window_of(camera: PinholeCamera, box_a, box_b) -> tuple[int, int, int, int] | None:
+    """The union of two arm boxes clipped to the image, to re-render over a kept frame; None when a
+    box is unknown or the window is too big to be worth it (render the whole frame)."""
+    if box_a is None or box_b is None:
+        return None
+    u0, v0 = max(min(box_a[0], box_b[0]), 0), max(min(box_a[1], box_b[1]), 0)
+    u1, v1 = min(max(box_a[2], box_b[2]), camera.width), min(max(box_a[3], box_b[3]), camera.height)
+    if max(u1 - u0, 0) * max(v1 - v0, 0) > _MAX_WINDOW_SHARE * camera.width * camera.height:
+        return None
+    return u0, v0, u1, v1
+
+
 class FrameRenderer:
     """The lab's camera frames, with the ball-free renders kept per camera and arm pose.
 
@@ -55,13 +100,21 @@ class FrameRenderer:
         The PyBullet client and the ball's and the arm's body ids.
     camera_ids : iterable of str
         The cameras whose frames it renders.
+    arm_windows : bool
+        A pose's ball-free render is made from the most recently used kept one by re-rendering only
+        the pixels the arm can cover in either pose (``arm_window``); within a grey level of the full
+        render at a few pixels (docs/lab.md), so off where frames must stay what they were.
     """
 
-    def __init__(self, client: int, ball: int, arm: int, camera_ids) -> None:
+    def __init__(self, client: int, ball: int, arm: int, camera_ids, arm_windows: bool = False) -> None:
         self._client, self._ball, self._arm = client, ball, arm
         self._all_joints = list(range(pybullet.getNumJoints(arm, physicsClientId=client)))
-        # camera id -> {arm pose: ball-free image}, least recently used first; see _background.
-        self._backgrounds: dict[str, OrderedDict[bytes, np.ndarray]] = {cam: OrderedDict() for cam in camera_ids}
+        self._arm_windows = arm_windows
+        # camera id -> {arm pose: (ball-free image, the arm's pixel box in it)}, least recently used
+        # first; see _background.
+        self._backgrounds: dict[str, OrderedDict[bytes, tuple[np.ndarray, tuple | None]]] = {
+            cam: OrderedDict() for cam in camera_ids
+        }
         self._start_pose: dict[str, bytes | None] = dict.fromkeys(camera_ids)  # kept whatever came since
         self._starting: set[str] = set()  # cameras whose next frame is a throw's first
         self._cache_hits = self._cache_misses = 0
@@ -92,21 +145,37 @@ class FrameRenderer:
         if cam in self._starting:
             self._starting.discard(cam)
             self._start_pose[cam] = pose
-        image = kept.get(pose)
-        if image is not None:
+        entry = kept.get(pose)
+        if entry is not None:
             self._cache_hits += 1
             kept.move_to_end(pose)
-            return image.copy()
+            return entry[0].copy()
         self._cache_misses += 1
+        box = arm_box(camera, self._link_corners()) if self._arm_windows else None
+        window = None
+        if box is not None and kept:
+            last_image, last_box = next(reversed(kept.values()))
+            window = _window_of(camera, last_box, box)
         pybullet.changeVisualShape(self._ball, -1, rgbaColor=_HIDDEN_RGBA, physicsClientId=c)
         try:
-            image = camera.render(pybullet, c)
+            if window is None:
+                image = camera.render(pybullet, c)
+            else:
+                image = last_image.copy()
+                camera.render_supersampled(pybullet, c, image, window, 1)
         finally:
             pybullet.changeVisualShape(self._ball, -1, rgbaColor=BALL_RGBA, physicsClientId=c)
-        kept[pose] = image
+        kept[pose] = (image, box)
         if len(kept) > _BACKGROUNDS_PER_CAMERA:
             del kept[next(k for k in kept if k != self._start_pose[cam])]
         return image.copy()
+
+    def _link_corners(self) -> np.ndarray:
+        """The corners (8 n, 3) of the world bounding boxes of the arm's moving links, as they stand."""
+        c = self._client
+        boxes = np.array([pybullet.getAABB(self._arm, link, physicsClientId=c) for link in self._all_joints])
+        lo, hi = boxes[:, 0, None, :], boxes[:, 1, None, :]
+        return np.where(_CORNER_SELECT, hi, lo).reshape(-1, 3)
 
     def cache_stats(self) -> dict[str, int]:
         """Frames whose ball-free part was a kept render (hits) or rendered afresh (misses)."""
