@@ -65,7 +65,7 @@ class CellConfig:
     ``home_for_window``: the arm waits for each throw in its window's home pose (``HOME_Q_DEG``),
     as a cell set up for its work does; else in the thesis's start pose whatever the window.
     ``arm_windows``: a moved arm's ball-free frame is the last one with only the pixels the arm can
-    cover re-rendered, within a grey level of a full render at a few pixels (docs/lab.md).
+    cover re-rendered: the full render but at rare edge pixels (docs/lab.md).
     """
 
     drag: bool = False

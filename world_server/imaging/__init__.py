@@ -7,7 +7,7 @@ from .cameras import PinholeCamera, opengl_projection, opengl_view
 from .noise import FrameNoise, NoiseConfig, add_pixel_noise
 
 # a camera's frame over a cached still background
-from .rendering import BALL_SUPERSAMPLING, FrameRenderer, ball_confined
+from .rendering import BALL_SUPERSAMPLING, FrameRenderer, arm_box, ball_confined
 
 __all__ = [
     "PinholeCamera",
@@ -15,6 +15,7 @@ __all__ = [
     "opengl_view",
     "BALL_SUPERSAMPLING",
     "FrameRenderer",
+    "arm_box",
     "ball_confined",
     "FrameNoise",
     "NoiseConfig",

@@ -13,7 +13,7 @@ import pybullet
 from world_server.cell.layout import BALL_RADIUS_M, BALL_RGBA
 from world_server.imaging.cameras import PinholeCamera
 
-__all__ = ["BALL_SUPERSAMPLING", "FrameRenderer", "ball_confined"]
+__all__ = ["BALL_SUPERSAMPLING", "FrameRenderer", "arm_box", "ball_confined"]
 
 BALL_SUPERSAMPLING = 4
 _HIDDEN_RGBA = (0.0, 1.0, 0.0, 0.0)  # TinyRenderer skips a fully transparent shape
@@ -28,6 +28,7 @@ _RASTER_SLACK_PX = 1.5
 _ARM_SLACK_PX = 2
 # A window bigger than this share of the image is rendered whole: its cost is about the full one's.
 _MAX_WINDOW_SHARE = 0.5
+_CORNER_SELECT = np.array([[(i >> a) & 1 for a in range(3)] for i in range(8)], dtype=bool)  # a box's 8 corners
 
 
 def ball_confined(camera: PinholeCamera, ball_world: np.ndarray, region) -> bool:
@@ -50,9 +51,6 @@ def ball_confined(camera: PinholeCamera, ball_world: np.ndarray, region) -> bool
         and (u1 == w or u1 - 1 >= u_max + s)
         and (v1 == h or v1 - 1 >= v_max + s)
     )
-
-
-_CORNER_SELECT = np.array([[(i >> a) & 1 for a in range(3)] for i in range(8)], dtype=bool)  # box corners
 
 
 def arm_box(camera: PinholeCamera, corners_world: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -102,8 +100,8 @@ class FrameRenderer:
         The cameras whose frames it renders.
     arm_windows : bool
         A pose's ball-free render is made from the most recently used kept one by re-rendering only
-        the pixels the arm can cover in either pose (``arm_window``); within a grey level of the full
-        render at a few pixels (docs/lab.md), so off where frames must stay what they were.
+        the pixels the arm can cover in either pose (``arm_box``): the full render but at rare edge
+        pixels (docs/lab.md), so off where frames must stay what they were.
     """
 
     def __init__(self, client: int, ball: int, arm: int, camera_ids, arm_windows: bool = False) -> None:
@@ -137,7 +135,8 @@ class FrameRenderer:
 
     def _background(self, camera: PinholeCamera) -> np.ndarray:
         """A copy of the scene without the ball as ``camera`` sees it with the arm (and fingers)
-        exactly where they are, rendered once per pose (a miss costs what a plain frame costs)."""
+        exactly where they are, rendered once per pose: whole, or with ``arm_windows`` only in the arm's
+        window over the most recently used kept render."""
         c = self._client
         states = pybullet.getJointStates(self._arm, self._all_joints, physicsClientId=c)
         pose = np.array([s[0] for s in states]).tobytes()
