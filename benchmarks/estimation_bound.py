@@ -1,21 +1,8 @@
-"""What any estimator can reach: the Cramér-Rao bound on the catch-plane crossing, and the catch rate it implies.
+"""What any estimator can reach: the Cramér-Rao bound on the catch-plane crossing, and the catch rate it
+implies (method: docs/catcher.md, "What any estimator can reach at 2 px").
 
     .venv/bin/python benchmarks/estimation_bound.py [--window standard] [--throws 200] [--seed 1]
         [--sigmas 0 0.5 1 2 4] [--arm-miss-mm 0.9] [--latency-ms 0] [--cutoff-s 0]
-
-The throws are the run's (``generate_throws(n, seed, WINDOWS[window])``, as the world draws them),
-each the vacuum flight of eq. 1-3 with g known: ``theta = (x0, y0, z0, vx, vy, vz)`` at t = 0 (m,
-m/s), what the thesis profile's world flies to the bit (``sim.Lab.release``).
-
-Observations: frame k at ``t_k = k / 30`` s, each camera's centroid when it sees the whole ball,
-up to the last frame whose command takes effect by the crossing's physics step, each displaced by
-a Gaussian (du, dv) of sigma per axis, as ``--centroid-noise`` does. Per throw ``J = sum_k H_k^T
-H_k / sigma^2`` (``H_k`` the (2, 6) Jacobian of the projected centre), the crossing ``(Y_P, Z_P)``
-(its time included) of gradient ``G``: any unbiased estimator's crossing covariance is at least
-``G J^-1 G^T`` (with a window prior ``PRIORS``, the van Trees ``G (J + Lambda)^-1 G^T``), and the
-expected catch rate the mean probability that such an error (plus the arm's residual) lies within
-``CATCH_RADIUS_M``. In full: docs/catcher.md, "What any estimator can reach at 2 px". The bound is
-on what the centroids say, not on the ball's apparent size, which the world's noise leaves exact.
 """
 
 from __future__ import annotations

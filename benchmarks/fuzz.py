@@ -184,7 +184,7 @@ class Huge:
         scalar = next(n for n, s in field_specs(cls) if s.kind != "array")
         budget = ONE_MB - 1024
         hostile = [
-            # The freeze of issue 10: an array map with a 10^5-entry shape of big numbers.
+            # A decoder freeze once found: an array map with a 10^5-entry shape of big numbers.
             {arrays[0]: {"dtype": "<f8", "shape": [2**62 + 1] * 100_000, "data": b""}},
             {arrays[0]: {"dtype": "<f8", "shape": [0] * 40, "data": b""}},  # more dims than NumPy has
             {arrays[0]: {"dtype": "<f8", "shape": [2**32, 2**32, 2**32], "data": b""}},  # beyond 2**63

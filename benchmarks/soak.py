@@ -1,4 +1,4 @@
-"""Realtime soak (issue 13): the world on its 30 Hz clock with the controller for a given time; prints
+"""Realtime soak: the world on its 30 Hz clock with the controller for a given time; prints
 the overruns (frames published more than 5 ms after their slot), the late commands (taken after
 their deadline frame) and the distribution of the frame-to-command latency, as the world counts
 them (world_server.node.timing, docs/report.md ``summary.realtime``).
