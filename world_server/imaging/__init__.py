@@ -1,5 +1,19 @@
 """The lab's cameras: pinhole models, rendering, measurement noise, and the real-camera model."""
 
+# a ChArUco calibration board as a camera sees it
+from .board import (
+    BOARD_DICTIONARY,
+    BOARD_MARKER_M,
+    BOARD_SQUARE_M,
+    BOARD_SQUARES,
+    PixelRays,
+    board_corners_px,
+    board_poses,
+    make_board,
+    pixel_rays,
+    render_board,
+)
+
 # pinhole cameras through PyBullet's renderer
 from .cameras import PinholeCamera, opengl_projection, opengl_view
 
@@ -13,7 +27,7 @@ from .exposure import average_subframes, smear_length_px, subframe_count, subfra
 from .noise import FrameNoise, NoiseConfig, add_pixel_noise
 
 # a camera's frame over a cached still background
-from .rendering import BALL_SUPERSAMPLING, FrameRenderer, ball_confined
+from .rendering import BALL_SUPERSAMPLING, FrameRenderer, arm_box, ball_confined
 
 # a colour sensor as the EMVA 1288 linear model
 from .sensor import SensorConfig, ShotNoise, demosaic, expose, mosaic, sensor_image, sensor_rng, standard_normal
@@ -27,6 +41,7 @@ __all__ = [
     "opengl_view",
     "BALL_SUPERSAMPLING",
     "FrameRenderer",
+    "arm_box",
     "ball_confined",
     "FrameNoise",
     "NoiseConfig",
@@ -54,4 +69,14 @@ __all__ = [
     "ShutterConfig",
     "draw_clocks",
     "stamp_rng",
+    "BOARD_DICTIONARY",
+    "BOARD_MARKER_M",
+    "BOARD_SQUARE_M",
+    "BOARD_SQUARES",
+    "PixelRays",
+    "board_corners_px",
+    "board_poses",
+    "make_board",
+    "pixel_rays",
+    "render_board",
 ]

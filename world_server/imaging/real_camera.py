@@ -121,7 +121,7 @@ class RealCameras:
         self._clutter = add_clutter(c, config.cell_seed) if config.distractors else None
         # In a textured room a full render is dear: the room is kept once, the arm laid over it per pose.
         if self._clutter is None:
-            self._renderer = FrameRenderer(c, lab.ball, lab.robot, CAMERA_IDS)
+            self._renderer = FrameRenderer(c, lab.ball, lab.robot, CAMERA_IDS, lab.cell.arm_windows)
         else:
             self._renderer = LayeredBackground(c, lab.robot, (lab.ball, self._clutter.cable))
         self._clocks = draw_clocks(ShutterConfig(), seed) if config.shutters is ShutterMode.FREE else None
