@@ -1,5 +1,8 @@
 """The lab's cameras: pinhole models, rendering, measurement noise, and the real-camera model."""
 
+# the ball's free flight at any instant, for exposures between physics steps
+from .ball_path import BallPath
+
 # a ChArUco calibration board as a camera sees it
 from .board import (
     BOARD_DICTIONARY,
@@ -14,6 +17,9 @@ from .board import (
     render_board,
 )
 
+# which camera model the world renders through, and its parts' switches
+from .camera_model import DEFAULT_EXPOSURE_S, CameraMode, CameraModelConfig, ShutterMode, Switch, check_camera_values
+
 # pinhole cameras through PyBullet's renderer
 from .cameras import PinholeCamera, opengl_projection, opengl_view
 
@@ -23,8 +29,14 @@ from .distortion import LensRemap, distort_image, distort_normalized, distort_pi
 # exposure blur from sub-frame renders
 from .exposure import average_subframes, smear_length_px, subframe_count, subframe_instants, sweep_region
 
+# a cluttered room's still background: the room once, the arm laid over it by depth
+from .layered_background import LayeredBackground
+
 # measurement noise on what the cameras deliver
 from .noise import FrameNoise, NoiseConfig, add_pixel_noise
+
+# the real cameras of a run: each frame through the as-built camera, blur, lens and sensor, with its truth
+from .real_camera import STAGES, CameraFrame, RealCameras
 
 # a camera's frame over a cached still background
 from .rendering import BALL_SUPERSAMPLING, FrameRenderer, arm_box, ball_confined
@@ -36,6 +48,17 @@ from .sensor import SensorConfig, ShotNoise, demosaic, expose, mosaic, sensor_im
 from .shutter import CameraClock, ShutterConfig, draw_clocks, stamp_rng
 
 __all__ = [
+    "BallPath",
+    "DEFAULT_EXPOSURE_S",
+    "CameraMode",
+    "CameraModelConfig",
+    "ShutterMode",
+    "Switch",
+    "check_camera_values",
+    "LayeredBackground",
+    "STAGES",
+    "CameraFrame",
+    "RealCameras",
     "PinholeCamera",
     "opengl_projection",
     "opengl_view",
