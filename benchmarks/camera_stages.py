@@ -21,8 +21,8 @@ from world_server.cell.layout import CAMERA_IDS, CAMERA_RATE_HZ
 from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import WINDOWS, generate_throws
 from world_server.imaging.camera_model import CameraMode, CameraModelConfig
-from world_server.imaging.real_camera import STAGES, RealCameras
 from world_server.lab import Lab
+from world_server.real_cameras import STAGES, RealCameras
 from world_server.task.episode import Episode
 
 __all__ = ["measure", "main"]

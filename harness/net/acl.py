@@ -77,6 +77,7 @@ def _publish_rules(role: str, world_ids: Sequence[str]) -> list[tuple[str, list[
                 ["put"],
                 [k for w in world_ids for k in (keys.robot_command(w), keys.controller_trace(w))],
             ),
+            ("controller-answers", ["reply", "declare_queryable"], [keys.controller_info(w) for w in world_ids]),
             ("controller-token", ["liveliness_token"], [keys.liveliness(w, keys.ROLE_CONTROLLER) for w in world_ids]),
         ]
     raise ValueError(f"role must be 'world' or 'controller', got {role!r}")

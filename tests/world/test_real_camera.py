@@ -13,9 +13,9 @@ from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import WINDOWS, generate_throws
 from world_server.imaging.camera_model import CameraMode, CameraModelConfig, ShutterMode
 from world_server.imaging.distortion import distort_pixels
-from world_server.imaging.real_camera import RealCameras
 from world_server.lab import Lab
 from world_server.node.config import WorldConfig
+from world_server.real_cameras import RealCameras
 
 CELL = CellConfig.for_profile(Profile.REAL)
 THROW = generate_throws(1, 5, WINDOWS[CELL.window])[0]

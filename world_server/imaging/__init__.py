@@ -35,9 +35,6 @@ from .layered_background import LayeredBackground
 # measurement noise on what the cameras deliver
 from .noise import FrameNoise, NoiseConfig, add_pixel_noise
 
-# the real cameras of a run: each frame through the as-built camera, blur, lens and sensor, with its truth
-from .real_camera import STAGES, CameraFrame, RealCameras
-
 # a camera's frame over a cached still background
 from .rendering import BALL_SUPERSAMPLING, FrameRenderer, arm_box, ball_confined
 
@@ -56,9 +53,6 @@ __all__ = [
     "Switch",
     "check_camera_values",
     "LayeredBackground",
-    "STAGES",
-    "CameraFrame",
-    "RealCameras",
     "PinholeCamera",
     "opengl_projection",
     "opengl_view",

@@ -17,11 +17,11 @@ from protocol.guard import Rejections
 from world_server.cell.layout import CAMERA_IDS
 from world_server.cell.profile import CellConfig
 from world_server.imaging.noise import FrameNoise
-from world_server.imaging.real_camera import RealCameras
 from world_server.lab import Lab
 from world_server.node.config import WorldConfig
 from world_server.node.journal import end_event, end_line
 from world_server.node.run_stats import RunStats
+from world_server.real_cameras import RealCameras
 from world_server.task.episode import Episode, ThrowResult
 
 __all__ = ["WorldPublisher"]
