@@ -116,16 +116,21 @@ def test_world_holds_and_ends_the_throw_when_the_controller_dies_then_carries_on
 
 def test_controller_starts_afresh_when_the_world_dies_and_returns(process_log):
     port, world_id = free_port(), "live2"
-    ep = endpoint(port)
-    world_args = ("--profile", "thesis", "--world", world_id, "--throws", "2", "--seed", "5", "--listen", ep)
+    ep, observer_ep = endpoint(port), endpoint(free_port())
+    # Each world also connects to this test's session, which subscribes before the world starts: a
+    # lockstep world can run both throws before a session that connects to it has subscribed.
+    world_args = ("--profile", "thesis", "--world", world_id, "--throws", "2", "--seed", "5")
+    world_args += ("--listen", ep, "--connect", observer_ep)
     controller_log = process_log("controller")
     controller = start_module(
         "vision_controller", "--profile", "thesis", "--world", world_id, "--connect", ep, log_path=controller_log
     )
-    worlds = [start_module("world_server", *world_args, log_path=process_log("world1"))]
+    worlds = []
     try:
-        with zenoh.open(zenoh_config(connect=[ep])) as session:
+        with zenoh.open(zenoh_config(listen=[observer_ep])) as session:
             states = session.declare_subscriber(keys.robot_state(world_id), zenoh.handlers.FifoChannel(4096))
+            events = _events(session, world_id)
+            worlds.append(start_module("world_server", *world_args, log_path=process_log("world1")))
             assert wait_until(
                 lambda: (s := states.try_recv()) is not None and protocol.decode(s.payload.to_bytes()).frame >= 8,
                 60,
@@ -134,8 +139,9 @@ def test_controller_starts_afresh_when_the_world_dies_and_returns(process_log):
             worlds[0].send_signal(signal.SIGKILL)
             assert wait_until(lambda: "world lost" in controller_log.read_text(), 10)
             assert controller.poll() is None
+            while events.try_recv() is not None:  # the first world's events, before it was killed
+                pass
             worlds.append(start_module("world_server", *world_args, log_path=process_log("world2")))
-            events = _events(session, world_id)
             ends = []
             while len(ends) < 2:
                 event = _next_event(events, 60)
