@@ -185,31 +185,10 @@ def observations(throw: Throw, window: CatchWindow, settings: BoundSettings = Bo
 
 
 def pixel_jacobian(theta: np.ndarray, t_s: np.ndarray, P: np.ndarray, g: float = GRAVITY_M_S2):
-    """Projected ball centres and their Jacobian w.r.t. theta.
-
-    Parameters
-    ----------
-    theta : array-like, shape (6,)
-        Release point (m) and velocity (m/s), world frame.
-    t_s : array-like, shape (N,)
-        Capture times, s since release.
-    P : array-like, shape (N, 3, 4)
-        Camera matrix of each observation.
-    g : float
-        Gravity along world -z, m/s^2.
-
-    Returns
-    -------
-    uv : ndarray, shape (N, 2)
-        Pixels (column, row).
-    H : ndarray, shape (N, 2, 6)
-        d uv / d theta, px per m and px per (m/s).
-
-    Raises
-    ------
-    ValueError
-        If the shapes disagree or a point is not in front of its camera.
-    """
+    """Projected ball centres ``uv`` (N, 2) px and their Jacobian ``H`` (N, 2, 6) = d uv / d theta
+    for theta (6,) (release point m, velocity m/s, world frame), capture times ``t_s`` (N,) s since
+    release and each observation's camera matrix ``P`` (N, 3, 4); gravity ``g`` along world -z.
+    ValueError if the shapes disagree or a point is not in front of its camera."""
     theta = np.asarray(theta, dtype=float)
     t_s = np.asarray(t_s, dtype=float)
     P = np.asarray(P, dtype=float)
@@ -284,19 +263,9 @@ def prior_information(theta: np.ndarray, window: CatchWindow, kind: str, g: floa
 
 
 def crossing_covariance(information_1px: np.ndarray, G: np.ndarray, sigma_px: float, prior: np.ndarray | None = None):
-    """``G (J / sigma^2 + prior)^-1 G^T``: the bound on the crossing's covariance.
-
-    Parameters
-    ----------
-    information_1px : array-like, shape (6, 6)
-        The data's Fisher information at 1 px.
-    G : array-like, shape (m, 6)
-        Gradient of the predicted quantity (e.g. (Y_P, Z_P)) w.r.t. theta.
-    sigma_px : float
-        Pixel noise per axis (>= 0; 0 gives 0).
-    prior : array-like, shape (6, 6), optional
-        Prior information.
-    """
+    """``G (J / sigma^2 + prior)^-1 G^T``, the bound on the crossing's covariance, from the data's
+    Fisher information ``J`` (6, 6) at 1 px, the gradient ``G`` (m, 6) of the predicted quantity
+    (e.g. (Y_P, Z_P)) w.r.t. theta, the pixel noise per axis (>= 0; 0 gives 0) and a prior (6, 6)."""
     if not (math.isfinite(sigma_px) and sigma_px >= 0.0):
         raise ValueError(f"sigma_px must be a finite number >= 0, got {sigma_px}")
     G = np.asarray(G, dtype=float)
@@ -314,18 +283,8 @@ def catch_probability(covariance: np.ndarray, radius_m: float = CATCH_RADIUS_M) 
 
     Along the principal axes (sigmas s1 >= s2), P = integral over e1 in [-r, r] of
     N(e1; s1) erf(sqrt(r^2 - e1^2) / (s2 sqrt 2)); with e1 = r sin(phi) the integrand is smooth on
-    [-pi/2, pi/2], and 96-point Gauss-Legendre quadrature gives it to ~1e-12.
-
-    Parameters
-    ----------
-    covariance : array-like, shape (..., 2, 2)
-        m^2.
-    radius_m : float
-        Catch radius (> 0).
-
-    Returns
-    -------
-    ndarray, shape (...)
+    [-pi/2, pi/2], and 96-point Gauss-Legendre quadrature gives it to ~1e-12. ``covariance`` is
+    (..., 2, 2) in m^2, ``radius_m`` > 0; the result has shape (...).
     """
     covariance = np.asarray(covariance, dtype=float)
     if covariance.shape[-2:] != (2, 2):
