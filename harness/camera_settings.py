@@ -8,8 +8,17 @@ from world_server.imaging.camera_model import CameraMode, check_camera_values
 __all__ = ["CAMERA_PARTS", "check_camera_settings"]
 
 # RunSettings' camera fields, the mode first: recorded in a report only with real cameras.
-CAMERA_PARTS = ("cameras", "sensor", "blur", "distortion", "shutters", "cell_as_built", "distractors", "cell_seed")
-CAMERA_PARTS += ("exposure_ms",)
+CAMERA_PARTS = (
+    "cameras",
+    "sensor",
+    "blur",
+    "distortion",
+    "shutters",
+    "cell_as_built",
+    "distractors",
+    "cell_seed",
+    "exposure_ms",
+)
 
 
 def check_camera_settings(settings) -> None:

@@ -104,11 +104,11 @@ class RealCameras:
         self.dist_coeffs: dict[str, np.ndarray] = {}
         self._remap: dict[str, LensRemap | None] = {}
         self._render_cameras: dict[str, PinholeCamera] = {}
+        lenses = (self.cell or build_cell(config.cell_seed)).dist_coeffs  # the lens is the build's either way
         for cam in CAMERA_IDS:
             K = self.cell.K[cam] if self.cell else CAMERA_K[cam]
             T = self.cell.T_world_camera[cam] if self.cell else T_WORLD_CAMERA[cam]
-            lens = self.cell.dist_coeffs[cam] if self.cell else build_cell(config.cell_seed).dist_coeffs[cam]
-            self.dist_coeffs[cam] = lens if config.distortion else np.zeros(5)
+            self.dist_coeffs[cam] = lenses[cam] if config.distortion else np.zeros(5)
             self.true_cameras[cam] = PinholeCamera(cam, K, T, width, height)
             remap = lens_remap(K, self.dist_coeffs[cam], CAMERA_SIZE) if config.distortion else None
             self._remap[cam] = remap
