@@ -2,6 +2,7 @@
 (docs/protocol.md). ``protocol.transport``, which imports zenoh, is imported explicitly."""
 
 from protocol import conventions, keys
+from protocol.calibration_task import CalibrationTask
 from protocol.camera_truth import CameraTruth, TrueCalibration
 from protocol.codec import SCHEMAS, decode, encode
 from protocol.conventions import DecisionStatus
@@ -19,6 +20,7 @@ from protocol.messages import (
 
 __all__ = [
     "SCHEMAS",
+    "CalibrationTask",
     "CameraInfo",
     "CameraTruth",
     "ControllerInfo",

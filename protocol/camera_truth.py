@@ -18,7 +18,8 @@ class TrueCalibration(Message):
 
     ``K`` (pixels), ``T_world_camera`` (OpenCV camera axes, maps camera to world points, m) and
     ``dist_coeffs``, OpenCV's plumb bob ``(k1, k2, p1, p2, k3)`` of the lens; ``T_world_base`` the
-    robot base's true pose (the same in every camera's message).
+    robot base's true pose (the same in every camera's message). Optional: ``time_offset_s`` the
+    camera's true delay from an exposure's middle to the host's stamp (None with synced shutters).
     """
 
     SCHEMA: ClassVar[str] = "catchlab.TrueCalibration"
@@ -33,6 +34,7 @@ class TrueCalibration(Message):
     T_world_camera: np.ndarray = spec("array", shape=(4, 4))
     dist_coeffs: np.ndarray = spec("array", shape=(5,))
     T_world_base: np.ndarray = spec("array", shape=(4, 4))
+    time_offset_s: float | None = spec("float", optional=True)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -8,6 +8,7 @@ import math
 import msgpack
 import numpy as np
 
+from protocol.calibration_task import CalibrationTask
 from protocol.camera_truth import CameraTruth, TrueCalibration
 from protocol.fields import FieldSpec, Message, ProtocolError, field_specs
 from protocol.messages import (
@@ -27,7 +28,7 @@ __all__ = ["MAX_DIMS", "MAX_FIELDS", "MAX_IMAGE_BYTES", "MAX_MESSAGE_BYTES", "SC
 SCHEMAS: dict[str, type[Message]] = {
     cls.SCHEMA: cls
     for cls in (CameraInfo, Image, JointCommand, RobotState, ThrowEvent, GroundTruth, ControllerTrace, ControllerInfo)
-    + (TrueCalibration, CameraTruth)
+    + (TrueCalibration, CameraTruth, CalibrationTask)
 }
 
 # Size limits per payload, the first thing checked. An Image carries its pixels (a 1920x1080 rgb8

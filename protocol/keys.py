@@ -15,6 +15,9 @@ __all__ = [
     "camera_images",
     "camera_info",
     "camera_infos",
+    "board_view",
+    "board_views",
+    "calibration_task",
     "camera_truth",
     "camera_truths",
     "check_chunk",
@@ -23,6 +26,7 @@ __all__ = [
     "everything",
     "everything_but_images",
     "liveliness",
+    "parse_board_view",
     "parse_camera",
     "robot_command",
     "robot_state",
@@ -133,6 +137,34 @@ def true_calibrations(world: str) -> str:
     return f"{camera_truths(world)}/calibration"
 
 
+def calibration_task(world: str) -> str:
+    """``catch/<world>/calibration/task``: CalibrationTask, what a calibration-task world serves (a queryable)."""
+    return f"{_world(world)}/calibration/task"
+
+
+def board_view(world: str, cam: str, view: int) -> str:
+    """``catch/<world>/calibration/board/<cam>/<view>``: a queryable answering with an Image of the
+    board's view ``view`` (0, 1, ...) in camera ``cam``."""
+    if not isinstance(view, int) or isinstance(view, bool) or view < 0:
+        raise ValueError(f"board view: expected an int >= 0, got {bounded_repr(view)}")
+    return f"{_world(world)}/calibration/board/{check_chunk(cam, 'camera id')}/{view}"
+
+
+def board_views(world: str) -> str:
+    """``catch/<world>/calibration/board/*/*``: every board view of every camera (the world's queryable)."""
+    return f"{_world(world)}/calibration/board/*/*"
+
+
+def parse_board_view(key: object) -> tuple[str, str, int]:
+    """``(world, cam, view)`` of a board view key; ValueError if it is not one."""
+    parts = str(key).split("/")
+    if len(parts) != 6 or parts[0] != PREFIX or parts[2:4] != ["calibration", "board"]:
+        raise ValueError(f"not a board view key: {bounded_repr(str(key))}")
+    if not parts[5].isdigit() or len(parts[5]) > 9:
+        raise ValueError(f"board view key: view {bounded_repr(parts[5])} is not an int >= 0")
+    return check_chunk(parts[1], "world id"), check_chunk(parts[4], "camera id"), int(parts[5])
+
+
 def everything(world: str) -> str:
     """``catch/<world>/**``: every key of the world, e.g. for a recorder."""
     return f"{_world(world)}/**"
@@ -151,6 +183,7 @@ def everything_but_images(world: str) -> tuple[str, ...]:
         truth(world),
         camera_truths(world),
         true_calibrations(world),
+        calibration_task(world),
     )
 
 

@@ -7,6 +7,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from protocol.calibration_task import TASKS
 from protocol.conventions import DecisionStatus
 from protocol.fields import Message, ProtocolError, check_intrinsics, check_rigid, spec, type_name
 from protocol.reprs import bounded_repr
@@ -39,7 +40,9 @@ class CameraInfo(Message):
     ``[0, 0, 0, 1]``), so a calibration that exists can be triangulated with.
 
     Optional: ``nominal`` True when these are the drawing's and the lens datasheet's values (a cell
-    with real cameras: the true ones differ, and the lens distorts), not a measurement.
+    with real cameras: the true ones differ, and the lens distorts), not a measurement; ``task`` what
+    the world serves, ``"catch"`` (throws; also when absent) or ``"calibration"`` (a board and a
+    robot-held target, ``protocol.CalibrationTask``).
     """
 
     SCHEMA: ClassVar[str] = "catchlab.CameraInfo"
@@ -52,10 +55,13 @@ class CameraInfo(Message):
     K: np.ndarray = spec("array", shape=(3, 3))
     T_world_camera: np.ndarray = spec("array", shape=(4, 4))
     nominal: bool | None = spec("bool", optional=True)
+    task: str | None = spec("str", optional=True)
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_intrinsics("CameraInfo.K", self.K)
+        if self.task is not None and self.task not in TASKS:
+            raise ProtocolError(f"CameraInfo.task: expected one of {TASKS}, got {bounded_repr(self.task)}")
         check_rigid("CameraInfo.T_world_camera", self.T_world_camera)
 
 

@@ -7,6 +7,7 @@ import numpy as np
 
 from protocol import (
     SCHEMAS,
+    CalibrationTask,
     CameraInfo,
     CameraTruth,
     ControllerInfo,
@@ -19,6 +20,7 @@ from protocol import (
     TrueCalibration,
     encode,
 )
+from protocol.calibration_task import TASKS
 
 __all__ = [
     "ALL_TYPES",
@@ -72,6 +74,22 @@ def random_message(rng: np.random.Generator, cls: type):
             K=random_intrinsics(rng),
             T_world_camera=random_pose(rng),
             nominal=_maybe(rng, bool(rng.random() < 0.5)),
+            task=_maybe(rng, str(rng.choice(TASKS))),
+        )
+    if cls is CalibrationTask:
+        square = float(rng.uniform(0.01, 0.1))
+        return CalibrationTask(
+            world_id=f"w{rng.integers(100)}",
+            board_views=int(rng.integers(1, 60)),
+            board_squares_x=int(rng.integers(2, 20)),
+            board_squares_y=int(rng.integers(2, 20)),
+            board_square_m=square,
+            board_marker_m=square * float(rng.uniform(0.3, 0.9)),
+            board_dictionary=str(rng.choice(["DICT_4X4_100", "DICT_5X5_250"])),
+            target_tool_m=rng.normal(0, 0.05, 3),
+            target_radius_m=float(rng.uniform(0.01, 0.1)),
+            robot_state_hz=float(rng.uniform(30, 1000)),
+            encoder_resolution_deg=float(rng.uniform(0, 1e-3)),
         )
     if cls is TrueCalibration:
         return TrueCalibration(
@@ -84,6 +102,7 @@ def random_message(rng: np.random.Generator, cls: type):
             T_world_camera=random_pose(rng),
             dist_coeffs=rng.normal(0, 0.1, 5),
             T_world_base=random_pose(rng),
+            time_offset_s=_maybe(rng, float(rng.uniform(0.0, 0.1))),
         )
     if cls is CameraTruth:
         return CameraTruth(

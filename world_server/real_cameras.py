@@ -124,7 +124,7 @@ class RealCameras:
             self._renderer = FrameRenderer(c, lab.ball, lab.robot, CAMERA_IDS, lab.cell.arm_windows)
         else:
             self._renderer = LayeredBackground(c, lab.robot, (lab.ball, self._clutter.cable))
-        self._clocks = draw_clocks(ShutterConfig(), seed) if config.shutters is ShutterMode.FREE else None
+        self._clocks = draw_clocks(ShutterConfig(), run_seed=seed, cell_seed=config.cell_seed) if config.shutters is ShutterMode.FREE else None
         self._sensor = SensorConfig()
         self._path: BallPath | None = None
         self._cable: SwingingCable = CABLE
@@ -165,6 +165,10 @@ class RealCameras:
         rng = stamp_rng(self.seed, self._throw_id, CAMERA_IDS.index(camera_id), n)
         stamp = float(clock.host_stamp_s(n, rng)) - self._release_s
         return n, float(clock.exposure_mid_s(n)) - self._release_s, stamp
+
+    def time_offset_s(self, camera_id: str) -> float | None:
+        """The camera's true delay from an exposure's middle to its host stamp (None: synced shutters)."""
+        return None if self._clocks is None else self._clocks[camera_id].delay_s
 
     def truth(self, camera_id: str, t_exposure_s: float) -> tuple[np.ndarray | None, bool]:
         """The ball centre's true image in the distorted frame at ``t_exposure_s`` (None behind the

@@ -39,6 +39,7 @@ def test_registry_holds_every_message_once():
         "catchlab.ControllerInfo",
         "catchlab.TrueCalibration",
         "catchlab.CameraTruth",
+        "catchlab.CalibrationTask",
     }
     assert all(SCHEMAS[cls.SCHEMA] is cls and cls.VERSION == 1 for cls in ALL_TYPES)
 
@@ -141,6 +142,7 @@ def test_wire_layout_is_as_documented():
         "K",
         "T_world_camera",
         "nominal",
+        "task",
     ]
     assert wire["schema"] == "catchlab.CameraInfo" and wire["version"] == 1
     assert wire["K"] == {"dtype": "<f8", "shape": [3, 3], "data": K.astype("<f8").tobytes()}

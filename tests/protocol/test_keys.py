@@ -37,10 +37,31 @@ def test_everything_but_images_covers_every_data_key_but_the_images():
     data_keys["camera_info"] = keys.camera_info("lab1", "cam2")
     data_keys["camera_truth"] = keys.camera_truth("lab1", "cam2")
     data_keys["true_calibration"] = keys.true_calibration("lab1", "cam2")
-    assert len(data_keys) == 14
+    data_keys["board_view"] = keys.board_view("lab1", "cam2", 0)
+    assert len(data_keys) == 17
+    pixels = ("camera_image", "camera_images", "board_view", "board_views")
     for name, key in data_keys.items():
         heard = any(f.intersects(zenoh.KeyExpr(key)) for f in followed)
-        assert heard == (name not in ("camera_image", "camera_images")), name
+        assert heard == (name not in pixels), name
+
+
+@pytest.mark.parametrize(
+    "key, match",
+    [
+        ("catch/w/calibration/board/cam2/x", "is not an int"),
+        ("catch/w/calibration/board/cam2", "not a board view key"),
+        ("catch/w/camera/cam2/7/image", "not a board view key"),
+    ],
+)
+def test_parse_board_view_refuses_what_is_not_one(key, match):
+    with pytest.raises(ValueError, match=match):
+        keys.parse_board_view(key)
+
+
+def test_board_view_keys_round_trip_and_refuse_bad_views():
+    assert keys.parse_board_view(keys.board_view("lab1", "cam3", 12)) == ("lab1", "cam3", 12)
+    with pytest.raises(ValueError, match="expected an int >= 0"):
+        keys.board_view("lab1", "cam3", -1)
 
 
 def test_parse_camera_inverts_both_camera_keys():

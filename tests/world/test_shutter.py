@@ -11,7 +11,7 @@ CONFIG = ShutterConfig()
 
 
 def test_the_cameras_expose_apart_by_the_drawn_phases():
-    clocks = draw_clocks(CONFIG, seed=4)
+    clocks = draw_clocks(CONFIG, run_seed=4, cell_seed=1)
     a, b = (clocks[cam] for cam in CAMERA_IDS)
     frames = np.arange(0, 300)
     gap_s = a.exposure_mid_s(frames) - b.exposure_mid_s(frames)
@@ -22,7 +22,7 @@ def test_the_cameras_expose_apart_by_the_drawn_phases():
 
 
 def test_stamps_carry_the_drawn_delay_and_jitter():
-    for cam, clock in draw_clocks(CONFIG, seed=9).items():
+    for cam, clock in draw_clocks(CONFIG, run_seed=9, cell_seed=9).items():
         frames = np.arange(20000)
         stamps = clock.host_stamp_s(frames, stamp_rng(9, 0, CAMERA_IDS.index(cam), 0))
         lag = stamps - clock.exposure_mid_s(frames)
@@ -34,10 +34,17 @@ def test_stamps_carry_the_drawn_delay_and_jitter():
 
 
 def test_draws_repeat_per_seed_stay_in_their_ranges_and_are_uniform():
-    assert draw_clocks(CONFIG, 3) == draw_clocks(CONFIG, 3)
-    assert draw_clocks(CONFIG, 3) != draw_clocks(CONFIG, 4)
-    assert draw_clocks(CONFIG, 3, ["cam3"])["cam3"] == draw_clocks(CONFIG, 3)["cam3"]
-    clocks = [c for seed in range(2000) for c in draw_clocks(CONFIG, seed).values()]
+    def draw(seed, **kw):
+        return draw_clocks(CONFIG, run_seed=seed, cell_seed=seed, **kw)
+
+    assert draw(3) == draw(3)
+    assert draw(3) != draw(4)
+    assert draw(3, camera_ids=["cam3"])["cam3"] == draw(3)["cam3"]
+    # The camera's drift and delay are the cell's, the same in every run; the phase is the run's.
+    runs = [draw_clocks(CONFIG, run_seed=run, cell_seed=5)["cam2"] for run in (1, 2)]
+    assert runs[0].delay_s == runs[1].delay_s and runs[0].drift_ppm == runs[1].drift_ppm
+    assert runs[0].phase_s != runs[1].phase_s
+    clocks = [c for seed in range(2000) for c in draw(seed).values()]
     nominal = 1 / CONFIG.rate_hz
     phase = np.array([c.phase_s for c in clocks]) / nominal
     drift = np.array([c.drift_ppm for c in clocks])
@@ -51,7 +58,7 @@ def test_draws_repeat_per_seed_stay_in_their_ranges_and_are_uniform():
 
 
 def test_frames_between_finds_the_exposures_in_a_window():
-    clock = draw_clocks(CONFIG, 1)["cam2"]
+    clock = draw_clocks(CONFIG, run_seed=1, cell_seed=1)["cam2"]
     frames = clock.frames_between(0.0, 1.0)
     mids = clock.exposure_mid_s(np.array(frames))
     assert frames.start == 0 and len(frames) == 30 and mids.min() >= 0.0 and mids.max() < 1.0
@@ -77,4 +84,4 @@ def test_bad_shutter_settings_are_rejected(bad, match):
 
 def test_an_unknown_camera_is_rejected():
     with pytest.raises(ValueError, match="unknown camera 'cam9'"):
-        draw_clocks(CONFIG, 0, ["cam9"])
+        draw_clocks(CONFIG, run_seed=0, cell_seed=0, camera_ids=["cam9"])

@@ -18,6 +18,7 @@ __all__ = ["CameraClock", "ShutterConfig", "draw_clocks", "stamp_rng"]
 
 _CLOCK_STREAM = 30  # a run's clocks, apart from the other streams seeded by the run seed
 _STAMP_STREAM = 31  # each frame's stamp jitter
+_CAMERA_STREAM = 32  # a cell's cameras' drift and delay, seeded by the cell seed
 
 
 @dataclass(frozen=True)
@@ -98,10 +99,14 @@ class CameraClock:
         return mid + self.delay_s + self.jitter_sigma_s * rng.standard_normal(np.shape(mid))
 
 
-def draw_clocks(config: ShutterConfig, seed: int, camera_ids: Sequence[str] = CAMERA_IDS) -> dict[str, CameraClock]:
-    """Each camera's clock for a run of seed ``seed``: phase uniform over a frame, drift and delay
-    uniform in their ranges; a camera's clock is drawn from its own stream (by its index in
-    ``CAMERA_IDS``), so it does not depend on which other cameras are drawn.
+def draw_clocks(
+    config: ShutterConfig, *, run_seed: int, cell_seed: int, camera_ids: Sequence[str] = CAMERA_IDS
+) -> dict[str, CameraClock]:
+    """Each camera's clock in a run of seed ``run_seed`` in the cell of ``cell_seed``: drift and delay
+    are the camera's and its link's (drawn per cell, uniform in their ranges, so a calibration of the
+    cell measures them for every run), the phase is where it happened to start (per run, uniform
+    over a frame). A camera's clock is drawn from its own streams (by its index in ``CAMERA_IDS``),
+    so it does not depend on which other cameras are drawn.
 
     Raises
     ------
@@ -113,10 +118,11 @@ def draw_clocks(config: ShutterConfig, seed: int, camera_ids: Sequence[str] = CA
     for cam in camera_ids:
         if cam not in CAMERA_IDS:
             raise ValueError(f"unknown camera {cam!r}; expected one of {CAMERA_IDS}")
-        rng = np.random.default_rng([_CLOCK_STREAM, seed, CAMERA_IDS.index(cam)])
-        phase_s = float(rng.uniform(0.0, nominal_s))
-        drift_ppm = float(rng.uniform(-config.drift_ppm_max, config.drift_ppm_max))
-        delay_s = float(rng.uniform(*config.delay_s_range))
+        index = CAMERA_IDS.index(cam)
+        phase_s = float(np.random.default_rng([_CLOCK_STREAM, run_seed, index]).uniform(0.0, nominal_s))
+        camera = np.random.default_rng([_CAMERA_STREAM, cell_seed, index])
+        drift_ppm = float(camera.uniform(-config.drift_ppm_max, config.drift_ppm_max))
+        delay_s = float(camera.uniform(*config.delay_s_range))
         period_s = nominal_s / (1.0 + drift_ppm * 1e-6)
         clocks[cam] = CameraClock(cam, period_s, phase_s, drift_ppm, delay_s, config.jitter_sigma_s)
     return clocks

@@ -122,6 +122,7 @@ class WorldPublisher:
                 T_world_camera=c.T_world_camera,
                 dist_coeffs=rig.dist_coeffs[cam],
                 T_world_base=rig.T_world_base,
+                time_offset_s=rig.time_offset_s(cam),
             )
             self.session.put(keys.true_calibration(w, cam), protocol.encode(true))
 
