@@ -16,7 +16,7 @@ from world_server.cell.profile import DEFAULT_PROFILE, CellConfig, Profile
 from world_server.cell.throws import WINDOWS, Window, generate_throws, load_throws
 from world_server.imaging.noise import NoiseConfig
 from world_server.node.camera_options import add_camera_arguments, cameras_from_args
-from world_server.node.config import WorldConfig
+from world_server.node.config import Task, WorldConfig
 from world_server.node.server import run
 from world_server.robot.interpolator import JointLimits
 
@@ -29,6 +29,22 @@ def _parser() -> argparse.ArgumentParser:
         "--world",
         default=WorldConfig.world_id,
         help=f"world id, the namespace of every key (default: {WorldConfig.world_id})",
+    )
+    parser.add_argument(
+        "--task",
+        choices=[t.value for t in Task],
+        default=WorldConfig.task.value,
+        help="catch: serve throws; calibration: a ChArUco board per camera and the ball held in the gripper, "
+        'for `vision-controller calibrate` (needs --cameras real; docs/protocol.md, "The calibration task") '
+        f"(default: {WorldConfig.task.value})",
+    )
+    parser.add_argument(
+        "--session-limit",
+        type=float,
+        default=WorldConfig.session_limit_s,
+        metavar="S",
+        help="the calibration task: end the session after this many seconds of simulated time "
+        f"(default: {WorldConfig.session_limit_s:g})",
     )
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--throws", type=int, default=10, help="number of seeded throws (default: 10)")
@@ -227,6 +243,8 @@ def cli(argv: list[str] | None = None) -> int:
             seed=args.seed,
             first_throw_id=first,
             await_observer=args.await_observer,
+            task=Task(args.task),
+            session_limit_s=args.session_limit,
         )
     except ValueError as exc:
         print(f"world-server: {exc}", file=sys.stderr)

@@ -156,6 +156,14 @@ class Lab:
                 self.robot, self._fingers, [[0.0]] * n, [[0.0]] * n, physicsClientId=self._client
             )
 
+    def set_finger_stroke(self, stroke_m: float) -> None:
+        """Put both fingers ``stroke_m`` in from open, at rest (a held target, no physics stepped)."""
+        if self._fingers:
+            n = len(self._fingers)
+            pybullet.resetJointStatesMultiDof(
+                self.robot, self._fingers, [[float(stroke_m)]] * n, [[0.0]] * n, physicsClientId=self._client
+            )
+
     def close_gripper(self) -> None:
         """Start closing: each finger moves in at the stroke speed until it meets the ball (and
         then presses with the grip force) or the closed stop."""

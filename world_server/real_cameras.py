@@ -5,6 +5,7 @@ host at a free-running shutter's time; with each frame's ground truth (docs/came
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -124,9 +125,14 @@ class RealCameras:
             self._renderer = FrameRenderer(c, lab.ball, lab.robot, CAMERA_IDS, lab.cell.arm_windows)
         else:
             self._renderer = LayeredBackground(c, lab.robot, (lab.ball, self._clutter.cable))
-        self._clocks = draw_clocks(ShutterConfig(), run_seed=seed, cell_seed=config.cell_seed) if config.shutters is ShutterMode.FREE else None
+        self._clocks = (
+            draw_clocks(ShutterConfig(), run_seed=seed, cell_seed=config.cell_seed)
+            if config.shutters is ShutterMode.FREE
+            else None
+        )
         self._sensor = SensorConfig()
-        self._path: BallPath | None = None
+        self._path: BallPath | None = None  # or any path with at(t_s) (a held ball)
+        self._pose_arm: Callable[[float], None] | None = None
         self._cable: SwingingCable = CABLE
         self._lighting, self._release_s, self._throw_id = 1.0, 0.0, -1
         self.stage_s = dict.fromkeys(STAGES, 0.0)  # wall time
@@ -145,8 +151,15 @@ class RealCameras:
 
     def throw_started(self, throw_id: int, throw: Throw, drag_k_per_m: float | None) -> None:
         """A throw was released: its ball path, light, cable swing and release instant."""
+        self.follow(BallPath(throw, drag_k_per_m), throw_id=throw_id)
+
+    def follow(self, path, *, throw_id: int, pose_arm: Callable[[float], None] | None = None) -> None:
+        """From now on the ball moves along ``path`` (``path.at(t_s)``: its centre, world frame, ``t_s``
+        s since the start of throw or session ``throw_id``), with that throw's light, cable swing and
+        start instant. With ``pose_arm``, the arm is posed where it was at each instant rendered
+        (``pose_arm(t_s)``; it is left at the last one), so a moving arm is seen at its exposure."""
         self._throw_id = throw_id
-        self._path = BallPath(throw, drag_k_per_m)
+        self._path, self._pose_arm = path, pose_arm
         self._lighting = throw_lighting(LightingConfig(), self.seed, throw_id).level
         self._cable = cable_for_throw(self.seed, throw_id)
         # The release is not synchronised with the cameras: it falls anywhere within a frame.
@@ -220,6 +233,8 @@ class RealCameras:
         started = _clocks()
         camera, c, ball = self._render_cameras[camera_id], self.lab.client_id, self.lab.ball
         clutter = self._clutter
+        if self._pose_arm is not None:
+            self._pose_arm(t_mid)
         image = self._renderer.background(camera)
         if clutter is not None:
             pose_cable(c, clutter.cable, self._cable, t_mid)
@@ -245,6 +260,8 @@ class RealCameras:
         scratch = image.copy()
 
         def patch_at(t: float) -> np.ndarray:
+            if self._pose_arm is not None:
+                self._pose_arm(t)
             pybullet.resetBasePositionAndOrientation(ball, path.at(t).tolist(), [0, 0, 0, 1], physicsClientId=c)
             camera.render_supersampled(pybullet, c, scratch, region, BALL_SUPERSAMPLING)
             return scratch[v0:v1, u0:u1]

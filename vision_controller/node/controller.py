@@ -326,6 +326,9 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
                 "no camera calibration from world %r within %.0f s", config.world_id, config.calibration_timeout_s
             )
             return 2
+        if any(info.task == "calibration" for info in infos.values()):
+            log.error("world %r serves the calibration task: run `vision-controller calibrate`", config.world_id)
+            return 2
         with VisionController(session, rig_from(infos), config, stop, infos=infos, rejections=rejections) as controller:
             gc.freeze()  # the set-up's objects stay: later collections need not walk them again
             log.info("ready")

@@ -17,6 +17,9 @@ from .board import (
     render_board,
 )
 
+# each real camera's views of the board, on demand
+from .board_views import BoardViews
+
 # which camera model the world renders through, and its parts' switches
 from .camera_model import DEFAULT_EXPOSURE_S, CameraMode, CameraModelConfig, ShutterMode, Switch, check_camera_values
 
@@ -45,6 +48,7 @@ from .sensor import SensorConfig, ShotNoise, demosaic, expose, mosaic, sensor_im
 from .shutter import CameraClock, ShutterConfig, draw_clocks, stamp_rng
 
 __all__ = [
+    "BoardViews",
     "BallPath",
     "DEFAULT_EXPOSURE_S",
     "CameraMode",

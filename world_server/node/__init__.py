@@ -1,9 +1,12 @@
 """The world's Zenoh shell: server, publishing, command intake, journal, run stats, timing."""
 
+# what a calibration-task world serves on query
+from .calibration_offer import CalibrationOffer, calibration_task
+
 # the world server's settings
 # joint commands off the wire, checked
 from .command_intake import accept_command
-from .config import WorldConfig
+from .config import Task, WorldConfig
 
 # what the world reports of a throw and a run
 from .journal import end_event, end_line, joints_text, log_timing
@@ -21,6 +24,9 @@ from .server import WorldServer, run
 from .timing import LATE_FRAME_S, STAGES, RealtimeLedger, StageTimes, deadline_tick
 
 __all__ = [
+    "CalibrationOffer",
+    "calibration_task",
+    "Task",
     "WorldConfig",
     "LATE_FRAME_S",
     "STAGES",

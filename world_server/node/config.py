@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import Enum
 
 from protocol import keys
 from protocol.conventions import Clock
@@ -11,7 +12,14 @@ from world_server.cell.profile import DEFAULT_PROFILE, CellConfig
 from world_server.imaging.camera_model import CameraModelConfig
 from world_server.imaging.noise import NoiseConfig
 
-__all__ = ["WorldConfig"]
+__all__ = ["Task", "WorldConfig"]
+
+
+class Task(Enum):
+    """What a world serves: throws to catch, or a board and a held target to calibrate with."""
+
+    CATCH = "catch"
+    CALIBRATION = "calibration"
 
 
 @dataclass(frozen=True)
@@ -32,12 +40,24 @@ class WorldConfig:
     # Begin the first throw only once an observer's token is there too (keys.ROLE_OBSERVER), within
     # controller_timeout_s: a follower started alongside must not miss the run's first messages.
     await_observer: bool = False
+    task: Task = Task.CATCH
+    session_limit_s: float = 1200.0  # the calibration task: its session ends after this much simulated time
 
     def __post_init__(self) -> None:
         if not isinstance(self.clock, Clock):
             raise ValueError(f"clock must be a Clock, got {self.clock!r}")
+        if not isinstance(self.task, Task):
+            raise ValueError(f"task must be a Task, got {self.task!r}")
+        if self.task is Task.CALIBRATION and not self.cameras.real:
+            raise ValueError("the calibration task needs real cameras (--cameras real)")
         keys.check_chunk(self.world_id, "world id")
-        for name in ("command_timeout_s", "controller_timeout_s", "command_watchdog_s", "max_flight_s"):
+        for name in (
+            "command_timeout_s",
+            "session_limit_s",
+            "controller_timeout_s",
+            "command_watchdog_s",
+            "max_flight_s",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")

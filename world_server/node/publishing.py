@@ -18,10 +18,12 @@ from world_server.cell.layout import CAMERA_IDS
 from world_server.cell.profile import CellConfig
 from world_server.imaging.noise import FrameNoise
 from world_server.lab import Lab
-from world_server.node.config import WorldConfig
+from world_server.node.calibration_offer import CalibrationOffer
+from world_server.node.config import Task, WorldConfig
 from world_server.node.journal import end_event, end_line
 from world_server.node.run_stats import RunStats
 from world_server.real_cameras import RealCameras
+from world_server.task.calibration import CalibrationSession
 from world_server.task.episode import Episode, ThrowResult
 
 __all__ = ["WorldPublisher"]
@@ -62,6 +64,9 @@ class WorldPublisher:
         # goes out on keys of its own, for judges only.
         self._cameras = RealCameras(lab, config.cameras, config.seed) if config.cameras.real else None
         self._nominal = {"nominal": True} if self._cameras else {}
+        calibrating = config.task is Task.CALIBRATION
+        if calibrating:
+            self._nominal["task"] = config.task.value
         self._camera_throw = None
         self._infos = {
             cam: protocol.CameraInfo(
@@ -91,6 +96,11 @@ class WorldPublisher:
             if self._cameras is not None:
                 self._pub_camera_truth = {cam: publisher(keys.camera_truth(w, cam)) for cam in CAMERA_IDS}
             handles.enter_context(transport.serve_camera_infos(session, w, self._infos))
+            self._offer = None
+            if calibrating:
+                self._offer = handles.enter_context(
+                    CalibrationOffer(session, world_id=w, cameras=self._cameras, seed=config.seed)
+                )
             self._handles = handles.pop_all()
 
     def __enter__(self) -> WorldPublisher:
@@ -105,6 +115,8 @@ class WorldPublisher:
         w = self.config.world_id
         for cam, info in self._infos.items():
             self.session.put(keys.camera_info(w, cam), protocol.encode(info))
+        if self._offer is not None:
+            self._offer.put_task()
         self._put_true_calibrations()
 
     def _put_true_calibrations(self) -> None:
@@ -125,6 +137,11 @@ class WorldPublisher:
                 time_offset_s=rig.time_offset_s(cam),
             )
             self.session.put(keys.true_calibration(w, cam), protocol.encode(true))
+
+    @property
+    def cameras(self) -> RealCameras | None:
+        """The real cameras (None: ideal ones)."""
+        return self._cameras
 
     def render_cache_stats(self) -> dict[str, int]:
         """The still background's reuse, by whichever cameras render."""
@@ -222,6 +239,81 @@ class WorldPublisher:
         self.stats.stages.add("render", render_s)
         self.stats.stages.add("publish", time.perf_counter() - tick_started - render_s)
         return complete
+
+    # -- the calibration task ------------------------------------------------------------------
+
+    def publish_session_start(self, session: CalibrationSession) -> None:
+        """The calibration session's start (a ThrowEvent of throw 0 with the held ball's start as
+        its release point, at rest), the cameras set to follow the held ball."""
+        lab, held = self.lab, session.held
+        self._cameras.follow(held, throw_id=session.throw_id, pose_arm=lambda t: lab.set_joints(held.q_at(t)))
+        self._camera_throw = session.throw_id
+        self._put_true_calibrations()
+        x0, y0, z0 = session.ball_world.tolist()
+        self._session_params = dict(x0=x0, y0=y0, z0=z0, v0=0.0, theta=0.0, phi=0.0)
+        event = protocol.ThrowEvent(throw_id=session.throw_id, event="start", t_s=0.0, **self._session_params)
+        self._pub_event.put(protocol.encode(event))
+
+    def publish_session_tick(self, frame: int, session: CalibrationSession) -> None:
+        """Truth, the robot's reports since the last tick, then each camera's truth and image."""
+        w, throw_id, t_s = self.config.world_id, session.throw_id, session.t_s
+        tick_started, render_s = time.perf_counter(), 0.0
+        T_world_tool = session.T_world_tool()
+        truth = protocol.GroundTruth(
+            throw_id=throw_id, frame=frame, t_s=t_s, ball_world=session.ball_world, tcp_world=T_world_tool[:3, 3]
+        )
+        self._pub_truth.put(protocol.encode(truth))
+        counters = dict(commands_rejected=self.rejections.total(), commands_timed_out=self.stats.command_timeouts)
+        for report in session.take_reports():
+            state = protocol.RobotState(
+                throw_id=throw_id,
+                frame=frame,
+                t_s=report.t_s,
+                q_deg=report.q_deg,
+                T_world_tool=report.T_world_tool,
+                qd_deg_s=report.qd_deg_s,
+                command_frame=session.command_frame,
+                command_t_s=session.command_t_s,
+                on_time=session.on_time,
+                **counters,
+            )
+            self._pub_state.put(protocol.encode(state))
+        for cam in CAMERA_IDS:
+            started = time.perf_counter()
+            shot = self._cameras.render(cam, frame, t_s)
+            self.stats.render_s.append(time.perf_counter() - started)
+            render_s += self.stats.render_s[-1]
+            truth = protocol.CameraTruth(
+                world_id=w,
+                camera_id=cam,
+                throw_id=throw_id,
+                frame=frame,
+                t_exposure_s=shot.t_exposure_s,
+                in_view=shot.in_view,
+                uv=shot.uv,
+            )
+            self._pub_camera_truth[cam].put(protocol.encode(truth))
+            image = protocol.Image.from_pixels(
+                shot.pixels, world_id=w, camera_id=cam, throw_id=throw_id, frame=frame, t_s=shot.stamp_s
+            )
+            self.stats.published[(throw_id, frame)] = time.monotonic()
+            self._pub_image[cam].put(protocol.encode(image), attachment=pack_send_time())
+        self.stats.stages.add("render", render_s)
+        self.stats.stages.add("publish", time.perf_counter() - tick_started - render_s)
+
+    def publish_session_end(self, session: CalibrationSession, reason: str) -> None:
+        """The session's end event: ``reason`` ``calibration_done`` or ``session_limit``."""
+        event = protocol.ThrowEvent(
+            throw_id=session.throw_id,
+            event="end",
+            t_s=session.t_s,
+            reason=reason,
+            caught=False,
+            frames=session.frames,
+            **self._session_params,
+        )
+        self._pub_event.put(protocol.encode(event))
+        log.info("calibration session ended (%s) after %d frames, %.1f s", reason, session.frames, session.t_s)
 
     def publish_end(self, throw_id: int, outcome: ThrowResult, episode: Episode, **params) -> None:
         self._pub_event.put(protocol.encode(end_event(throw_id, outcome, **params)))

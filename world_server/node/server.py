@@ -23,12 +23,13 @@ from world_server.cell.throws import Throw
 from world_server.imaging.noise import FrameNoise
 from world_server.lab import Lab
 from world_server.node.command_intake import accept_command
-from world_server.node.config import WorldConfig
+from world_server.node.config import Task, WorldConfig
 from world_server.node.journal import joints_text, log_timing
 from world_server.node.publishing import WorldPublisher
 from world_server.node.run_stats import RunStats
 from world_server.node.timing import deadline_tick
 from world_server.robot.command_schedule import Command
+from world_server.task.calibration import ROBOT_STATE_HZ, TARGET_TOOL_M, CalibrationSession, mount_error_m
 from world_server.task.episode import Episode, ThrowResult
 
 __all__ = ["WorldServer", "run"]
@@ -240,6 +241,69 @@ class WorldServer:
             self._publisher.publish_end(throw_id, outcome, episode, **params)
         return outcome
 
+    # -- the calibration task ------------------------------------------------------------------
+
+    def run_session(self) -> str | None:
+        """Serve the calibration task's session until its controller leaves (``"calibration_done"``),
+        the session limit (``"session_limit"``) or a stop (``"stopped"``); None when no controller
+        (or awaited observer) came in time."""
+        if not self.wait_for_observer():
+            return None if not self.stop.is_set() else "stopped"
+        if not self.wait_for_controller():
+            return None if not self.stop.is_set() else "stopped"
+        cfg, stages = self.config, self.stats.stages
+        rig = self._publisher.cameras
+        session = CalibrationSession(
+            self.lab,
+            cfg.cell,
+            T_world_base=rig.T_world_base,
+            p_tool_ball=TARGET_TOOL_M + mount_error_m(cfg.cameras.cell_seed),
+            state_every=round(cfg.cell.rate_hz / ROBOT_STATE_HZ),
+        )
+        self._drain_answers()
+        self.stats.published, self.stats.answered = {}, set()
+        self.stats.first_start = time.perf_counter()
+        with stages.timed("publish"):
+            self._publisher.publish_session_start(session)
+        log.info("calibration session started (limit %.0f s of simulated time)", cfg.session_limit_s)
+        frames = int(cfg.session_limit_s * CAMERA_RATE_HZ)
+        wall_start, frame, reason = time.monotonic(), 0, None
+        while reason is None:
+            if self.stop.is_set():
+                reason = "stopped"
+            elif not self._controller_alive.is_set():
+                reason = "calibration_done"
+            elif frame >= frames:
+                reason = "session_limit"
+            if reason is not None:
+                break
+            stages.ticks += 1
+            stages.frames += 1
+            session.frames += 1
+            self._current = (session.throw_id, frame)
+            if cfg.clock is Clock.REALTIME:
+                self.stats.realtime.frame_started(time.monotonic() - (wall_start + frame / CAMERA_RATE_HZ))
+            self._publisher.publish_session_tick(frame, session)
+            if cfg.clock is Clock.LOCKSTEP:
+                session.schedule.expect(frame)
+            else:
+                self._take_latest(session, frame)
+            for _ in range(cfg.cell.steps_per_frame):
+                if cfg.clock is Clock.LOCKSTEP:
+                    with stages.timed("wait"):
+                        self._await_due(session)
+                with stages.timed("physics"):
+                    session.step()
+            frame += 1
+            if cfg.clock is Clock.REALTIME:
+                with stages.timed("wait"):
+                    self.stop.wait(max(0.0, wall_start + frame / CAMERA_RATE_HZ - time.monotonic()))
+        self.stats.last_end = time.perf_counter()
+        self.stats.commands_late += session.schedule.late
+        with stages.timed("publish"):
+            self._publisher.publish_session_end(session, reason)
+        return reason
+
     def _await_due(self, episode: Episode) -> None:
         """Lockstep: before simulating the next step, have every answer that takes effect there."""
         while (frame := episode.schedule.missing_before(episode.step_index)) is not None:
@@ -314,6 +378,8 @@ def run(
     """Serve ``throws``; return the process exit code. With ``stats_path``, the run's timing
     (``run_stats``) is written there as JSON at the end."""
     with zenoh.open(zenoh_config) as session, Lab(config.cell) as lab:
+        if config.task is Task.CALIBRATION:
+            return _serve_calibration(session, lab, config, stop, stats_path)
         with WorldServer(session, lab=lab, config=config, stop=stop) as server:
             # The set-up's objects live as long as the process: collections need not walk them again
             # (a full collection over them can hold a realtime frame back by tens of ms).
@@ -343,4 +409,27 @@ def run(
             server.stats.frames_dropped,
             render_ms,
         )
+    return 0
+
+
+def _serve_calibration(
+    session: zenoh.Session, lab: Lab, config: WorldConfig, stop: threading.Event, stats_path: Path | None
+) -> int:
+    with WorldServer(session, lab=lab, config=config, stop=stop) as server:
+        started = time.perf_counter()
+        reason = server.run_session()
+    stats = server.run_stats(0, time.perf_counter() - started)
+    log_timing(stats)
+    if stats_path is not None:
+        Path(stats_path).write_text(json.dumps(stats) + "\n")
+    if reason is None:
+        log.error("no controller (or awaited observer) within %.0f s", config.controller_timeout_s)
+        return 2
+    log.info(
+        "calibration done (%s): commands rejected %s, timed out %d; render median %.2f ms/frame",
+        reason,
+        server.rejections.counts() or 0,
+        server.stats.command_timeouts,
+        1e3 * np.median(server.stats.render_s) if server.stats.render_s else float("nan"),
+    )
     return 0

@@ -14,9 +14,8 @@ from world_server.cell.profile import CellConfig
 from world_server.cell.throws import Throw
 from world_server.lab import Lab
 from world_server.physics.drag import draw_drag_k
-from world_server.robot.command_schedule import Command, CommandSchedule, latency_steps
-from world_server.robot.interpolator import JointInterpolator
-from world_server.robot.servo import step_toward
+from world_server.robot.command_schedule import Command, CommandSchedule
+from world_server.task.arm_drive import ArmDrive
 from world_server.task.judge import GraspJudge, GraspVerdict, PlaneCrossing, find_crossing
 
 __all__ = ["REST_S", "Episode", "ThrowResult"]
@@ -74,16 +73,12 @@ class Episode:
             raise ValueError("the lab was built for another cell configuration")
         self.lab, self.cell, self.throw_id, self.throw = lab, cell, throw_id, throw
         self.max_flight_s = max_flight_s
-        self.schedule = CommandSchedule(cell.steps_per_frame, latency_steps(cell.latency_s, lab.dt_s))
         self.drag_k_per_m = draw_drag_k(seed, throw_id, cell.drag_spread) if cell.drag else None
         self.step_index = 0
         self.t_s = 0.0
         self.q_rad = cell.home_q_rad
         self.qd_rad_s = np.zeros(6)
-        self._target = cell.home_q_rad
-        self._interpolator = JointInterpolator(cell.limits, lab.dt_s, self.q_rad) if cell.interpolator else None
-        self.command_frame: int | None = None
-        self.command_t_s: float | None = None
+        self.drive = ArmDrive(cell, lab.dt_s, self.q_rad)
         self._close_at_s: float | None = None
         self._closing = False
         self.judge = GraspJudge() if cell.gripper else None
@@ -114,37 +109,36 @@ class Episode:
 
     @property
     def on_time(self) -> bool | None:
-        return None if self._interpolator is None else self._interpolator.on_time
+        return self.drive.on_time
 
     @property
     def degraded_plans(self) -> int:
         """Re-plans the interpolator could not time-synchronise (``JointInterpolator.degraded``)."""
-        return 0 if self._interpolator is None else self._interpolator.degraded
+        return self.drive.degraded_plans
+
+    @property
+    def schedule(self) -> CommandSchedule:
+        return self.drive.schedule
+
+    @property
+    def command_frame(self) -> int | None:
+        """The frame whose command the arm follows (None before the first)."""
+        return self.drive.command_frame
+
+    @property
+    def command_t_s(self) -> float | None:
+        """When that command took effect."""
+        return self.drive.command_t_s
 
     # -- commands ------------------------------------------------------------------------------
 
     def submit(self, command: Command) -> int:
         """Schedule a command received now (before step ``step_index``); returns its effect step."""
-        return self.schedule.add(command, self.step_index)
+        return self.drive.submit(command, self.step_index)
 
     def hold(self) -> None:
         """Stop the arm where it is (commands ceased or the controller left)."""
-        if self._interpolator is not None:
-            self._interpolator.hold()
-        else:
-            self._target = self.q_rad.copy()
-
-    def _apply(self, command: Command) -> None:
-        if command.q_rad is None:
-            return  # rejected: it answers its frame and changes nothing
-        if self._interpolator is not None:
-            duration = None if command.t_arrive_s is None else command.t_arrive_s - self.t_s
-            self._interpolator.set_target(command.q_rad, duration)
-        else:
-            self._target = command.q_rad
-        self.command_frame, self.command_t_s = command.frame, self.t_s
-        if not self._closing:
-            self._close_at_s = command.t_close_s
+        self.drive.hold(self.q_rad)
 
     # -- simulation ----------------------------------------------------------------------------
 
@@ -156,18 +150,14 @@ class Episode:
     def step(self) -> ThrowResult | None:
         """Simulate one physics step; the result once the throw has ended."""
         lab, cell = self.lab, self.cell
-        for command in self.schedule.due(self.step_index):
-            self._apply(command)
+        for command in self.drive.apply_due(self.step_index, self.t_s):
+            if not self._closing:
+                self._close_at_s = command.t_close_s
         if cell.gripper and not self._closing and self._close_at_s is not None and self.t_s >= self._close_at_s:
             lab.close_gripper()
             self._closing = True
         q = self.q_rad
-        if self._interpolator is not None:
-            self._interpolator.step()
-            q_next, qd_next = self._interpolator.q_rad, self._interpolator.qd_rad_s
-        else:
-            q_next = step_toward(q, self._target, cell.limits.velocity_rad_s, lab.dt_s)
-            qd_next = (q_next - q) / lab.dt_s
+        q_next, qd_next = self.drive.advance(q)
         still = cell.gripper and max(map(abs, qd_next.tolist())) < _STILL_RAD_S
         if still and (self._closing or self._close_at_s is None) and self._rest_steps >= round(REST_S / lab.dt_s):
             lab.step_at_rest()  # the arm's creep below _STILL_RAD_S is not simulated either
