@@ -66,3 +66,10 @@ def test_bad_values_exit_2_with_one_line_before_any_session(argv, message, capsy
     assert cli([*argv, "--listen", "tcp/256.0.0.1:1"]) == 2
     err = capsys.readouterr().err.strip()
     assert err == f"world-server: {message}" or (err.startswith(f"world-server: {message}") and "\n" not in err)
+
+
+def test_the_calibration_task_without_real_cameras_is_refused(capsys):
+    assert cli(["--task", "calibration"]) == 2
+    assert "the calibration task needs real cameras (--cameras real)" in capsys.readouterr().err
+    assert cli(["--task", "calibration", "--cameras", "real", "--session-limit", "-1"]) == 2
+    assert "session_limit_s must be a finite number > 0" in capsys.readouterr().err
