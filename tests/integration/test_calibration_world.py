@@ -78,6 +78,8 @@ def test_a_calibration_world_serves_its_views_and_a_session_and_a_catcher_exits_
                 replies = list(session.get(keys.board_view(world_id, cam, number), timeout=10))
                 assert [r.ok for r in replies] == [None]
                 assert replies[0].err.payload.to_bytes().startswith(message)
+            replies = list(session.get(f"catch/{world_id}/calibration/board/cam2/*", timeout=10))
+            assert [r.err.payload.to_bytes().startswith(b"ask for one board view") for r in replies] == [True]
 
             images = session.declare_subscriber(keys.camera_images(world_id), zenoh.handlers.FifoChannel(256))
             states = session.declare_subscriber(keys.robot_state(world_id), zenoh.handlers.FifoChannel(4096))

@@ -68,6 +68,7 @@ class WorldPublisher:
         if calibrating:
             self._nominal["task"] = config.task.value
         self._camera_throw = None
+        self._session_params: dict[str, float] = {}  # the calibration session's start, for its end event
         self._infos = {
             cam: protocol.CameraInfo(
                 world_id=w,
