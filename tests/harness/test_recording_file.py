@@ -196,7 +196,7 @@ def _mcap_with_one_channel(
         (lambda p: (p.write_text("hello, this is text\n"), p)[1], "not an MCAP file (starts with b'hello, t')"),
         (
             lambda p: _mcap_with_one_channel(p, schema_name="foo.Bar"),
-            "channel 'catch/x/truth': unknown schema 'foo.Bar' (known: catchlab.CameraInfo, ",
+            "channel 'catch/x/truth': unknown schema 'foo.Bar' (known: catchlab.CalibrationTask, catchlab.CameraInfo, ",
         ),
         (
             lambda p: _mcap_with_one_channel(p, message_encoding="json"),
