@@ -15,6 +15,9 @@ __all__ = ["BoardViews"]
 
 _POSE_STREAM = 23  # the views' poses, per camera of a cell (seeded by the cell seed)
 _NOISE_STREAM = 24  # each view's sensor noise, seeded by the run seed
+# The farthest view shows a square this wide: narrower, the sensor's mosaic and noise cost the
+# markers (cam2, f ~ 460 px, lost most views beyond 1 m); the nearest is a third of that distance.
+_FAR_SQUARE_PX = 21.0
 
 
 class BoardViews:
@@ -75,7 +78,10 @@ class BoardViews:
             index = CAMERA_IDS.index(camera_id)
             seed = int(np.random.SeedSequence([_POSE_STREAM, self.cell_seed, index]).generate_state(1)[0])
             K, dist = self.K[camera_id], self.dist_coeffs[camera_id]
-            self._poses[camera_id] = board_poses(self.board, K, dist, CAMERA_SIZE, self.views, seed)
+            far_m = float(K[0, 0]) * self.board.getSquareLength() / _FAR_SQUARE_PX
+            self._poses[camera_id] = board_poses(
+                self.board, K, dist, CAMERA_SIZE, self.views, seed, distance_m=(far_m / 3.0, far_m)
+            )
         return self._poses[camera_id]
 
     def image(self, camera_id: str, view: int) -> np.ndarray:
