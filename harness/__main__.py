@@ -18,6 +18,7 @@ from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode
 
 from . import options
+from .calibration import NOMINAL, TRUTH
 from .compare import CATCHER, THESIS_PIPELINE, VARIED, CompareSettings, Condition, Pipeline, compare, conditions
 from .net.pki import DEFAULT_DAYS, DEFAULT_HOSTS
 from .settings import (
@@ -153,6 +154,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             noise_px=args.noise_levels,
             drops=args.drop_levels,
             cameras=args.camera_modes,
+            calibrations=args.calibrations,
         )
         run = options.run_settings(args, cameras=CompareSettings.run_cameras(cells))
         settings = CompareSettings(run, cells, tuple(args.pipelines), report=args.report)
@@ -281,6 +283,7 @@ def _parser() -> argparse.ArgumentParser:
     run = commands.add_parser("run", help="run throws with the world and controller on loopback")
     options.add_run_options(run)
     options.add_passed(run)
+    options.add_calibration_option(run)
     run.add_argument("--report", type=Path, metavar="FILE.json")
     run.add_argument("--plots", type=Path, metavar="DIR")
     run.add_argument("--record", type=Path, metavar="FILE.mcap", help="also record the run's traffic")
@@ -290,6 +293,7 @@ def _parser() -> argparse.ArgumentParser:
     sweep = commands.add_parser("sweep", help="catch rate and miss against a noise level")
     options.add_run_options(sweep)
     options.add_passed(sweep, skip=tuple(k.value for k in NoiseKind))
+    options.add_calibration_option(sweep)
     levels = sweep.add_mutually_exclusive_group(required=True)
     for kind in NoiseKind:
         how = dict((f.name, h) for f, h in passed_fields(RunSettings))[kind.value]
@@ -312,6 +316,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     grid.add_argument("--drop-frames", dest="drop_levels", type=_levels, default=drops, metavar="P,..", help="(0,0.2)")
     grid.add_argument("--cameras", dest="camera_modes", type=_names(CameraMode), default=[CameraMode.IDEAL])
+    grid.add_argument(
+        "--calibrations",
+        type=lambda text: [part.strip() for part in text.split(",") if part.strip()],
+        default=[NOMINAL],
+        metavar="C,..",
+        help=f"what the controller catches with: {NOMINAL}, {TRUTH} (real cameras only) or calibration files "
+        f"({NOMINAL})",
+    )
     cmp.add_argument(
         "--pipelines",
         type=_pipelines,

@@ -19,6 +19,7 @@ from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode
 
+from .calibration import NOMINAL, TRUTH
 from .camera_settings import CAMERA_PARTS
 from .evaluation import evaluate
 from .rundata import ThrowRecord
@@ -40,7 +41,7 @@ __all__ = [
 ]
 
 # The RunSettings fields each cell sets itself (condition and pipeline): not options of the comparison.
-VARIED = ("profile", "window", "centroid_noise_px", "drop_frames", "estimator", "planner", "cameras")
+VARIED = ("profile", "window", "centroid_noise_px", "drop_frames", "estimator", "planner", "cameras", "calibration")
 # Bins of the time left, at a prediction's frame, until the ball crosses the catch plane (s).
 TIME_TO_CATCH_EDGES_S = (0.0, 0.1, 0.2, 0.3, 0.4, math.inf)
 
@@ -81,12 +82,15 @@ class Condition:
     centroid_noise_px: float = 0.0
     drop_frames: float = 0.0
     cameras: CameraMode = CameraMode.IDEAL
+    calibration: str = NOMINAL  # harness.calibration: nominal, truth or a file's path
 
     @property
     def label(self) -> str:
         parts = [self.profile.value, self.window.value]
         if self.cameras is not CameraMode.IDEAL:
             parts.append(f"{self.cameras.value} cameras")
+        if self.calibration != NOMINAL:
+            parts.append(f"{self.calibration} calibration")
         if self.centroid_noise_px:
             parts.append(f"{self.centroid_noise_px:g} px")
         if self.drop_frames:
@@ -101,11 +105,17 @@ def conditions(
     noise_px: Sequence[float],
     drops: Sequence[float],
     cameras: Sequence[CameraMode] = (CameraMode.IDEAL,),
+    calibrations: Sequence[str] = (NOMINAL,),
 ) -> tuple[Condition, ...]:
-    """Every combination, cameras by cameras, profile by profile, window by window, then noise, then
-    frame loss."""
-    grid = itertools.product(cameras, profiles, windows, noise_px, drops)
-    return tuple(Condition(p, w, float(n), float(d), c) for c, p, w, n, d in grid)
+    """Every combination, cameras by cameras, calibration by calibration, profile by profile, window
+    by window, then noise, then frame loss; but ideal cameras with the truth (their camera info is
+    the truth: nominal covers it)."""
+    grid = itertools.product(cameras, calibrations, profiles, windows, noise_px, drops)
+    return tuple(
+        Condition(p, w, float(n), float(d), c, k)
+        for c, k, p, w, n, d in grid
+        if not (c is CameraMode.IDEAL and k == TRUTH)
+    )
 
 
 @dataclass(frozen=True)
@@ -146,6 +156,7 @@ class CompareSettings:
             self.run,
             **parts,
             cameras=condition.cameras,
+            calibration=condition.calibration,
             profile=condition.profile,
             window=condition.window,
             centroid_noise_px=condition.centroid_noise_px,
@@ -171,6 +182,7 @@ class Cell:
             "centroid_noise_px": c.centroid_noise_px,
             "drop_frames": c.drop_frames,
             "cameras": c.cameras.value,
+            "calibration": c.calibration,
         }
         return {"condition": condition, "pipeline": self.pipeline.name, **self.figures}
 

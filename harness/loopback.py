@@ -20,6 +20,7 @@ import zenoh
 import protocol
 from protocol import keys, transport
 
+from .calibration import check_calibration_file, controller_calibration
 from .processes import loopback_endpoint, start_module, stop, tail
 from .rundata import KEEP_IMAGE_FRAME, RunData, ThrowRecord
 from .settings import CONTROLLER, WORLD, RunSettings
@@ -56,6 +57,7 @@ def run_loopback(
     removed after a run that completed and kept, named in the error, after one that failed.
     """
     expected = settings.expected_throws
+    check_calibration_file(settings.calibration)
     if settings.log_dir is not None:
         return _run(settings, expected=expected, log_dir=Path(settings.log_dir), on_throw=on_throw, cancel=cancel)
     log_dir = Path(tempfile.mkdtemp(prefix="catchlab-"))
@@ -80,6 +82,10 @@ def _run(
     data = RunData(settings=settings.report_settings())
     started_wall = time.monotonic()
     stats_path = log_dir / "world-stats.json"
+    world_options = settings.process_args(WORLD)
+    # The calibration first, so a --controller-arg given to the run still wins.
+    calibration = controller_calibration(settings.calibration, world_options, log_dir)
+    controller_options = [*calibration, *settings.process_args(CONTROLLER)]
     # The world and the controller start together (their start-up is most of a short run's time);
     # the world waits for the controller and for this harness's observer token before its first
     # throw, and the peers that connect to it before it listens retry every few ms.
@@ -88,7 +94,7 @@ def _run(
         "world_server",
         *world_args,
         *("--stats-file", str(stats_path)),
-        *settings.process_args(WORLD),
+        *world_options,
         log_path=log_dir / "world.log",
     )
     processes = {"world server": (world, log_dir / "world.log")}
@@ -96,7 +102,7 @@ def _run(
         to_world = endpoint + _PROMPT_RETRY
         controller = start_module(
             "vision_controller",
-            *("--world", world_id, "--connect", to_world, *settings.process_args(CONTROLLER)),
+            *("--world", world_id, "--connect", to_world, *controller_options),
             log_path=log_dir / "controller.log",
         )
         processes["vision controller"] = (controller, log_dir / "controller.log")
@@ -108,8 +114,8 @@ def _run(
                 from .mcap.recorder import Recorder
 
                 started_with = {
-                    keys.ROLE_WORLD: [*settings.throw_args(), *settings.process_args(WORLD)],
-                    keys.ROLE_CONTROLLER: settings.process_args(CONTROLLER),
+                    keys.ROLE_WORLD: [*settings.throw_args(), *world_options],
+                    keys.ROLE_CONTROLLER: controller_options,
                 }
                 recorder = Recorder(settings.record, session, world_id, settings=data.settings, options=started_with)
                 stack.enter_context(recorder)

@@ -9,9 +9,10 @@ import dataclasses
 import enum
 from pathlib import Path
 
+from .calibration import NOMINAL, TRUTH
 from .settings import Passed, RunSettings, passed_fields
 
-__all__ = ["add_passed", "add_passed_option", "add_run_options", "default", "run_settings"]
+__all__ = ["add_calibration_option", "add_passed", "add_passed_option", "add_run_options", "default", "run_settings"]
 
 
 def default(cls: type, name: str):
@@ -88,8 +89,21 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_calibration_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--calibration",
+        default=default(RunSettings, "calibration"),
+        metavar=f"{NOMINAL}|{TRUTH}|FILE",
+        help=f"what the controller catches with: {NOMINAL}, the world's camera info; {TRUTH}, the real "
+        "cameras' truth written to a calibration file (for comparisons only); or a calibration file "
+        f"(docs/calibration.md) (default: {default(RunSettings, 'calibration')})",
+    )
+
+
 def run_settings(args: argparse.Namespace, **overrides) -> RunSettings:
     values = {f.name: getattr(args, f.name) for f, _ in passed_fields(RunSettings) if hasattr(args, f.name)}
+    if hasattr(args, "calibration"):
+        values["calibration"] = args.calibration
     return RunSettings(
         throws=args.throws,
         seed=args.seed,

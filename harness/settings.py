@@ -17,6 +17,7 @@ from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode, ShutterMode, Switch
 
+from .calibration import NOMINAL, check_calibration
 from .camera_settings import CAMERA_PARTS, check_camera_settings
 from .view.settings import ViewOutput
 
@@ -101,6 +102,9 @@ class RunSettings:
     Throws: ``throws`` seeded ones (``seed``) or, if given, those of ``throws_file``. The
     ``passed`` fields go to the processes as their options; ``world_args`` and
     ``controller_args`` are more options handed over as they are (last, so they win).
+    ``calibration``: what the controller catches with (harness.calibration): ``"nominal"`` (the
+    world's camera info), ``"truth"`` (the real cameras' truth, written to a file for it) or a
+    calibration file's path.
     Outputs: the report (``report``, JSON), the figures (``plots``, a directory), a recording
     of the traffic (``record``, MCAP) and a live view in Rerun (``view``, harness.view); None
     makes none.
@@ -185,6 +189,7 @@ class RunSettings:
     distractors: Switch | None = passed("--distractors", None, to=WORLD, help="real cameras: clutter", kind=Switch)
     cell_seed: int | None = passed("--cell-seed", None, to=WORLD, help="real cameras", metavar="N", kind=int)
     exposure_ms: float | None = passed("--exposure-ms", None, to=WORLD, help="real cameras", metavar="MS", kind=float)
+    calibration: str = NOMINAL
     world_id: str = "lab"
     log_dir: Path | None = None
     world_args: tuple[str, ...] = ()
@@ -206,6 +211,7 @@ class RunSettings:
                 raise ValueError(f"{f.name}: expected a {kind.__name__}, got {getattr(self, f.name)!r}")
         keys.check_chunk(self.world_id, "world id")
         check_camera_settings(self)
+        check_calibration(self.calibration, real_cameras=self.cameras is CameraMode.REAL)
         if self.throws_file is None and self.throws < 1:
             raise ValueError(f"throws: expected at least 1, got {self.throws}")
         if not self.stall_timeout_s > 0:
@@ -324,6 +330,7 @@ class RunSettings:
                 continue  # an ideal-camera run's settings stay as they were before real cameras
             settings[f.name] = _report_value(getattr(self, f.name))
         settings["estimator"], settings["planner"] = self.run_estimator.value, self.run_planner.value  # those used
+        settings["calibration"] = self.calibration
         return settings
 
 

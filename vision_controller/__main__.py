@@ -7,6 +7,7 @@ import dataclasses
 import enum
 import logging
 import sys
+from pathlib import Path
 
 import zenoh
 
@@ -123,6 +124,13 @@ def _parser() -> argparse.ArgumentParser:
         metavar="S",
         help=f"seconds to wait for the world's camera calibration (default: {defaults.calibration_timeout_s:g})",
     )
+    parser.add_argument(
+        "--calibration",
+        type=Path,
+        metavar="FILE",
+        help="the cell's calibration file (docs/calibration.md): measured cameras, lenses undistorted, "
+        "exposure times corrected (default: the world's camera info as it says, nominal in a real cell)",
+    )
     add_pipeline_arguments(parser)
     parser.add_argument("--log-level", type=str.upper, choices=transport.LOG_LEVELS, default="INFO")
     transport.add_zenoh_arguments(parser, default_listen=None, default_connect=[transport.DEFAULT_ENDPOINT])
@@ -150,7 +158,10 @@ def cli(argv: list[str] | None = None) -> int:
     try:
         zenoh_config = transport.config_from_args(args)
         config = ControllerConfig(
-            world_id=args.world, calibration_timeout_s=args.calibration_timeout, pipeline=pipeline_from_args(args)
+            world_id=args.world,
+            calibration_timeout_s=args.calibration_timeout,
+            pipeline=pipeline_from_args(args),
+            calibration=args.calibration,
         )
     except ValueError as exc:
         print(f"vision-controller: {exc}", file=sys.stderr)

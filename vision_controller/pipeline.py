@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
@@ -15,6 +15,7 @@ from vision_controller.arm.grasp import close_time
 from vision_controller.arm.ik_selection import solve
 from vision_controller.arm.model import GRIPPER, grasp_pose_world
 from vision_controller.arm.motion import CommandedMotion
+from vision_controller.cameras.rig import CameraCorrection
 from vision_controller.cameras.triangulation import StereoPair
 from vision_controller.config import Estimator, Planner, PlannerConfig
 from vision_controller.estimation.drag_fit import DragEstimate, DragPrior, identify_with_drag
@@ -41,20 +42,29 @@ def timed(timings: dict[str, float], stage: str) -> Iterator[None]:
 
 @dataclass(frozen=True)
 class Detected:
-    """One camera's image searched: what the tracker found, and the seconds it took."""
+    """One camera's image searched: what the tracker found (raw image pixels), and the seconds it
+    took; ``t_s`` when the image was exposed and ``uv`` the ball's centre undistorted (None: not
+    found), as the camera's calibration corrects them (the stamp and the raw centre without one)."""
 
     tracked: Tracked
     seconds: float
+    t_s: float
+    uv: np.ndarray | None
 
 
 @dataclass(frozen=True)
 class StereoRig:
-    """The two cameras the controller triangulates from, by camera id (``a`` and ``b`` of eq. 12)."""
+    """The two cameras the controller triangulates from, by camera id (``a`` and ``b`` of eq. 12).
+
+    ``corrections``: by camera id, how a calibration file corrects that camera's detections before
+    they meet its ``P`` (undistortion, exposure time); a camera without one is taken as it comes.
+    """
 
     camera_a: str
     camera_b: str
     P_a: np.ndarray
     P_b: np.ndarray
+    corrections: Mapping[str, CameraCorrection] = field(default_factory=dict)
     pair: StereoPair = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -117,16 +127,27 @@ class CatchPlanner:
         timings: dict[str, float] = {}
         with timed(timings, "segmentation"):
             tracked = self._tracker.detect(camera_id, t_s, pixels)
-        return Detected(tracked, timings["segmentation"])
+        uv = None if tracked.detection is None else tracked.detection.uv
+        correction = self.rig.corrections.get(camera_id)
+        if correction is None:
+            return Detected(tracked, timings["segmentation"], float(t_s), uv)
+        return Detected(
+            tracked,
+            timings["segmentation"],
+            correction.exposure_time_s(t_s),
+            None if uv is None else correction.undistort(uv),
+        )
 
     def step_found(self, t_s: float, found: dict[str, Detected], *, latency_s: float | None = None) -> Decision:
-        """``step`` from the pair's images already searched by ``detect`` (camera id -> what it found)."""
+        """``step`` from the pair's images already searched by ``detect`` (camera id -> what it
+        found): each camera's observation at its own exposure time, a triangulated sample at ``t_s``."""
         cameras = [cam for cam in (self.rig.camera_a, self.rig.camera_b) if cam in found]
         timings = {"segmentation": sum(found[cam].seconds for cam in cameras)}
         with timed(timings, "frame_pair"):
             uv = {cam: found[cam].tracked.detection.uv for cam in cameras if found[cam].tracked.detection is not None}
+            seen = {cam: (found[cam].t_s, found[cam].uv) for cam in uv}
             window = {cam: found[cam].tracked.windowed for cam in cameras}
-            decision = replace(self._plan(t_s, uv, timings, latency_s), window=window)
+            decision = replace(self._plan(t_s, uv, timings, latency_s, seen=seen), window=window)
         timings["frame_pair"] += timings["segmentation"]
         self.timings = timings
         return decision
@@ -147,15 +168,23 @@ class CatchPlanner:
         self.timings = timings
         return decision
 
-    def _plan(self, t_s: float, uv: dict, timings: dict, latency_s: float | None = None) -> Decision:
+    def _plan(
+        self, t_s: float, uv: dict, timings: dict, latency_s: float | None = None, *, seen: dict | None = None
+    ) -> Decision:
+        """``uv``: the centroids in the images (the decision's); ``seen``: camera id -> (exposure
+        time, centroid undistorted) for the math, by default ``(t_s, uv)``."""
         cfg, rig = self.config, self.rig
+        if seen is None:
+            seen = {cam: (t_s, c) for cam, c in uv.items()}
         for cam, P in ((rig.camera_a, rig.P_a), (rig.camera_b, rig.P_b)):
-            if cam in uv:
-                self._observations.append((float(t_s), P, uv[cam]))
+            # An image exposed before the release (t = 0) saw the ball still in the hand, not in flight.
+            if cam in seen and seen[cam][0] >= 0.0:
+                t_cam, uv_cam = seen[cam]
+                self._observations.append((float(t_cam), P, uv_cam))
         p_world = None
-        if rig.camera_a in uv and rig.camera_b in uv:
+        if rig.camera_a in seen and rig.camera_b in seen:
             with timed(timings, "triangulation"):
-                p_world = rig.pair.triangulate(uv[rig.camera_a], uv[rig.camera_b])
+                p_world = rig.pair.triangulate(seen[rig.camera_a][1], seen[rig.camera_b][1])
             if p_world is not None:
                 self._t.append(float(t_s))
                 self._p.append(p_world)

@@ -1,9 +1,13 @@
 """vision-controller's options and settings: the profiles, the options over them, one-line errors before any network."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from vision_controller.__main__ import _parser, cli, pipeline_from_args
+from vision_controller.cameras.calibration_file import CellCalibration
 from vision_controller.config import (
     READY_Q_DEG,
     REAL_CELL_LATENCY_S,
@@ -18,6 +22,7 @@ from vision_controller.config import (
     pipeline_for,
 )
 from vision_controller.node.config import ControllerConfig
+from vision_controller.node.controller_info import controller_info
 
 
 @pytest.mark.parametrize(
@@ -101,3 +106,21 @@ def test_the_real_profile_is_the_real_cell_the_world_simulates():
     np.testing.assert_array_equal(real.ready_q_deg, cell.home_q_deg)  # to the bit
     np.testing.assert_array_equal(REAL_CELL_READY_Q_DEG, HOME_Q_DEG[cell.window])
     assert real.latency_s == REAL_CELL_LATENCY_S == REAL_LATENCY_S == cell.latency_s
+
+
+def test_a_missing_or_malformed_calibration_file_exits_2_before_any_network(tmp_path, caplog):
+    missing = tmp_path / "none.yaml"
+    assert cli(["--calibration", str(missing), "--calibration-timeout", "0.1"]) == 2
+    assert f"{missing}: no such calibration file" in caplog.text
+    malformed = tmp_path / "cell.yaml"
+    malformed.write_text("version: 1\ndate: '2026-12-22'\ncameras: [{camera_name: cam2}]\n")
+    assert cli(["--calibration", str(malformed), "--calibration-timeout", "0.1"]) == 2
+    assert f"{malformed}: Object missing required field" in caplog.text
+
+
+def test_the_controller_info_says_which_calibration_ran():
+    assert json.loads(controller_info(ControllerConfig()).settings_json)["calibration"] == "nominal"
+    config = ControllerConfig(calibration=Path("cell.yaml"))
+    calibration = CellCalibration((), "2026-12-22T03:00:00+00:00")
+    settings = json.loads(controller_info(config, calibration).settings_json)
+    assert settings["calibration"] == {"path": "cell.yaml", "date": "2026-12-22T03:00:00+00:00"}

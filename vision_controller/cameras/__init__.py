@@ -35,6 +35,9 @@ from .intrinsics import (
 )
 from .time_offset import MIN_FRAMES, TimeOffsetResult, estimate_time_offset
 
+# the calibrated rig: the file's cameras in the controller's world, their detections corrected
+from .rig import CalibratedCamera, CameraCorrection, calibrated_cameras
+
 # stereo triangulation of the ball's centre
 from .triangulation import StereoPair, triangulate
 
@@ -74,4 +77,7 @@ __all__ = [
     "camera_error",
     "catch_region_error",
     "distortion_error_px",
+    "CalibratedCamera",
+    "CameraCorrection",
+    "calibrated_cameras",
 ]

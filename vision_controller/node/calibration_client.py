@@ -1,9 +1,11 @@
-"""The cameras' calibration from the world, taken only where every reply agrees, and the stereo rig."""
+"""The cameras' calibration from the world, taken only where every reply agrees, and the stereo rig
+(from it, or from the cell's calibration file)."""
 
 from __future__ import annotations
 
 import time
 
+import numpy as np
 import zenoh
 
 import protocol
@@ -12,14 +14,30 @@ from protocol.checks import agreed_calibration, check_key_ids
 from protocol.conventions import CAMERA_IDS, projection
 from protocol.fields import Rejection
 from protocol.guard import Rejections
+from vision_controller.cameras.calibration_file import CellCalibration
+from vision_controller.cameras.rig import calibrated_cameras
 from vision_controller.pipeline import StereoRig
 
 __all__ = ["fetch_calibration", "rig_from"]
 
 
-def rig_from(infos: dict[str, protocol.CameraInfo]) -> StereoRig:
-    a, b = (infos[cam] for cam in CAMERA_IDS)
-    return StereoRig(a.camera_id, b.camera_id, projection(a.K, a.T_world_camera), projection(b.K, b.T_world_camera))
+def rig_from(
+    infos: dict[str, protocol.CameraInfo],
+    calibration: CellCalibration | None = None,
+    *,
+    T_world_base: np.ndarray | None = None,
+) -> StereoRig:
+    """The rig of the world's cameras ``infos``: as they say, or as ``calibration`` measured them,
+    placed by the controller's ``T_world_base`` (CalibrationFileError if it does not fit ``infos``)."""
+    if calibration is None:
+        a, b = (infos[cam] for cam in CAMERA_IDS)
+        return StereoRig(
+            a.camera_id, b.camera_id, projection(a.K, a.T_world_camera), projection(b.K, b.T_world_camera)
+        )
+    sizes = {cam: (info.width, info.height) for cam, info in infos.items()}
+    cameras = calibrated_cameras(calibration, T_world_base=T_world_base, sizes=sizes)
+    a, b = (cameras[cam] for cam in CAMERA_IDS)
+    return StereoRig(a.camera_id, b.camera_id, a.P, b.P, {cam: c.correction for cam, c in cameras.items()})
 
 
 def fetch_calibration(

@@ -19,6 +19,7 @@ from protocol.checks import check_frame_elapsed, check_frame_time, check_image_s
 from protocol.conventions import CAMERA_IDS, CAMERA_RATE_HZ
 from protocol.fields import Rejection
 from protocol.guard import RateLimitedLog, Rejections
+from vision_controller.cameras.calibration_file import CalibrationFileError, CellCalibration, read_calibration
 from vision_controller.config import Learning, Planner
 from vision_controller.node.calibration_client import fetch_calibration, rig_from
 from vision_controller.node.config import ControllerConfig
@@ -54,6 +55,7 @@ class VisionController:
         *,
         infos: dict[str, protocol.CameraInfo],
         rejections: Rejections,
+        calibration: CellCalibration | None = None,
     ):
         self.session = session
         self.config = config
@@ -62,7 +64,8 @@ class VisionController:
         self.planner = CatchPlanner(rig, pipeline)
         self.times = StageTimes()
         self.rejections = rejections
-        self._infos = infos  # the calibration the rig was built from: images must match its sizes
+        self._infos = infos  # the world's calibration: images must match its sizes
+        self._calibration = calibration  # the file's, which the rig was built from if given
         # Pairs waiting for their other half: each image searched as it came (while the world
         # renders the other camera's), camera id -> (image, what was found).
         self._pending: dict[tuple[int, int], dict[str, tuple[protocol.Image, Detected]]] = {}
@@ -85,7 +88,7 @@ class VisionController:
             self.intake = stack.enter_context(
                 Intake(session, w, rejections, self._check_image, robot_states=self._uses_state)
             )
-            stack.enter_context(serve_controller_info(session, config))
+            stack.enter_context(serve_controller_info(session, config, calibration))
             # Declared last: a world that sees the token may rely on the subscriptions above.
             stack.enter_context(session.liveliness().declare_token(keys.liveliness(w, keys.ROLE_CONTROLLER)))
             self._resources = stack.pop_all()
@@ -148,8 +151,11 @@ class VisionController:
             if infos is None:
                 log.error("world is back but sent no calibration; keeping the previous one")
             else:
-                self.planner.rig = rig_from(infos)
-                self._infos = infos
+                try:
+                    self.planner.rig = _rig(infos, self._calibration, self.config)
+                    self._infos = infos
+                except CalibrationFileError as exc:
+                    log.error("world is back with other cameras: %s; keeping the previous ones", exc)
             self._world_lost = False
             log.info("world back: starting afresh")
         if alive:
@@ -313,9 +319,23 @@ class VisionController:
         self._outbox.publish(throw_id, frame, t_s, decision, self.planner.timings)
 
 
+def _rig(
+    infos: dict[str, protocol.CameraInfo], calibration: CellCalibration | None, config: ControllerConfig
+) -> StereoRig:
+    """The rig from the file's cameras (placed by the arm model's base pose) or the world's."""
+    return rig_from(infos, calibration, T_world_base=config.pipeline.arm.T_world_base)
+
+
 def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Event) -> int:
-    """Serve one world until stopped; return the process exit code."""
+    """Serve one world until stopped; return the process exit code (2: no usable calibration)."""
     rejections = Rejections(RateLimitedLog(log))
+    calibration = None
+    if config.calibration is not None:
+        try:
+            calibration = read_calibration(config.calibration)
+        except CalibrationFileError as exc:
+            log.error("%s", exc)
+            return 2
     with zenoh.open(zenoh_config) as session:
         log.info("fetching calibration of %s from world %r", ", ".join(CAMERA_IDS), config.world_id)
         infos = fetch_calibration(
@@ -326,7 +346,18 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
                 "no camera calibration from world %r within %.0f s", config.world_id, config.calibration_timeout_s
             )
             return 2
-        with VisionController(session, rig_from(infos), config, stop, infos=infos, rejections=rejections) as controller:
+        try:
+            rig = _rig(infos, calibration, config)
+        except CalibrationFileError as exc:
+            log.error("%s: %s", config.calibration, exc)
+            return 2
+        if calibration is not None:
+            log.info("catching with the calibration %s of %s", config.calibration, calibration.date)
+        elif any(info.nominal for info in infos.values()):
+            log.warning("catching with nominal calibration: the world's drawing and datasheet values (no --calibration)")
+        with VisionController(
+            session, rig, config, stop, infos=infos, rejections=rejections, calibration=calibration
+        ) as controller:
             gc.freeze()  # the set-up's objects stay: later collections need not walk them again
             log.info("ready")
             try:

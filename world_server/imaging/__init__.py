@@ -44,8 +44,14 @@ from .sensor import SensorConfig, ShotNoise, demosaic, expose, mosaic, sensor_im
 # free-running shutters and the host's stamps
 from .shutter import CameraClock, ShutterConfig, draw_clocks, stamp_rng
 
+# the real cameras' truth (K, pose, lens, delay) without rendering, for comparisons
+from .true_cameras import CellTruth, TrueCamera, cell_truth
+
 __all__ = [
     "BallPath",
+    "CellTruth",
+    "TrueCamera",
+    "cell_truth",
     "DEFAULT_EXPOSURE_S",
     "CameraMode",
     "CameraModelConfig",

@@ -1,0 +1,94 @@
+"""The calibration a run's controller catches with: nominal, the world's truth written to a file of
+the calibration format, or a file; checked before any process starts; compare's calibration dimension."""
+
+import numpy as np
+import pytest
+
+from harness.calibration import (
+    TRUTH_FILE,
+    check_calibration_file,
+    controller_calibration,
+    true_calibration,
+    world_cameras,
+)
+from harness.compare import CompareSettings, conditions
+from harness.settings import WORLD, RunSettings
+from vision_controller.cameras.calibration_file import CalibrationFileError, read_calibration
+from world_server.cell.as_built import build_cell
+from world_server.cell.layout import CAMERA_IDS, CAMERA_SIZE
+from world_server.cell.profile import Profile
+from world_server.cell.throws import Window
+from world_server.imaging.camera_model import CameraMode, CameraModelConfig, ShutterMode
+from world_server.imaging.shutter import ShutterConfig, draw_clocks
+
+
+def test_the_truth_file_holds_the_built_cameras_relative_to_the_true_base():
+    calibration = true_calibration(CameraModelConfig(mode=CameraMode.REAL, cell_seed=3))
+    cell = build_cell(3)
+    clocks = draw_clocks(ShutterConfig(), run_seed=11, cell_seed=3)
+    for cam in CAMERA_IDS:
+        c = calibration.camera(cam)
+        model = c.model()
+        np.testing.assert_allclose(cell.T_world_base @ model.T_base_camera, cell.T_world_camera[cam], atol=1e-12)
+        np.testing.assert_array_equal(model.K, cell.K[cam])
+        np.testing.assert_array_equal(model.dist, cell.dist_coeffs[cam])
+        assert c.time_offset_s == clocks[cam].delay_s  # the cell's delay, whatever the run's seed
+        assert (c.image_width, c.image_height) == CAMERA_SIZE
+
+
+def test_synced_shutters_have_no_time_offset():
+    calibration = true_calibration(CameraModelConfig(mode=CameraMode.REAL, shutters=ShutterMode.SYNCED))
+    assert [c.time_offset_s for c in calibration.cameras] == [0.0, 0.0]
+
+
+def test_the_worlds_cameras_are_read_from_its_options():
+    settings = RunSettings(cameras=CameraMode.REAL, shutters=ShutterMode.SYNCED, cell_seed=3, calibration="truth")
+    cameras = world_cameras(settings.process_args(WORLD))
+    assert cameras == CameraModelConfig(mode=CameraMode.REAL, shutters=ShutterMode.SYNCED, cell_seed=3)
+
+
+def test_the_controller_gets_the_file_it_catches_with(tmp_path, monkeypatch):
+    assert controller_calibration("nominal", [], tmp_path) == []
+    args = controller_calibration("truth", ["--cameras", "real", "--cell-seed", "2"], tmp_path)
+    assert args == ["--calibration", str((tmp_path / TRUTH_FILE).resolve())]
+    written = read_calibration(args[1])
+    expected = true_calibration(CameraModelConfig(mode=CameraMode.REAL, cell_seed=2))
+    assert written.cameras == expected.cameras
+    monkeypatch.chdir(tmp_path)  # a file is handed over by its full path: the controller runs elsewhere
+    assert controller_calibration("cell.yaml", [], tmp_path) == ["--calibration", str(tmp_path.resolve() / "cell.yaml")]
+
+
+def test_a_bad_calibration_is_refused_before_any_process_starts(tmp_path):
+    with pytest.raises(ValueError, match="calibration truth: needs cameras real"):
+        RunSettings(calibration="truth")
+    with pytest.raises(ValueError, match="calibration: expected nominal, truth or a file's path"):
+        RunSettings(calibration="")
+    with pytest.raises(CalibrationFileError, match="no such calibration file"):
+        check_calibration_file(str(tmp_path / "none.yaml"))
+    (tmp_path / "bad.yaml").write_text("version: [1\n")
+    with pytest.raises(CalibrationFileError, match="bad.yaml: not valid YAML"):
+        check_calibration_file(str(tmp_path / "bad.yaml"))
+    check_calibration_file("nominal")
+
+
+def test_the_report_records_the_calibration():
+    assert RunSettings().report_settings()["calibration"] == "nominal"
+    assert RunSettings(cameras=CameraMode.REAL, calibration="truth").report_settings()["calibration"] == "truth"
+
+
+def test_compare_has_a_calibration_dimension_for_real_cameras():
+    grid = conditions(
+        profiles=[Profile.REAL],
+        windows=[Window.STANDARD],
+        noise_px=[0.0],
+        drops=[0.0],
+        cameras=[CameraMode.IDEAL, CameraMode.REAL],
+        calibrations=["nominal", "truth"],
+    )
+    assert [c.label for c in grid] == [
+        "real, standard",
+        "real, standard, real cameras",
+        "real, standard, real cameras, truth calibration",
+    ]
+    settings = CompareSettings(RunSettings(throws=1, cameras=CameraMode.REAL), grid)
+    assert [settings.cell_run(c, settings.pipelines[1]).calibration for c in grid] == ["nominal", "nominal", "truth"]
