@@ -138,3 +138,25 @@ def test_the_drag_fit_takes_each_cameras_observation_at_its_own_time(own_times):
         assert miss_m < 0.01, miss_m
     else:
         assert miss_m > 0.02, miss_m
+
+
+def test_images_exposed_before_the_release_are_left_out_of_the_fit():
+    """A camera late by 25 ms delivers, at the first frames, images of the ball still in the hand."""
+    P = {cam: projection(CAMERA_K[cam], T_WORLD_CAMERA[cam]) for cam in CAMERA_IDS}
+    config = PlannerConfig(estimator=Estimator.DRAG, planner=Planner.PLANE, latency_s=0.06)
+    throw = generate_throws(1, seed=36)[0]
+    flight = _flight(throw, 0.014)
+    decisions = {}
+    for with_early in (True, False):
+        planner = CatchPlanner(StereoRig("cam2", "cam3", P["cam2"], P["cam3"]), config)
+        for k in range(10):
+            found = {}
+            for cam in CAMERA_IDS:
+                t_cam = k / 30.0 - 0.025
+                p = np.append(flight(max(t_cam, 0.0))[:3], 1.0)
+                if t_cam >= 0.0 or with_early:
+                    found[cam] = _detected(t_cam, (P[cam] @ p)[:2] / (P[cam] @ p)[2])
+            decision = planner.step_found(k / 30.0, found, latency_s=0.06)
+        decisions[with_early] = decision
+    np.testing.assert_array_equal(decisions[True].q_deg, decisions[False].q_deg)
+    assert decisions[True].crossing == decisions[False].crossing

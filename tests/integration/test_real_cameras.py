@@ -1,12 +1,15 @@
 """A short run with real cameras end to end: the controller is told the drawing (nominal CameraInfo),
-the truth goes out on its own keys, and the report judges detection from it."""
+the truth goes out on its own keys, and the report judges detection from it; handed the truth as a
+calibration file, the controller catches."""
 
 import numpy as np
 import pytest
 
 from harness import RunSettings
+from harness.calibration import TRUTH_FILE
 from harness.compare import CompareSettings, Pipeline, compare, conditions
 from harness.evaluation import evaluate
+from vision_controller.cameras.calibration_file import read_calibration
 from vision_controller.config import Estimator, Learning, Planner
 from world_server.cell.as_built import build_cell
 from world_server.cell.layout import CAMERA_IDS, CAMERA_K, T_WORLD_CAMERA
@@ -55,3 +58,23 @@ def test_compare_has_a_cameras_dimension(tmp_path):
     assert (ideal.condition.cameras, real.condition.cameras) == (CameraMode.IDEAL, CameraMode.REAL)
     assert ideal.figures["detection"] is None and real.figures["detection"]["frames"] > 0
     assert real.as_dict()["condition"]["cameras"] == "real"
+
+
+def test_a_truth_calibration_run_catches_with_the_file_the_harness_wrote(tmp_path):
+    settings = RunSettings(
+        throws=3, seed=31, cameras=CameraMode.REAL, calibration="truth", learning=Learning.PER_THROW, log_dir=tmp_path
+    )
+    evaluation = evaluate(settings)
+    data, summary = evaluation.data, evaluation.summary
+    # The file holds what the world says is true: each camera relative to the true base, its delay.
+    calibration = read_calibration(tmp_path / TRUTH_FILE)
+    for cam in CAMERA_IDS:
+        true, measured = data.true_cameras[cam], calibration.camera(cam)
+        np.testing.assert_allclose(true.T_world_base @ measured.model().T_base_camera, true.T_world_camera, atol=1e-12)
+        np.testing.assert_array_equal(measured.model().K, true.K)
+        np.testing.assert_array_equal(measured.model().dist, true.dist_coeffs)
+        assert measured.time_offset_s == true.time_offset_s
+    assert "catching with the calibration" in (tmp_path / "controller.log").read_text()
+    assert evaluation.report["settings"]["calibration"] == "truth"
+    assert summary["caught"] >= 2, summary["miss_reasons"]
+    assert summary["catch_prediction_error_m"]["median"] < 0.02

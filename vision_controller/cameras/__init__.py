@@ -33,10 +33,10 @@ from .intrinsics import (
     detect_charuco,
     undistort_px,
 )
-from .time_offset import MIN_FRAMES, TimeOffsetResult, estimate_time_offset
 
 # the calibrated rig: the file's cameras in the controller's world, their detections corrected
 from .rig import CalibratedCamera, CameraCorrection, calibrated_cameras
+from .time_offset import MIN_FRAMES, TimeOffsetResult, estimate_time_offset
 
 # stereo triangulation of the ball's centre
 from .triangulation import StereoPair, triangulate

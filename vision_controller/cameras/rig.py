@@ -79,8 +79,7 @@ def calibrated_cameras(
         c = calibration.camera(cam)
         if (c.image_width, c.image_height) != tuple(size):
             raise CalibrationFileError(
-                f"{cam} calibrated for {c.image_width}x{c.image_height} images, "
-                f"the world serves {size[0]}x{size[1]}"
+                f"{cam} calibrated for {c.image_width}x{c.image_height} images, the world serves {size[0]}x{size[1]}"
             )
         model = c.model()
         P = projection(model.K, T_world_base @ model.T_base_camera)

@@ -31,9 +31,7 @@ def rig_from(
     placed by the controller's ``T_world_base`` (CalibrationFileError if it does not fit ``infos``)."""
     if calibration is None:
         a, b = (infos[cam] for cam in CAMERA_IDS)
-        return StereoRig(
-            a.camera_id, b.camera_id, projection(a.K, a.T_world_camera), projection(b.K, b.T_world_camera)
-        )
+        return StereoRig(a.camera_id, b.camera_id, projection(a.K, a.T_world_camera), projection(b.K, b.T_world_camera))
     sizes = {cam: (info.width, info.height) for cam, info in infos.items()}
     cameras = calibrated_cameras(calibration, T_world_base=T_world_base, sizes=sizes)
     a, b = (cameras[cam] for cam in CAMERA_IDS)

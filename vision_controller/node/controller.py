@@ -354,7 +354,9 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
         if calibration is not None:
             log.info("catching with the calibration %s of %s", config.calibration, calibration.date)
         elif any(info.nominal for info in infos.values()):
-            log.warning("catching with nominal calibration: the world's drawing and datasheet values (no --calibration)")
+            log.warning(
+                "catching with nominal calibration: the world's drawing and datasheet values (no --calibration)"
+            )
         with VisionController(
             session, rig, config, stop, infos=infos, rejections=rejections, calibration=calibration
         ) as controller:
