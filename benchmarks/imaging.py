@@ -63,7 +63,7 @@ def measure(cell_seed: int = DEFAULT_CELL_SEED, repeat: int = 31, number: int = 
     frames = {cam: distort_image(renders[cam], remaps[cam]) for cam in CAMERA_IDS}
     patches = [rng.integers(0, 256, (PATCH_PX, PATCH_PX, 3), dtype=np.uint8) for _ in range(8)]
     sensor, reference = SensorConfig(), SensorConfig(shot_noise=ShotNoise.POISSON)
-    clocks = draw_clocks(ShutterConfig(), seed=1)
+    clocks = draw_clocks(ShutterConfig(), run_seed=1, cell_seed=1)
 
     def distortion():
         for cam in CAMERA_IDS:
