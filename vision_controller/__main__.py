@@ -1,4 +1,5 @@
-"""``python -m vision_controller`` / ``vision-controller``: the catching controller as a Zenoh process."""
+"""``python -m vision_controller`` / ``vision-controller``: the catching controller as a Zenoh process;
+``vision-controller calibrate --out cell.yaml`` calibrates the cell against a calibration-task world."""
 
 from __future__ import annotations
 
@@ -7,10 +8,12 @@ import dataclasses
 import enum
 import logging
 import sys
+from pathlib import Path
 
 import zenoh
 
 from protocol import transport
+from vision_controller.cameras.calibration_walk import WalkSettings
 from vision_controller.config import (
     CatchAt,
     Estimator,
@@ -21,6 +24,7 @@ from vision_controller.config import (
     catching_at,
     pipeline_for,
 )
+from vision_controller.node.calibrate import CalibrateConfig, format_summary, run_calibration
 from vision_controller.node.config import ControllerConfig
 from vision_controller.node.controller import run
 
@@ -144,7 +148,83 @@ def pipeline_from_args(args: argparse.Namespace) -> PlannerConfig:
     return dataclasses.replace(base, **{name: value for name, value in given.items() if value is not None})
 
 
+def _calibrate_parser() -> argparse.ArgumentParser:
+    parser = transport.OneLineErrorParser(
+        prog="vision-controller calibrate",
+        description="Calibrate the cell against a world serving the calibration task (docs/calibration.md): "
+        "each camera's intrinsics and lens from board views, the cameras against the robot from the "
+        "robot-held target at many stops, each camera's time offset from fast moves; the file out.",
+    )
+    defaults, walk = CalibrateConfig(out=Path()), WalkSettings()
+    parser.add_argument("--out", type=Path, required=True, metavar="FILE.yaml", help="the calibration file to write")
+    parser.add_argument("--views", type=Path, metavar="DIR", help="write the board views and a few stops' images here")
+    parser.add_argument("--world", default=defaults.world_id, help=f"world id (default: {defaults.world_id})")
+    parser.add_argument(
+        "--stops", type=int, default=defaults.stops, help=f"stops of the target (default: {defaults.stops})"
+    )
+    parser.add_argument(
+        "--moves", type=int, default=defaults.moves, help=f"fast timing moves (default: {defaults.moves})"
+    )
+    parser.add_argument(
+        "--frames-per-stop",
+        type=int,
+        default=walk.frames_per_stop,
+        metavar="N",
+        help=f"frames averaged at each stop once the arm settled (default: {walk.frames_per_stop})",
+    )
+    parser.add_argument(
+        "--plan-seed", type=int, default=defaults.seed, help=f"seed of the stops' plan (default: {defaults.seed})"
+    )
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=defaults.timeout_s,
+        metavar="S",
+        help=f"seconds to wait for each reply of the world and for its frames (default: {defaults.timeout_s:g})",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument("--log-level", type=str.upper, choices=transport.LOG_LEVELS, default="INFO")
+    transport.add_zenoh_arguments(parser, default_listen=None, default_connect=[transport.DEFAULT_ENDPOINT])
+    return parser
+
+
+def _calibrate(argv: list[str]) -> int:
+    args = _calibrate_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        zenoh_config = transport.config_from_args(args)
+        frames = args.frames_per_stop
+        walk = WalkSettings(frames_per_stop=frames, min_seen=min(WalkSettings.min_seen, frames))
+        config = CalibrateConfig(
+            out=args.out,
+            world_id=args.world,
+            views_dir=args.views,
+            stops=args.stops,
+            moves=args.moves,
+            seed=args.plan_seed,
+            walk=walk,
+            timeout_s=args.timeout,
+            progress=not args.no_progress,
+        )
+    except ValueError as exc:
+        print(f"vision-controller calibrate: {exc}", file=sys.stderr)
+        return 2
+    stop = transport.stop_on_signals()
+    try:
+        code, outcome = run_calibration(zenoh_config, config, stop)
+    except zenoh.ZError as exc:
+        print(f"vision-controller calibrate: zenoh: {exc}", file=sys.stderr)
+        return 2
+    if outcome is not None:
+        print(format_summary(outcome))
+        print(f"written: {config.out}")
+    return code
+
+
 def cli(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["calibrate"]:
+        return _calibrate(argv[1:])
     args = _parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:

@@ -12,6 +12,19 @@ from .calibration_file import (
     read_calibration,
     write_calibration,
 )
+
+# the procedure: the arm's stops and timing moves, the walk through them, the cell solved from it
+from .calibration_plan import CalibrationPlan, move_time_s, nearest_neighbour_order, plan_calibration
+from .calibration_solve import (
+    BoardCalibration,
+    CalibrationFailed,
+    CellResult,
+    board_rms_px,
+    calibrate_board,
+    centroid_sigma_px,
+    solve_calibration,
+)
+from .calibration_walk import CalibrationWalk, StopRecord, TimingRecord, WalkSettings, settled_since
 from .extrinsics import (
     CATCH_REGION_WORLD_M,
     CameraModel,
@@ -74,4 +87,20 @@ __all__ = [
     "camera_error",
     "catch_region_error",
     "distortion_error_px",
+    "CalibrationPlan",
+    "move_time_s",
+    "nearest_neighbour_order",
+    "plan_calibration",
+    "CalibrationWalk",
+    "StopRecord",
+    "TimingRecord",
+    "WalkSettings",
+    "settled_since",
+    "BoardCalibration",
+    "CalibrationFailed",
+    "CellResult",
+    "board_rms_px",
+    "calibrate_board",
+    "centroid_sigma_px",
+    "solve_calibration",
 ]

@@ -5,6 +5,9 @@
 from .config import ControllerConfig
 from .controller import VisionController, run
 
+# vision-controller calibrate: the cell's calibration against a calibration-task world
+from .calibrate import CalibrateConfig, CalibrateOutcome, format_summary, run_calibration
+
 # the cameras' calibration from the world
 from .calibration_client import fetch_calibration, rig_from
 
@@ -29,6 +32,10 @@ __all__ = [
     "ControllerConfig",
     "VisionController",
     "run",
+    "CalibrateConfig",
+    "CalibrateOutcome",
+    "format_summary",
+    "run_calibration",
     "fetch_calibration",
     "rig_from",
     "controller_info",

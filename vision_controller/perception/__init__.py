@@ -14,6 +14,9 @@ from .color import (
     segment_green,
 )
 
+# the robot-held calibration target: the green blob nearest where it is expected
+from .target import detect_target
+
 # the tracking window: look where the ball is predicted
 from .tracking import BallTracker, Tracked, TrackerConfig, detect_ball_in_window, search_window
 
@@ -33,4 +36,5 @@ __all__ = [
     "TrackerConfig",
     "detect_ball_in_window",
     "search_window",
+    "detect_target",
 ]
