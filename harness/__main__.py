@@ -18,6 +18,7 @@ from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode
 
 from . import options
+from .calibration import CalibrateSettings
 from .compare import CATCHER, THESIS_PIPELINE, VARIED, CompareSettings, Condition, Pipeline, compare, conditions
 from .net.pki import DEFAULT_DAYS, DEFAULT_HOSTS
 from .settings import (
@@ -256,6 +257,40 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibration import CalibrateSettings, run_calibration
+    from .calibration_judge import calibration_report, judgement_table, write_calibration_report
+    from .loopback import RunFailed
+
+    try:
+        settings = CalibrateSettings(
+            out=args.out,
+            cell_seed=args.cell_seed,
+            seed=args.seed,
+            stops=args.stops,
+            moves=args.moves,
+            frames_per_stop=args.frames_per_stop,
+            board_views=args.board_views,
+            views_dir=args.views,
+            log_dir=args.log_dir,
+            world_args=tuple(args.world_args),
+            controller_args=tuple(args.controller_args),
+        )
+        print(f"calibrating cell {settings.cell_seed} (run seed {settings.seed}) on loopback", file=sys.stderr)
+        run = run_calibration(settings, transport.stop_on_signals())
+        if args.report is not None:
+            report = calibration_report(
+                run.judgement, settings=settings.report_settings(), calibration_file=str(args.out), wall_s=run.wall_s
+            )
+            write_calibration_report(report, args.report)
+    except (RunFailed, ValueError, OSError) as exc:
+        return _fail("calibrate", exc)
+    print(run.summary)
+    print()
+    print(judgement_table(run.judgement, run.wall_s))
+    return 0
+
+
 def _cmd_gen_certs(args: argparse.Namespace) -> int:
     from .net.pki import gen_certs
 
@@ -364,6 +399,23 @@ def _parser() -> argparse.ArgumentParser:
     rpt.add_argument("--plots", type=Path, metavar="DIR")
     rpt.add_argument("--report", type=Path, metavar="FILE.json")
     rpt.set_defaults(func=_cmd_report)
+
+    cal = commands.add_parser(
+        "calibrate", help="calibrate a real cell on loopback and judge the result against the world's truth"
+    )
+    cal.add_argument("--out", type=Path, required=True, metavar="FILE.yaml", help="the calibration file to write")
+    cal.add_argument("--report", type=Path, metavar="FILE.json", help="write the errors and targets here")
+    cal.add_argument("--cell-seed", type=int, default=options.default(CalibrateSettings, "cell_seed"))
+    cal.add_argument("--seed", type=int, default=options.default(CalibrateSettings, "seed"), help="the run's seed")
+    cal.add_argument("--views", type=Path, metavar="DIR", help="the controller writes the views it used here")
+    cal.add_argument("--stops", type=int, help="stops of the robot-held target (default: the controller's)")
+    cal.add_argument("--moves", type=int, help="fast timing moves (default: the controller's)")
+    cal.add_argument("--frames-per-stop", type=int, metavar="N", help="frames averaged a stop (the controller's)")
+    cal.add_argument("--board-views", type=int, metavar="N", help="board views used per camera (default: all)")
+    cal.add_argument("--log-dir", type=Path, help="where the processes' logs go (default: a temporary folder)")
+    cal.add_argument("--world-arg", dest="world_args", action="append", default=[], metavar="ARG")
+    cal.add_argument("--controller-arg", dest="controller_args", action="append", default=[], metavar="ARG")
+    cal.set_defaults(func=_cmd_calibrate)
 
     certs = commands.add_parser("gen-certs", help="make a test PKI: a CA and certificates for world and controller")
     certs.add_argument("directory", type=Path, metavar="DIR")

@@ -166,6 +166,12 @@ def _calibrate_parser() -> argparse.ArgumentParser:
         "--moves", type=int, default=defaults.moves, help=f"fast timing moves (default: {defaults.moves})"
     )
     parser.add_argument(
+        "--board-views",
+        type=int,
+        metavar="N",
+        help="use the first N board views of each camera (default: all the world offers)",
+    )
+    parser.add_argument(
         "--frames-per-stop",
         type=int,
         default=walk.frames_per_stop,
@@ -201,6 +207,7 @@ def _calibrate(argv: list[str]) -> int:
             views_dir=args.views,
             stops=args.stops,
             moves=args.moves,
+            board_views=args.board_views,
             seed=args.plan_seed,
             walk=walk,
             timeout_s=args.timeout,

@@ -22,6 +22,7 @@ from vision_controller.cameras.calibration_solve import (
     CalibrationFailed,
     centroid_sigma_px,
     solve_calibration,
+    timing_offsets,
 )
 from vision_controller.cameras.calibration_walk import CalibrationWalk, StopRecord, WalkSettings, settled_since
 from vision_controller.cameras.extrinsics import project_px
@@ -45,16 +46,18 @@ def _plan(cameras, stops=40, moves=4, seed=3, arm=ARM):
 def test_the_plan_keeps_reachable_poses_in_view_and_counts_the_rest():
     cell = built_cell(1)
     plan = _plan(cell.nominal)
-    assert len(plan.q_stops) == 40 and len(plan.q_moves) == 4
+    assert len(plan.q_stops) == 40 and len(plan.q_moves) == 1 + 4
     assert plan.unseen > 0 and plan.unreachable > 0 and plan.skipped == plan.unseen + plan.unreachable
     for q, T in zip(plan.q_stops, plan.T_base_tool):
         np.testing.assert_allclose(forward(ARM.geometry, q), T, atol=1e-9)  # the controller's IK of the pose
         for camera in cell.nominal.values():
             u, v = project_px(camera, T[None, :3, 3])[0]
             assert 10.0 <= u <= CAMERA_SIZE[0] - 11.0 and 10.0 <= v <= CAMERA_SIZE[1] - 11.0
-    # Moves alternate between the catch region's sides: each is long.
-    ends = np.array([forward(ARM.geometry, q)[:3, 3] for q in plan.q_moves]) @ ARM.T_world_base[:3, :3].T
-    assert np.all(np.abs(np.diff(ends[:, 1])) > 0.3)
+    # The timing moves swing joint 1 alone from their start, alternately either way, up to 30 deg.
+    swing = plan.q_moves[1:] - plan.q_moves[0]
+    np.testing.assert_array_equal(swing[:, 1:], 0.0)
+    assert np.all(np.sign(swing[:, 0]) == [1, -1, 1, -1]) and np.all(np.abs(swing[:, 0]) <= np.deg2rad(30.0))
+    assert np.all(np.abs(np.diff(swing[:, 0])) > np.deg2rad(20.0))
     # An arm two metres further back reaches none of the region.
     T_far = ARM.T_world_base.copy()
     T_far[0, 3] -= 2.0
@@ -157,8 +160,12 @@ class _SimulatedCell:
                 t_exposure = t_k - self.phase_s[cam]
                 T = forward(ARM.geometry, self.q_at(t_exposure))
                 uv = project_px(self.cell.true[cam], (T[:3, :3] @ self.p_tool_true + T[:3, 3])[None])[0]
-                seen[cam] = (t_exposure + self.delay_s[cam], uv + self.rng.normal(0.0, 0.3, 2))
+                seen[cam] = (t_exposure + self.delay_s[cam], uv + self.rng.normal(0.0, 0.15, 2))
+            timing_before = walk.timing_done
             walk.add_frame(seen)
+            if walk.timing_done and not timing_before:  # as the shell does: the stops wait less
+                self.early = timing_offsets(walk.timing(), self.cell.nominal, ARM.geometry, P_TOOL_TARGET)
+                walk.know_delays({cam: o.offset_s + 0.005 for cam, o in self.early.items()})
             self.commands.append((round((t_k + self.LATENCY_S) / self.DT_S), walk.target_q))
             if walk.done:
                 return k
@@ -171,6 +178,9 @@ def test_a_walk_through_a_simulated_cell_calibrates_it():
     walk = CalibrationWalk(plan, arm=ARM, cameras=sim.cell.nominal, p_tool_target=P_TOOL_TARGET)
     sim.run(walk)  # within 30 frames a stop: its move, its settling and its frames, no more
     assert len(walk.stops) == 40 and walk.given_up == 0
+    assert walk.frames["averaged"] == 2 * 40 and walk.frames["waiting"] < 40
+    for cam, early in sim.early.items():  # from the drawing's cameras: within a few ms
+        assert abs(early.offset_s - sim.delay_s[cam]) < 3e-3, (cam, early)
     board = make_board()
     boards = {}
     for k, cam in enumerate(CAMERA_IDS):
@@ -181,7 +191,7 @@ def test_a_walk_through_a_simulated_cell_calibrates_it():
         p_tool_target=P_TOOL_TARGET, size=CAMERA_SIZE, date="2026-12-22T04:00:00+00:00",
     )  # fmt: skip
     assert result.stops_seen == {"cam2": 40, "cam3": 40}
-    assert 0.05 < result.sigma_px < 0.2  # 0.3 px per frame over 9 frames
+    assert 0.05 < result.sigma_px < 0.2  # 0.15 px per frame over 2 frames
     true = [
         CameraCalibration.from_model(cam, sim.cell.true[cam], CAMERA_SIZE, sim.delay_s[cam], 0.0, 0)
         for cam in CAMERA_IDS

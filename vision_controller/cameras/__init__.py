@@ -23,6 +23,7 @@ from .calibration_solve import (
     calibrate_board,
     centroid_sigma_px,
     solve_calibration,
+    timing_offsets,
 )
 from .calibration_walk import CalibrationWalk, StopRecord, TimingRecord, WalkSettings, settled_since
 from .extrinsics import (
@@ -103,4 +104,5 @@ __all__ = [
     "calibrate_board",
     "centroid_sigma_px",
     "solve_calibration",
+    "timing_offsets",
 ]

@@ -9,17 +9,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vision_controller.arm.ik_selection import solve
-from vision_controller.arm.model import R_WORLD_TOOL_GRASP, ArmLimits, ArmModel
+from vision_controller.arm.ik_selection import solve, within_limits
+from vision_controller.arm.kinematics import forward
+from vision_controller.arm.model import ArmLimits, ArmModel
 from vision_controller.cameras.extrinsics import CATCH_REGION_WORLD_M, CameraModel, plan_flange_poses, project_px
 
-__all__ = ["CalibrationPlan", "move_time_s", "nearest_neighbour_order", "plan_calibration"]
+__all__ = ["CalibrationPlan", "facing_rotation", "move_time_s", "nearest_neighbour_order", "plan_calibration"]
 
 _log = logging.getLogger(__name__)
 
-# The timing moves swing the target across the catch region: between its two sides in y, a random
-# height, this far inside the region's faces (m, world frame).
-_MOVE_INSET_M = 0.1
+# The timing moves swing joint 1 by at most this many half degrees either way (30 deg): wider, the
+# camera would see the gripper from its side.
+_SWING_STEPS = 60
 
 
 @dataclass(frozen=True, eq=False)
@@ -29,11 +30,12 @@ class CalibrationPlan:
     Attributes
     ----------
     q_stops : ndarray, shape (S, 6)
-        The stops' joint angles (rad), in visiting order.
+        The stops' joint angles (rad), in visiting order after the timing moves.
     T_base_tool : ndarray, shape (S, 4, 4)
         The tool pose planned at each stop (the reported joints decide the one used).
-    q_moves : ndarray, shape (M, 6)
-        The timing moves' targets (rad), visited in order after the last stop at full speed.
+    q_moves : ndarray, shape (M + 1, 6)
+        The timing moves' start, then each move's end (rad), visited first, at full speed; empty
+        without timing moves.
     unseen, unreachable : int
         Poses drawn and skipped: the target outside a nominal image, or no IK solution on the
         arm's branch within its joint ranges.
@@ -103,6 +105,23 @@ def nearest_neighbour_order(q: np.ndarray, q_start, limits: ArmLimits) -> np.nda
     return path[1:] - 1
 
 
+def facing_rotation(p_base, toward_base) -> np.ndarray:
+    """``R_base_tool`` (3, 3) of a gripper at ``p_base`` (3,) facing ``toward_base`` (3,): tool z
+    (the approach axis) towards it, the fingers (along tool y) above and below the target, tool x
+    horizontal.
+
+    Seen from near its approach axis, the closed fingers hide the held ball's rim symmetrically; a
+    view tilted towards one finger hides more of one side and pulls the ball's centroid away from
+    its centre (up to ~2 px at 30 deg here). Facing the cameras, with the fingers across the
+    direction the cameras are spread along (horizontally), keeps that tilt small for both.
+    """
+    z = np.asarray(toward_base, dtype=float) - np.asarray(p_base, dtype=float)
+    z /= np.linalg.norm(z)
+    y = np.array([0.0, 0.0, 1.0]) - z[2] * z  # base z is up
+    y /= np.linalg.norm(y)
+    return np.column_stack([np.cross(y, z), y, z])
+
+
 def _in_view(cameras: Mapping[str, CameraModel], size: tuple[int, int], p_base: np.ndarray, margin_px: float) -> bool:
     width, height = size
     for camera in cameras.values():
@@ -123,17 +142,22 @@ def plan_calibration(
     q_start,
     seed: int,
     max_turn_deg: float = 30.0,
+    turn_axis_weights: tuple[float, float, float] = (0.0, 1.0, 0.5),
     margin_px: float = 10.0,
     move_margin_px: float = 20.0,
 ) -> CalibrationPlan:
     """The stops and the timing moves for a cell whose cameras are nominally ``cameras``.
 
     The stops are ``plan_flange_poses`` of the tool (the target at ``p_tool_target`` in the tool
-    frame), turned about the thesis's grasp orientation (tool z along world +x, towards the
-    cameras), kept where the controller's IK finds joints on the arm's branch within its ranges,
-    then ordered by ``nearest_neighbour_order`` from ``q_start``. The ``moves`` timing moves go
-    from side to side of the catch region at a random height in the grasp orientation, each end
-    ``move_margin_px`` inside both nominal images.
+    frame), facing the cameras (``facing_rotation`` towards the midpoint of their centres) and
+    turned up to ``max_turn_deg`` about an axis weighted per tool axis by ``turn_axis_weights``
+    (by default about the fingers' axis, which swings the gripper sideways without tilting the
+    view towards a finger, and half as much about the approach axis; never about tool x, which
+    would), kept where the controller's IK finds joints on the arm's branch within its ranges,
+    then ordered by ``nearest_neighbour_order`` from the timing moves' end. The ``moves`` timing moves,
+    first (so that the stops can use the time offsets they show), swing
+    joint 1 alone from side to side of the catch region's middle, facing the cameras, each end
+    ``move_margin_px`` inside both nominal images (``_timing_moves``).
 
     Parameters
     ----------
@@ -154,7 +178,7 @@ def plan_calibration(
         raise ValueError(f"stops and moves must be >= 0, got {stops} and {moves}")
     q_start = np.asarray(q_start, dtype=float)
     p_target = np.asarray(p_tool_target, dtype=float)
-    R_base_tool = arm.T_base_world[:3, :3] @ R_WORLD_TOOL_GRASP
+    centre = np.mean([camera.T_base_camera[:3, 3] for camera in cameras.values()], axis=0)
     unreachable = 0
 
     def reachable(T_base_tool: np.ndarray) -> bool:
@@ -169,17 +193,17 @@ def plan_calibration(
         cameras,
         size,
         arm.T_world_base,
-        R_base_tool,
+        lambda p_base: facing_rotation(p_base, centre),
         p_target,
         reachable,
         max_turn_deg=max_turn_deg,
         margin_px=margin_px,
+        turn_axis_weights=turn_axis_weights,
     )
     T = np.array(plan.T_base_flange).reshape(-1, 4, 4)
     q = np.array([solve(arm, T_pose, q_start).q for T_pose in T]).reshape(-1, 6)
-    order = nearest_neighbour_order(q, q_start, arm.limits)
-    q_last = q[order[-1]] if len(q) else q_start
-    q_moves = _timing_moves(arm, cameras, size, p_target, moves, q_last, seed, move_margin_px)
+    q_moves = _timing_moves(arm, cameras, centre, size, p_target, moves, q_start, seed, move_margin_px)
+    order = nearest_neighbour_order(q, q_moves[-1] if len(q_moves) else q_start, arm.limits)
     unseen = plan.skipped - unreachable
     _log.info(
         "calibration plan: %d stops (%d poses not in view, %d not reachable), %d timing moves",
@@ -194,6 +218,7 @@ def plan_calibration(
 def _timing_moves(
     arm: ArmModel,
     cameras: Mapping[str, CameraModel],
+    centre: np.ndarray,
     size: tuple[int, int],
     p_target: np.ndarray,
     moves: int,
@@ -201,27 +226,49 @@ def _timing_moves(
     seed: int,
     margin_px: float,
 ) -> np.ndarray:
-    """``moves`` targets alternating between the catch region's two sides in y (grasp orientation)."""
-    rng = np.random.default_rng([seed, 1])
-    lo, hi = (np.asarray(b, dtype=float) + s * _MOVE_INSET_M for b, s in zip(CATCH_REGION_WORLD_M, (1.0, -1.0)))
+    """The timing moves' start, facing ``centre`` at the middle of the catch region, then ``moves``
+    swings of joint 1 alone, alternately to either side, each 60-100 % of the widest one (at most
+    30 deg) that keeps the target ``margin_px`` inside both images.
+
+    Joint 1 turns the gripper about the vertical, the fingers' axis when facing the cameras, so the
+    target's image sweeps across both views without the fingers hiding more of it on one side
+    (moves of every joint tilt the gripper by tens of degrees on their way, and the centroid with it).
+    """
+    if moves == 0:
+        return np.zeros((0, 6))
+    lo, hi = (np.asarray(b, dtype=float) for b in CATCH_REGION_WORLD_M)
     T_base_world = arm.T_base_world
-    R_base_tool = T_base_world[:3, :3] @ R_WORLD_TOOL_GRASP
-    targets, q_near, tries = [], np.asarray(q_from, dtype=float), 0
-    while len(targets) < moves and tries < 50 * max(moves, 1):
-        tries += 1
-        # The outer 30 % of the region's width on alternating sides: long, fast moves.
-        side = 0.3 * rng.uniform()
-        y = lo[1] + (side if len(targets) % 2 == 0 else 1.0 - side) * (hi[1] - lo[1])
-        p_world = np.array([rng.uniform(lo[0], hi[0]), y, rng.uniform(lo[2], hi[2])])
-        p_base = T_base_world[:3, :3] @ p_world + T_base_world[:3, 3]
-        if not _in_view(cameras, size, p_base, margin_px):
-            continue
-        T = np.eye(4)
-        T[:3, :3] = R_base_tool
-        T[:3, 3] = p_base - R_base_tool @ p_target
-        ik = solve(arm, T, q_near)
-        if not ik.ok:
-            continue
-        targets.append(ik.q)
-        q_near = ik.q
-    return np.array(targets).reshape(-1, 6)
+    p_base = T_base_world[:3, :3] @ (0.5 * (lo + hi)) + T_base_world[:3, 3]
+    T = np.eye(4)
+    T[:3, :3] = facing_rotation(p_base, centre)
+    T[:3, 3] = p_base - T[:3, :3] @ p_target
+    ik = solve(arm, T, q_from)
+    if not ik.ok:
+        return np.zeros((0, 6))
+    q0 = ik.q
+
+    def swung(dq1: float) -> np.ndarray:
+        q = q0.copy()
+        q[0] += dq1
+        return q
+
+    def fits(dq1: float) -> bool:
+        q = swung(dq1)
+        T_tool = forward(arm.geometry, q)
+        return bool(within_limits(arm.geometry, q)) and _in_view(
+            cameras, size, T_tool[:3, :3] @ p_target + T_tool[:3, 3], margin_px
+        )
+
+    step = np.deg2rad(0.5)
+    widest = {}
+    for side in (-1.0, 1.0):
+        k = 0
+        while k < _SWING_STEPS and fits(side * (k + 1) * step):
+            k += 1
+        widest[side] = k * step
+    rng = np.random.default_rng([seed, 1])
+    ends = [
+        swung((1.0 if k % 2 == 0 else -1.0) * widest[1.0 if k % 2 == 0 else -1.0] * rng.uniform(0.6, 1.0))
+        for k in range(moves)
+    ]
+    return np.array([q0, *ends])

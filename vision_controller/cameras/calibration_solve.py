@@ -34,6 +34,7 @@ __all__ = [
     "calibrate_board",
     "centroid_sigma_px",
     "solve_calibration",
+    "timing_offsets",
 ]
 
 _log = logging.getLogger(__name__)
@@ -108,6 +109,26 @@ def centroid_sigma_px(stops: Sequence[StopRecord], cam: str) -> float | None:
     return float(np.sqrt(squared / dof)) if dof else None
 
 
+def timing_offsets(
+    timing: TimingRecord, cameras: Mapping[str, CameraModel], geometry: ArmGeometry, p_tool_target
+) -> dict[str, TimeOffsetResult | None]:
+    """Each camera's time offset from the timing moves (``estimate_time_offset``), the target's
+    positions from the reported joints by the arm's kinematics with the target at ``p_tool_target``;
+    None for a camera whose offset cannot be found.
+
+    Early, with the board's intrinsics and the drawing's poses, the offsets are good to a
+    millisecond or so (the fit removes a constant pixel shift): enough to know when a stop's
+    frames were exposed. With the final calibration they are the result.
+    """
+    if len(timing.t_robot_s) < 4:
+        return dict.fromkeys(cameras)
+    p_base = target_points(forward_many(geometry, timing.q_robot), p_tool_target)
+    return {
+        cam: estimate_time_offset(timing.t_stamp_s[cam], timing.uv[cam], timing.t_robot_s, p_base, camera)
+        for cam, camera in cameras.items()
+    }
+
+
 @dataclass(frozen=True, eq=False)
 class CellResult:
     """The calibration and how it came about.
@@ -150,7 +171,7 @@ def solve_calibration(
     averaged, per camera, the larger); when the bundle adjustment's residual shows more than twice
     that noise (a model error the scatter cannot show) it is run again weighted by its residual.
     Each camera's time offset is then fitted against the reported joints' target positions with
-    the refined target mount and the calibrated camera.
+    the refined target mount and the calibrated camera (``timing_offsets``).
 
     Parameters
     ----------
@@ -189,19 +210,12 @@ def solve_calibration(
             result = calibrate_extrinsics(T_base_tool, uv, intrinsics, p_tool_target, sigma_px=sigma_px)
     except ValueError as exc:
         raise CalibrationFailed(f"the cameras against the robot: {exc}") from exc
-    p_base = target_points(forward_many(geometry, timing.q_robot), result.p_flange_target)
-    offsets = {}
-    for cam in cams:
-        offset = None
-        if len(timing.t_robot_s) >= 4:
-            offset = estimate_time_offset(
-                timing.t_stamp_s[cam], timing.uv[cam], timing.t_robot_s, p_base, result.cameras[cam]
-            )
+    offsets = timing_offsets(timing, result.cameras, geometry, result.p_flange_target)
+    for cam, offset in offsets.items():
         if offset is None:
             raise CalibrationFailed(
                 f"no time offset for {cam}: too few frames of the timing moves, or the target barely moved in them"
             )
-        offsets[cam] = offset
     cameras = []
     for cam in cams:
         model: CameraModel = result.cameras[cam]

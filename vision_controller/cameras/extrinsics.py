@@ -258,18 +258,21 @@ def plan_flange_poses(
     cameras: Mapping[str, CameraModel],
     size: tuple[int, int],
     T_world_base: np.ndarray,
-    R_base_flange: np.ndarray,
+    R_base_flange: np.ndarray | Callable[[np.ndarray], np.ndarray],
     p_flange_target: np.ndarray,
     reachable: Callable[[np.ndarray], bool],
     region_world_m: Sequence[Sequence[float]] = CATCH_REGION_WORLD_M,
     max_turn_deg: float = 30.0,
     margin_px: float = 10.0,
+    turn_axis_weights: Sequence[float] = (1.0, 1.0, 1.0),
 ) -> FlangePlan:
     """``n`` seeded flange poses whose target spreads over the catch region in view of every camera.
 
     Target points are drawn over a jittered grid of ``region_world_m``; the flange is turned up to
     ``max_turn_deg`` about a random axis from ``R_base_flange`` (the turns make the target's place on
-    the flange observable). A pose is kept when the target projects ``margin_px`` inside every
+    the flange observable). ``R_base_flange`` may be a function of the target's base position
+    (e.g. facing the cameras); ``turn_axis_weights`` scale the random axis's flange-frame
+    components (0: no turn about that axis). A pose is kept when the target projects ``margin_px`` inside every
     nominal camera's image and ``reachable(T_base_flange)`` holds; skipped ones are logged (debug)
     and counted. Drawing stops after ``20 n`` skips, so the plan may hold fewer than ``n`` poses.
     """
@@ -288,10 +291,11 @@ def plan_flange_poses(
         cell = np.array([k % cells, (k // cells) % cells, (k // cells**2) % cells])
         p_world = lo + (cell + rng.uniform(size=3)) / cells * (hi - lo)
         p_base = T_base_world[:3, :3] @ p_world + T_base_world[:3, 3]
-        axis = rng.normal(size=3)
-        turn = np.deg2rad(max_turn_deg) * rng.uniform() * axis / np.linalg.norm(axis)
+        axis = rng.normal(size=3) * np.asarray(turn_axis_weights, dtype=float)
+        turn = np.deg2rad(max_turn_deg) * rng.uniform() * axis / max(np.linalg.norm(axis), 1e-12)
+        R = R_base_flange(p_base) if callable(R_base_flange) else R_base_flange
         T = np.eye(4)
-        T[:3, :3] = np.asarray(R_base_flange, dtype=float) @ cv2.Rodrigues(turn)[0]
+        T[:3, :3] = np.asarray(R, dtype=float) @ cv2.Rodrigues(turn)[0]
         T[:3, 3] = p_base - T[:3, :3] @ p_target
         seen = True
         for cam, camera in cameras.items():

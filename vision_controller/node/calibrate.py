@@ -28,10 +28,12 @@ from vision_controller.arm.model import ArmModel
 from vision_controller.cameras.calibration_file import write_calibration
 from vision_controller.cameras.calibration_plan import plan_calibration
 from vision_controller.cameras.calibration_solve import (
+    BoardCalibration,
     CalibrationFailed,
     CellResult,
     calibrate_board,
     solve_calibration,
+    timing_offsets,
 )
 from vision_controller.cameras.calibration_walk import CalibrationWalk, WalkSettings
 from vision_controller.cameras.extrinsics import CameraModel
@@ -57,7 +59,8 @@ class CalibrateConfig:
     world_id: str = "lab"
     views_dir: Path | None = None
     stops: int = 150
-    moves: int = 8
+    moves: int = 12
+    board_views: int | None = None  # use the first this many of each camera's views (None: all the world has)
     seed: int = 1
     walk: WalkSettings = WalkSettings()
     arm: ArmModel = ArmModel()
@@ -69,6 +72,8 @@ class CalibrateConfig:
         keys.check_chunk(self.world_id, "world id")
         if self.stops < 6 or self.moves < 2:
             raise ValueError(f"need at least 6 stops and 2 timing moves, got {self.stops} and {self.moves}")
+        if self.board_views is not None and self.board_views < 3:
+            raise ValueError(f"need at least 3 board views per camera, got {self.board_views}")
         if not (np.isfinite(self.timeout_s) and self.timeout_s > 0):
             raise ValueError(f"timeout must be a finite number of s > 0, got {self.timeout_s}")
 
@@ -82,7 +87,7 @@ class CalibrateOutcome:
     unseen: int
     unreachable: int
     given_up: int
-    frames: int
+    frames: dict[str, int]
     wall_s: dict[str, float] = field(default_factory=dict)
 
 
@@ -193,34 +198,51 @@ class _Session:
         self.publisher.put(protocol.encode(command))
 
 
+def _know_delays(walk: CalibrationWalk, cameras, boards, config: CalibrateConfig, task) -> None:
+    """Tell the walk each camera's delay as the timing moves show it through the board's lens and
+    the drawing's pose (a camera without one keeps the walk's bound)."""
+    early = {
+        cam: CameraModel(boards[cam].intrinsics.K, boards[cam].intrinsics.dist, cameras[cam].T_base_camera)
+        for cam in cameras
+    }
+    offsets = timing_offsets(walk.timing(), early, config.arm.geometry, task.target_tool_m)
+    found = {cam: o.offset_s for cam, o in offsets.items() if o is not None}
+    log.info("time offsets from the timing moves: %s", ", ".join(f"{cam} {1e3 * d:.1f} ms" for cam, d in found.items()))
+    walk.know_delays({cam: d + config.walk.delay_margin_s for cam, d in found.items()})
+
+
 def _walk(
     session: _Session,
     config: CalibrateConfig,
     task: protocol.CalibrationTask,
     cameras: dict[str, CameraModel],
+    boards: dict[str, BoardCalibration],
     size: tuple[int, int],
     stop: threading.Event,
-) -> tuple[CalibrationWalk, int, object]:
-    """Lead the arm through the plan, answering every frame; the finished walk, frames answered, plan."""
+) -> tuple[CalibrationWalk, object]:
+    """Lead the arm through the plan, answering every frame; the finished walk and its plan."""
     walk, plan = None, None
     pending: dict[int, dict[str, tuple[float, np.ndarray | None, np.ndarray]]] = {}
     first_seen: dict[int, float] = {}
-    answered, last_answered = 0, -1
+    last_answered = -1
     bar = tqdm(total=config.stops + config.moves, desc="stops", unit="stop", disable=not config.progress, leave=False)
     world_seen = False
     last_message = time.monotonic()
 
     def answer(frame: int) -> None:
-        nonlocal answered, last_answered
+        nonlocal last_answered
         pair = pending.pop(frame)
         first_seen.pop(frame, None)
         before = len(walk.stops)
+        timing_before = walk.timing_done
         walk.add_frame({cam: (t_s, uv) for cam, (t_s, uv, _) in pair.items()})
+        if walk.timing_done and not timing_before:
+            _know_delays(walk, cameras, boards, config, task)
         if config.views_dir is not None and len(walk.stops) > before and (before % _VIEW_STOPS == 0):
             for cam, (_, _, pixels) in pair.items():
                 _write_png(config.views_dir / f"{cam}_stop_{before:03d}.png", pixels)
         session.command(frame, walk.target_q)
-        answered, last_answered = answered + 1, max(last_answered, frame)
+        last_answered = max(last_answered, frame)
         bar.n = walk.progress
         bar.refresh()
 
@@ -253,10 +275,10 @@ def _walk(
                         q_start=np.deg2rad(message.q_deg),
                         seed=config.seed,
                     )
-                    if len(plan.q_stops) < 6 or len(plan.q_moves) < 2:
+                    if len(plan.q_stops) < 6 or len(plan.q_moves) < 3:
                         raise _Failed(
-                            f"the plan found {len(plan.q_stops)} stops and {len(plan.q_moves)} timing moves the arm "
-                            "reaches and both cameras see: the nominal cameras do not look at the catch region"
+                            f"the plan found {len(plan.q_stops)} stops and {max(len(plan.q_moves) - 1, 0)} timing "
+                            "moves the arm reaches and both cameras see: the nominal cameras miss the catch region"
                         )
                     walk = CalibrationWalk(
                         plan, arm=config.arm, cameras=cameras, p_tool_target=task.target_tool_m, settings=config.walk
@@ -285,7 +307,7 @@ def _walk(
                     break
     finally:
         bar.close()
-    return walk, answered, plan
+    return walk, plan
 
 
 def run_calibration(
@@ -310,16 +332,15 @@ def run_calibration(
                 )
             task = _get_one(session, keys.calibration_task(config.world_id), protocol.CalibrationTask, config.timeout_s)
             board = _board(task)
+            views = task.board_views if config.board_views is None else min(config.board_views, task.board_views)
             info = infos[CAMERA_IDS[0]]
             size = (info.width, info.height)
             boards = {}
-            bar = tqdm(
-                total=len(CAMERA_IDS) * task.board_views, desc="board views", unit="view", disable=not config.progress
-            )
+            bar = tqdm(total=len(CAMERA_IDS) * views, desc="board views", unit="view", disable=not config.progress)
             with bar:
                 for cam in CAMERA_IDS:
                     images = []
-                    for view in range(task.board_views):
+                    for view in range(views):
                         key = keys.board_view(config.world_id, cam, view)
                         image = _get_one(session, key, protocol.Image, config.timeout_s)
                         images.append(image.pixels())
@@ -332,7 +353,7 @@ def run_calibration(
             walk_started = time.monotonic()
             calibration_session = _Session(session, config, infos, rejections)
             try:
-                walk, frames, plan = _walk(calibration_session, config, task, cameras, size, stop)
+                walk, plan = _walk(calibration_session, config, task, cameras, boards, size, stop)
             finally:
                 calibration_session.close()  # the world's session ends with the token
             wall["stops and moves"] = time.monotonic() - walk_started
@@ -361,7 +382,9 @@ def run_calibration(
     log.info("calibration written to %s", config.out)
     if rejected := rejections.counts():
         log.info("rejected messages: %s", rejected)
-    outcome = CalibrateOutcome(result, len(plan.q_stops), plan.unseen, plan.unreachable, walk.given_up, frames, wall)
+    outcome = CalibrateOutcome(
+        result, len(plan.q_stops), plan.unseen, plan.unreachable, walk.given_up, dict(walk.frames), wall
+    )
     return 0, outcome
 
 
@@ -390,7 +413,13 @@ def format_summary(outcome: CalibrateOutcome) -> str:
     lines.append(
         f"stops: {outcome.stops_planned} planned, "
         f"{outcome.stops_planned - outcome.given_up} used, {outcome.given_up} given up; drawn poses skipped: "
-        f"{outcome.unseen} not in view, {outcome.unreachable} not reachable; {outcome.frames} frames answered"
+        f"{outcome.unseen} not in view, {outcome.unreachable} not reachable"
+    )
+    frames = outcome.frames
+    lines.append(
+        f"frames: {sum(frames.values())} answered; at the stops {frames['moving']} moving or settling, "
+        f"{frames['waiting']} settled but perhaps exposed before, {frames['averaged']} averaged; "
+        f"{frames['timing']} of timing moves"
     )
     lines.append(f"target on the tool: ({1e3 * target[0]:.2f}, {1e3 * target[1]:.2f}, {1e3 * target[2]:.2f}) mm")
     lines.append("wall time: " + ", ".join(f"{name} {s:.1f} s" for name, s in outcome.wall_s.items()))
