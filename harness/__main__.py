@@ -280,7 +280,13 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         run = run_calibration(settings, transport.stop_on_signals())
         if args.report is not None:
             report = calibration_report(
-                run.judgement, settings=settings.report_settings(), calibration_file=str(args.out), wall_s=run.wall_s
+                run.judgement,
+                settings=settings.report_settings(),
+                calibration_file=str(args.out),
+                wall_s=run.wall_s,
+                cpu_s=run.cpu_s,
+                load_1min=run.load_1min,
+                world_ms_per_tick=run.world_ms_per_tick,
             )
             write_calibration_report(report, args.report)
     except (RunFailed, ValueError, OSError) as exc:
@@ -288,6 +294,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     print(run.summary)
     print()
     print(judgement_table(run.judgement, run.wall_s))
+    world = ", ".join(f"{name} {ms:.1f}" for name, ms in run.world_ms_per_tick.items())
+    print(f"CPU {run.cpu_s:.1f} s (both processes), machine load {run.load_1min:.1f}; world per tick: {world} ms")
     return 0
 
 

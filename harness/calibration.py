@@ -3,7 +3,10 @@ file they produce judged against the world's truth (docs/calibration.md, "catchl
 
 from __future__ import annotations
 
+import json
 import logging
+import os
+import resource
 import shutil
 import subprocess
 import tempfile
@@ -82,12 +85,17 @@ class CalibrateSettings:
 
 @dataclass(frozen=True, eq=False)
 class CalibrationRun:
-    """The measured calibration, its judgement, the controller's printed summary and the wall time."""
+    """The measured calibration, its judgement, the controller's printed summary, the wall time, the
+    CPU time both processes used, the machine's 1-minute load at the end (other work slows the
+    wall time, not the CPU time) and the world's time per frame tick by stage (ms)."""
 
     calibration: CellCalibration
     judgement: CalibrationJudgement
     summary: str
     wall_s: float
+    cpu_s: float
+    load_1min: float
+    world_ms_per_tick: dict[str, float]
 
 
 def run_calibration(settings: CalibrateSettings, cancel: threading.Event | None = None) -> CalibrationRun:
@@ -111,6 +119,7 @@ def run_calibration(settings: CalibrateSettings, cancel: threading.Event | None 
 def _run(settings: CalibrateSettings, log_dir: Path, cancel: threading.Event | None) -> CalibrationRun:
     log_dir.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
     deadline = started + settings.timeout_s
     world_id, endpoint = settings.world_id, loopback_endpoint()
     world_log, controller_log = log_dir / "world.log", log_dir / "controller.log"
@@ -168,12 +177,33 @@ def _run(settings: CalibrateSettings, log_dir: Path, cancel: threading.Event | N
         for proc, _ in processes.values():
             stop(proc)
     wall_s = time.monotonic() - started
+    used = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_s = (used.ru_utime - children.ru_utime) + (used.ru_stime - children.ru_stime)
     try:
         calibration = read_calibration(settings.out)
         judgement = judge_calibration(calibration, truths)
     except (CalibrationFileError, ValueError) as exc:
         raise RunFailed(f"cannot judge the calibration: {exc}") from exc
-    return CalibrationRun(calibration, judgement, _summary(controller_log), wall_s)
+    return CalibrationRun(
+        calibration,
+        judgement,
+        _summary(controller_log),
+        wall_s,
+        cpu_s,
+        os.getloadavg()[0],
+        _world_ms_per_tick(log_dir / "world-stats.json"),
+    )
+
+
+def _world_ms_per_tick(path: Path) -> dict[str, float]:
+    """The world's mean time per frame tick by stage (physics, render, publish, wait), ms; empty if
+    it wrote no timing."""
+    try:
+        stages = json.loads(path.read_text())["stages"]
+        return {name: 1e3 * s / max(stages["ticks"], 1) for name, s in stages["seconds"].items()}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        log.warning("no world timing from %s: %s", path, exc)
+        return {}
 
 
 def _await_world(session: zenoh.Session, world_id: str, world: subprocess.Popen, world_log: Path, deadline: float):

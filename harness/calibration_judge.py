@@ -142,12 +142,22 @@ class CalibrationReport(_Object):
     cameras: dict[str, CameraErrors]
     catch_region: CatchRegion
     wall_s: Magnitude
+    cpu_s: Magnitude  # both processes' CPU time (user and system)
+    load_1min: Magnitude  # the machine's load at the end: others' work lengthens wall_s
+    world_ms_per_tick: dict[str, Magnitude]  # the world's time per frame tick by stage
     targets: dict[str, float]
     met: dict[str, bool]  # per target: the figure (the worse camera's) within it
 
 
 def calibration_report(
-    judgement: CalibrationJudgement, *, settings: dict, calibration_file: str, wall_s: float
+    judgement: CalibrationJudgement,
+    *,
+    settings: dict,
+    calibration_file: str,
+    wall_s: float,
+    cpu_s: float = 0.0,
+    load_1min: float = 0.0,
+    world_ms_per_tick: dict[str, float] | None = None,
 ) -> dict:
     """The report (plain JSON) of one judged calibration."""
     figures = {**judgement.figures(), "wall_s": wall_s}
@@ -159,6 +169,9 @@ def calibration_report(
         "cameras": {cam: asdict(error) for cam, error in judgement.cameras.items()},
         "catch_region": asdict(judgement.catch_region),
         "wall_s": wall_s,
+        "cpu_s": cpu_s,
+        "load_1min": load_1min,
+        "world_ms_per_tick": dict(world_ms_per_tick or {}),
         "targets": dict(TARGETS),
         "met": {name: bool(figures[name] <= limit) for name, limit in TARGETS.items()},
     }
