@@ -206,6 +206,16 @@ def test_a_walk_through_a_simulated_cell_calibrates_it():
     assert all(b.views == 20 for b in result.calibration.cameras)
 
 
+def test_a_board_calibration_may_hold_k3_at_zero_and_its_covariance_pins_it():
+    cell = built_cell(14)
+    views = synthetic_views(make_board(), cell.true["cam3"], 20, 2, 0.15)
+    held = calibrate_intrinsics(views, CAMERA_SIZE, fix_k3=True)
+    assert held.dist[4] == 0.0 and held.std[8] == pytest.approx(1e-6, rel=1e-3)
+    free = calibrate_intrinsics(views, CAMERA_SIZE)
+    assert free.dist[4] != 0.0 and free.std[8] > 1e-3
+    np.testing.assert_allclose(held.K, cell.true["cam3"].K, rtol=0.005, atol=2.0)
+
+
 def test_the_assembled_calibration_round_trips_through_the_file(tmp_path):
     cell = built_cell(12)
     cameras = tuple(

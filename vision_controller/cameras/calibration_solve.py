@@ -63,7 +63,8 @@ def calibrate_board(
     min_corners: int = MIN_CORNERS,
 ) -> BoardCalibration:
     """Corners of ``board`` detected in each image, the views ``check_view`` refuses set aside
-    (logged), the intrinsics from the rest.
+    (logged), the intrinsics from the rest with k3 held at 0 (small lenses; free, it trades against
+    k2 where the views reach no image corner and bends the corners by up to ~0.9 px).
 
     Raises
     ------
@@ -81,7 +82,8 @@ def calibrate_board(
             refused.append((k, reason))
     if len(views) < 3:
         raise CalibrationFailed(f"{len(views)} of {len(images)} board views usable, at least 3 needed")
-    return BoardCalibration(calibrate_intrinsics(views, size, K_guess, min_corners), tuple(views), tuple(refused))
+    intrinsics = calibrate_intrinsics(views, size, K_guess, min_corners, fix_k3=True)
+    return BoardCalibration(intrinsics, tuple(views), tuple(refused))
 
 
 def board_rms_px(views: Sequence[CornerView], K: np.ndarray, dist: np.ndarray) -> float:

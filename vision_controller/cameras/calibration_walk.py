@@ -164,6 +164,7 @@ class CalibrationWalk:
         self._moves = len(plan.q_moves)
         self.stops: list[StopRecord] = []
         self.given_up = 0  # stops the arm did not settle at in time
+        self.led = 0  # stops left with their last frame still to come (the next commanded early)
         # Frames answered at the stops: arm moving (or settling), settled but perhaps exposed before, averaged.
         self.frames = {"moving": 0, "waiting": 0, "averaged": 0, "timing": 0}
         self._t: list[float] = []
@@ -266,8 +267,8 @@ class CalibrationWalk:
     def add_frame(self, seen: Mapping[str, tuple[float, np.ndarray | None]]) -> None:
         """One frame answered: per camera whose image came, its stamp and the target's centroid
         (None where not found). Moves on to the next target when this one is finished."""
-        if self._tail is not None:
-            self._close_tail(seen)
+        # A frame that closed the stop left before it counts there, not as the next stop's move.
+        counted = self._tail is not None and self._close_tail(seen)
         if self.done or self._index >= len(self._targets):
             return
         if not self.at_stop:
@@ -279,7 +280,7 @@ class CalibrationWalk:
                 self._advance()
             return
         if self._settled_t is None:
-            self.frames["moving"] += 1
+            self.frames["moving"] += not counted
             since = self._t[max(self._commanded_at - 1, 0)] if self._t else None
             if since is not None and self._t[-1] - since > self.settings.settle_timeout_s:
                 _log.warning("calibration stop %d given up: the arm did not settle there", self._index - self._moves)
@@ -300,14 +301,15 @@ class CalibrationWalk:
         elif self._frames == self.settings.frames_per_stop - 1 and self._may_lead():
             # The next frame is exposed before the next command can move the arm: command it now.
             self._tail = {"uv": self._uv, "settled_t": self._settled_t, "t_command": self._t[-1]}
+            self.led += 1
             self._advance()
 
     def _may_lead(self) -> bool:
         return self.latency_s is not None and self._delay_s is not None and set(self._delay_s) >= set(self.cameras)
 
-    def _close_tail(self, seen: Mapping[str, tuple[float, np.ndarray | None]]) -> None:
+    def _close_tail(self, seen: Mapping[str, tuple[float, np.ndarray | None]]) -> bool:
         """The frame after a stop was left: its images count for the stop where they were exposed
-        (at the latest their stamp less the camera's offset) before the arm could move."""
+        (at the latest their stamp less the camera's offset) before the arm could move; whether they did."""
         tail, self._tail = self._tail, None
         moves_at = tail["t_command"] + self.latency_s
         margin = 2.0 * self.settings.delay_margin_s
@@ -318,6 +320,7 @@ class CalibrationWalk:
                     tail["uv"][cam].append(np.asarray(uv, dtype=float))
             self.frames["averaged"] += 1
         self._finish_stop(tail["uv"], tail["settled_t"], int(np.searchsorted(self._t, tail["t_command"], side="right")))
+        return bool(seen and exposed_before)
 
     def _delay(self, cam: str) -> float:
         known = None if self._delay_s is None else self._delay_s.get(cam)

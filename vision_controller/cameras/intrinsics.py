@@ -23,6 +23,7 @@ __all__ = [
     "undistort_px",
 ]
 
+_FIXED_INFORMATION = 1e12  # 1 / the variance of a coefficient held fixed (its std 1e-6)
 MIN_CORNERS = 6  # a homography per view needs 4 points; two more keep a bad view from passing
 INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 
@@ -134,6 +135,7 @@ def calibrate_intrinsics(
     size: tuple[int, int],
     K_guess: np.ndarray | None = None,
     min_corners: int = MIN_CORNERS,
+    fix_k3: bool = False,
 ) -> IntrinsicsResult:
     """K and plumb-bob distortion from board views, through ``cv2.calibrateCameraExtended``.
 
@@ -145,6 +147,9 @@ def calibrate_intrinsics(
     K_guess : array-like, shape (3, 3), optional
         A starting camera matrix (e.g. the datasheet's); else OpenCV's own start.
     min_corners : int
+    fix_k3 : bool
+        Hold k3 at 0 (``cv2.CALIB_FIX_K3``, ROS camera_calibration's default for lenses that are not
+        wide-angle); the covariance then pins it too, so a refinement held to it leaves it at 0.
 
     Raises
     ------
@@ -167,6 +172,8 @@ def calibrate_intrinsics(
         if K0.shape != (3, 3):
             raise ValueError(f"K_guess: expected a 3x3 camera matrix, got shape {K0.shape}")
         flags |= cv2.CALIB_USE_INTRINSIC_GUESS
+    if fix_k3:
+        flags |= cv2.CALIB_FIX_K3
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
     rms, K, dist, rvecs, tvecs, _, _, per_view = cv2.calibrateCameraExtended(
         object_points, image_points, tuple(size), K0, np.zeros(5), flags=flags, criteria=criteria
@@ -176,13 +183,13 @@ def calibrate_intrinsics(
         K=np.asarray(K, dtype=float),
         dist=dist,
         rms_px=float(rms),
-        covariance=_intrinsic_covariance(views, K, dist, rvecs, tvecs),
+        covariance=_intrinsic_covariance(views, K, dist, rvecs, tvecs, fix_k3),
         T_camera_board=tuple(_pose(r, t) for r, t in zip(rvecs, tvecs)),
         per_view_rms_px=np.asarray(per_view, dtype=float).ravel(),
     )
 
 
-def _intrinsic_covariance(views, K, dist, rvecs, tvecs) -> np.ndarray:
+def _intrinsic_covariance(views, K, dist, rvecs, tvecs, fix_k3: bool = False) -> np.ndarray:
     """The intrinsics' full covariance, board poses marginalised out (Schur complement).
 
     OpenCV gives only standard deviations; a later refinement held to the board calibration needs
@@ -199,7 +206,11 @@ def _intrinsic_covariance(views, K, dist, rvecs, tvecs) -> np.ndarray:
         information += A - B @ np.linalg.solve(J_pose.T @ J_pose, B.T)
         squared += float(np.sum((uv.reshape(-1, 2) - view.uv) ** 2))
         count += view.uv.size
-    sigma2 = squared / max(count - 9 - 6 * len(views), 1)
+    free = 8 if fix_k3 else 9
+    sigma2 = squared / max(count - free - 6 * len(views), 1)
+    if fix_k3:
+        information[8, :] = information[:, 8] = 0.0
+        information[8, 8] = sigma2 * _FIXED_INFORMATION  # k3 known to be 0: variance 1 / _FIXED_INFORMATION
     return np.linalg.inv(information) * sigma2
 
 

@@ -87,6 +87,7 @@ class CalibrateOutcome:
     unseen: int
     unreachable: int
     given_up: int
+    led: int
     frames: dict[str, int]
     wall_s: dict[str, float] = field(default_factory=dict)
 
@@ -383,7 +384,7 @@ def run_calibration(
     if rejected := rejections.counts():
         log.info("rejected messages: %s", rejected)
     outcome = CalibrateOutcome(
-        result, len(plan.q_stops), plan.unseen, plan.unreachable, walk.given_up, dict(walk.frames), wall
+        result, len(plan.q_stops), plan.unseen, plan.unreachable, walk.given_up, walk.led, dict(walk.frames), wall
     )
     return 0, outcome
 
@@ -419,7 +420,8 @@ def format_summary(outcome: CalibrateOutcome) -> str:
     lines.append(
         f"frames: {sum(frames.values())} answered; at the stops {frames['moving']} moving or settling, "
         f"{frames['waiting']} settled but perhaps exposed before, {frames['averaged']} averaged; "
-        f"{frames['timing']} of timing moves"
+        f"{frames['timing']} of timing moves; {outcome.led} stops left a frame early (the next commanded with their "
+        "last frame on its way)"
     )
     lines.append(f"target on the tool: ({1e3 * target[0]:.2f}, {1e3 * target[1]:.2f}, {1e3 * target[2]:.2f}) mm")
     lines.append("wall time: " + ", ".join(f"{name} {s:.1f} s" for name, s in outcome.wall_s.items()))
