@@ -1,5 +1,5 @@
-"""The calibration procedure without a world: the plan of stops, settling, averaging, and a whole walk
-through a simulated cell whose result is written to a file and read back."""
+"""The calibration procedure without a world: the plan of stops, settling, averaging, the target
+detector, and a whole walk through a simulated cell solved into a calibration."""
 
 from __future__ import annotations
 
@@ -28,6 +28,7 @@ from vision_controller.cameras.calibration_walk import CalibrationWalk, StopReco
 from vision_controller.cameras.extrinsics import project_px
 from vision_controller.cameras.intrinsics import calibrate_intrinsics
 from vision_controller.config import REAL_CELL_READY_Q_DEG
+from vision_controller.perception.target import detect_target
 from world_server.cell.layout import CAMERA_IDS, CAMERA_RATE_HZ, CAMERA_SIZE
 from world_server.imaging.board import make_board
 
@@ -241,3 +242,20 @@ def test_too_little_to_calibrate_is_refused():
     blind = [StopRecord(np.eye(4), {"cam2": np.zeros((1, 2))}, min_seen=5)] * 8
     with pytest.raises(CalibrationFailed, match="camera 'cam2' saw the target at 0 stops"):
         solve_calibration(stops=blind, date="2026-12-22", **kwargs)
+
+
+def _disc(image: np.ndarray, centre, radius: float) -> None:
+    v, u = np.mgrid[: image.shape[0], : image.shape[1]]
+    image[(u - centre[0]) ** 2 + (v - centre[1]) ** 2 <= radius**2] = (20, 200, 20)
+
+
+def test_the_target_is_the_green_blob_nearest_where_it_is_expected():
+    image = np.full((240, 320, 3), 90, np.uint8)
+    _disc(image, (100.0, 120.0), 4.0)  # the held ball
+    _disc(image, (130.0, 110.0), 8.0)  # a larger green mug nearby
+    found = detect_target(image, (98.0, 118.0), 40.0)
+    assert found is not None and np.allclose(found.uv, (100.0, 120.0), atol=0.05)
+    assert np.allclose(detect_target(image, (128.0, 112.0), 40.0).uv, (130.0, 110.0), atol=0.05)
+    assert detect_target(image, (250.0, 50.0), 40.0) is None  # nothing green there
+    assert detect_target(image, (100.0, 100.0), 18.0) is None  # the ball cut by the square's edge
+    assert detect_target(image, (-100.0, -100.0), 40.0) is None  # the square off the image

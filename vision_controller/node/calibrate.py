@@ -80,7 +80,8 @@ class CalibrateConfig:
 
 @dataclass(frozen=True, eq=False)
 class CalibrateOutcome:
-    """A finished calibration: its result, what the plan skipped and how long the steps took (wall s)."""
+    """A finished calibration: its result, what the plan skipped, the frames by what they were spent
+    on, how long the steps took (wall s) and the CPU time this process used."""
 
     result: CellResult
     stops_planned: int
@@ -90,6 +91,7 @@ class CalibrateOutcome:
     led: int
     frames: dict[str, int]
     wall_s: dict[str, float] = field(default_factory=dict)
+    cpu_s: float = 0.0  # this process's
 
 
 class _Failed(Exception):
@@ -384,7 +386,15 @@ def run_calibration(
     if rejected := rejections.counts():
         log.info("rejected messages: %s", rejected)
     outcome = CalibrateOutcome(
-        result, len(plan.q_stops), plan.unseen, plan.unreachable, walk.given_up, walk.led, dict(walk.frames), wall
+        result,
+        len(plan.q_stops),
+        plan.unseen,
+        plan.unreachable,
+        walk.given_up,
+        walk.led,
+        dict(walk.frames),
+        wall,
+        time.process_time(),
     )
     return 0, outcome
 
@@ -424,5 +434,6 @@ def format_summary(outcome: CalibrateOutcome) -> str:
         "last frame on its way)"
     )
     lines.append(f"target on the tool: ({1e3 * target[0]:.2f}, {1e3 * target[1]:.2f}, {1e3 * target[2]:.2f}) mm")
-    lines.append("wall time: " + ", ".join(f"{name} {s:.1f} s" for name, s in outcome.wall_s.items()))
+    wall = ", ".join(f"{name} {s:.1f} s" for name, s in outcome.wall_s.items())
+    lines.append(f"wall time: {wall}; the controller's CPU time {outcome.cpu_s:.1f} s")
     return "\n".join(lines)
