@@ -19,10 +19,11 @@ from world_server.imaging.camera_model import CameraMode
 
 from . import options
 from .calibrate import CalibrateSettings
-from .calibration import NOMINAL, TRUTH
+from .calibration import MEASURED, NOMINAL, TRUTH, measured_calibration, world_cameras
 from .compare import CATCHER, THESIS_PIPELINE, VARIED, CompareSettings, Condition, Pipeline, compare, conditions
 from .net.pki import DEFAULT_DAYS, DEFAULT_HOSTS
 from .settings import (
+    WORLD,
     NoiseKind,
     RecordSettings,
     ReplaySettings,
@@ -44,6 +45,15 @@ def _fail(command: str, problem: object) -> int:
     return 1
 
 
+def _calibrate_first(settings) -> None:
+    """``--calibrate``: the cell's calibration measured afresh into the cache, before any shard starts."""
+    cameras = world_cameras(settings.process_args(WORLD))
+    if settings.calibration != MEASURED or cameras.mode is not CameraMode.REAL:
+        raise ValueError(f"--calibrate needs --cameras real and --calibration {MEASURED}")
+    print(f"calibrating cell {cameras.cell_seed} first", file=sys.stderr)
+    measured_calibration(cameras, refresh=True)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from .console import Progress, summary_table
     from .evaluation import evaluate
@@ -54,6 +64,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         view = run_view_output(args)
         settings = options.run_settings(args, report=args.report, plots=args.plots, record=args.record, view=view)
+        if args.calibrate:
+            _calibrate_first(settings)
         print(
             f"{settings.profile.value} profile, {settings.run_estimator.value} estimator,"
             f" {settings.run_planner.value} planner",
@@ -327,6 +339,11 @@ def _parser() -> argparse.ArgumentParser:
     options.add_run_options(run)
     options.add_passed(run)
     options.add_calibration_option(run)
+    run.add_argument(
+        "--calibrate",
+        action="store_true",
+        help=f"calibrate the cell first (catchlab calibrate), into the cache --calibration {MEASURED} reads",
+    )
     run.add_argument("--report", type=Path, metavar="FILE.json")
     run.add_argument("--plots", type=Path, metavar="DIR")
     run.add_argument("--record", type=Path, metavar="FILE.mcap", help="also record the run's traffic")
@@ -362,10 +379,10 @@ def _parser() -> argparse.ArgumentParser:
     grid.add_argument(
         "--calibrations",
         type=lambda text: [part.strip() for part in text.split(",") if part.strip()],
-        default=[NOMINAL],
+        default=[MEASURED],
         metavar="C,..",
-        help=f"what the controller catches with: {NOMINAL}, {TRUTH} (real cameras only) or calibration files "
-        f"({NOMINAL})",
+        help=f"what the controller catches with: {MEASURED}, {NOMINAL}, {TRUTH} (real cameras only) or "
+        f"calibration files ({MEASURED})",
     )
     cmp.add_argument(
         "--pipelines",

@@ -22,8 +22,7 @@ from protocol import keys, transport
 from vision_controller.cameras.calibration_file import CalibrationFileError, CellCalibration, read_calibration
 
 from .calibration_judge import CalibrationJudgement, judge_calibration
-from .loopback import RunFailed
-from .processes import loopback_endpoint, start_module, stop, tail
+from .processes import RunFailed, loopback_endpoint, start_module, stop, tail
 
 __all__ = ["CalibrateSettings", "CalibrationRun", "run_calibration"]
 

@@ -19,7 +19,7 @@ from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode
 
-from .calibration import NOMINAL, TRUTH
+from .calibration import MEASURED, NOMINAL
 from .camera_settings import CAMERA_PARTS
 from .evaluation import evaluate
 from .rundata import ThrowRecord
@@ -82,14 +82,14 @@ class Condition:
     centroid_noise_px: float = 0.0
     drop_frames: float = 0.0
     cameras: CameraMode = CameraMode.IDEAL
-    calibration: str = NOMINAL  # harness.calibration: nominal, truth or a file's path
+    calibration: str = MEASURED  # harness.calibration: measured, nominal, truth or a file's path
 
     @property
     def label(self) -> str:
         parts = [self.profile.value, self.window.value]
         if self.cameras is not CameraMode.IDEAL:
             parts.append(f"{self.cameras.value} cameras")
-        if self.calibration != NOMINAL:
+        if self.cameras is not CameraMode.IDEAL:
             parts.append(f"{self.calibration} calibration")
         if self.centroid_noise_px:
             parts.append(f"{self.centroid_noise_px:g} px")
@@ -105,16 +105,17 @@ def conditions(
     noise_px: Sequence[float],
     drops: Sequence[float],
     cameras: Sequence[CameraMode] = (CameraMode.IDEAL,),
-    calibrations: Sequence[str] = (NOMINAL,),
+    calibrations: Sequence[str] = (MEASURED,),
 ) -> tuple[Condition, ...]:
     """Every combination, cameras by cameras, calibration by calibration, profile by profile, window
-    by window, then noise, then frame loss; but ideal cameras with the truth (their camera info is
-    the truth: nominal covers it)."""
+    by window, then noise, then frame loss; ideal cameras only once, with the first of measured or
+    nominal given (their camera info is the truth, which both then take) and never with the truth."""
+    exact = [k for k in calibrations if k in (MEASURED, NOMINAL)][:1]
     grid = itertools.product(cameras, calibrations, profiles, windows, noise_px, drops)
     return tuple(
         Condition(p, w, float(n), float(d), c, k)
         for c, k, p, w, n, d in grid
-        if not (c is CameraMode.IDEAL and k == TRUTH)
+        if c is not CameraMode.IDEAL or k in exact
     )
 
 

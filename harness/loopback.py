@@ -21,7 +21,7 @@ import protocol
 from protocol import keys, transport
 
 from .calibration import check_calibration_file, controller_calibration
-from .processes import loopback_endpoint, start_module, stop, tail
+from .processes import RunFailed, loopback_endpoint, start_module, stop, tail
 from .rundata import KEEP_IMAGE_FRAME, RunData, ThrowRecord
 from .settings import CONTROLLER, WORLD, RunSettings
 
@@ -36,10 +36,6 @@ _POLL_S = 0.05  # how often the run looks at its processes while no traffic come
 _EXIT_GRACE_S = 1.0  # after a process exited early, what it sent may still arrive this long
 # Connecting to the world before it listens: retry every 20 ms (Zenoh's default backs off from 1 s).
 _PROMPT_RETRY = "#retry_period_init_ms=20;retry_period_max_ms=100;retry_period_increase_factor=1"
-
-
-class RunFailed(RuntimeError):
-    """The run itself failed: a process died, or stopped answering."""
 
 
 def run_loopback(

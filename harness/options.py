@@ -9,7 +9,7 @@ import dataclasses
 import enum
 from pathlib import Path
 
-from .calibration import NOMINAL, TRUTH
+from .calibration import MEASURED, NOMINAL, TRUTH, cache_dir
 from .settings import Passed, RunSettings, passed_fields
 
 __all__ = ["add_calibration_option", "add_passed", "add_passed_option", "add_run_options", "default", "run_settings"]
@@ -93,10 +93,12 @@ def add_calibration_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--calibration",
         default=default(RunSettings, "calibration"),
-        metavar=f"{NOMINAL}|{TRUTH}|FILE",
-        help=f"what the controller catches with: {NOMINAL}, the world's camera info; {TRUTH}, the real "
-        "cameras' truth written to a calibration file (for comparisons only); or a calibration file "
-        f"(docs/calibration.md) (default: {default(RunSettings, 'calibration')})",
+        metavar=f"{MEASURED}|{NOMINAL}|{TRUTH}|FILE",
+        help=f"what the controller catches with: {MEASURED}, with real cameras the cell's own calibration "
+        f"(catchlab calibrate, run once per cell and camera settings and cached in {cache_dir()}; "
+        f"$CATCHLAB_CACHE moves it), with ideal ones their exact camera info; {NOMINAL}, the world's "
+        f"camera info; {TRUTH}, the real cameras' truth written to a calibration file (for comparisons only); "
+        f"or a calibration file (docs/calibration.md) (default: {default(RunSettings, 'calibration')})",
     )
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 __all__ = [
     "LOOPBACK",
+    "RunFailed",
     "check_prefix",
     "fifo_prefix",
     "free_port",
@@ -28,6 +29,12 @@ __all__ = [
 ]
 
 LOOPBACK = "127.0.0.1"
+
+
+class RunFailed(RuntimeError):
+    """The run itself failed: a process died, or stopped answering."""
+
+
 # The prefix of the innermost ``prefixed`` block in this context (a ContextVar, so each thread
 # and task sees its own blocks only).
 _PREFIX: contextvars.ContextVar[tuple[str, ...]] = contextvars.ContextVar("prefix", default=())

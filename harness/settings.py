@@ -17,7 +17,7 @@ from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode, ShutterMode, Switch
 
-from .calibration import NOMINAL, check_calibration
+from .calibration import MEASURED, check_calibration
 from .camera_settings import CAMERA_PARTS, check_camera_settings
 from .view.settings import ViewOutput
 
@@ -102,9 +102,10 @@ class RunSettings:
     Throws: ``throws`` seeded ones (``seed``) or, if given, those of ``throws_file``. The
     ``passed`` fields go to the processes as their options; ``world_args`` and
     ``controller_args`` are more options handed over as they are (last, so they win).
-    ``calibration``: what the controller catches with (harness.calibration): ``"nominal"`` (the
-    world's camera info), ``"truth"`` (the real cameras' truth, written to a file for it) or a
-    calibration file's path.
+    ``calibration``: what the controller catches with (harness.calibration): ``"measured"`` (real
+    cameras: the cell's own calibration, measured once and cached; ideal ones: their exact camera
+    info), ``"nominal"`` (the world's camera info), ``"truth"`` (the real cameras' truth, written to
+    a file for it) or a calibration file's path.
     Outputs: the report (``report``, JSON), the figures (``plots``, a directory), a recording
     of the traffic (``record``, MCAP) and a live view in Rerun (``view``, harness.view); None
     makes none.
@@ -189,7 +190,7 @@ class RunSettings:
     distractors: Switch | None = passed("--distractors", None, to=WORLD, help="real cameras: clutter", kind=Switch)
     cell_seed: int | None = passed("--cell-seed", None, to=WORLD, help="real cameras", metavar="N", kind=int)
     exposure_ms: float | None = passed("--exposure-ms", None, to=WORLD, help="real cameras", metavar="MS", kind=float)
-    calibration: str = NOMINAL
+    calibration: str = MEASURED
     world_id: str = "lab"
     log_dir: Path | None = None
     world_args: tuple[str, ...] = ()

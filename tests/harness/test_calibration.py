@@ -1,19 +1,23 @@
-"""The calibration a run's controller catches with: nominal, the world's truth written to a file of
-the calibration format, or a file; checked before any process starts; compare's calibration dimension."""
+"""The calibration a run's controller catches with: the cell's own (measured once and cached),
+nominal, the world's truth written to a file of the calibration format, or a file; checked before
+any process starts; compare's calibration dimension."""
 
 import numpy as np
 import pytest
 
 from harness.calibration import (
+    CACHE_ENV,
     TRUTH_FILE,
+    camera_options,
     check_calibration_file,
     controller_calibration,
+    measured_calibration,
     true_calibration,
     world_cameras,
 )
 from harness.compare import CompareSettings, conditions
 from harness.settings import WORLD, RunSettings
-from vision_controller.cameras.calibration_file import CalibrationFileError, read_calibration
+from vision_controller.cameras.calibration_file import CalibrationFileError, read_calibration, write_calibration
 from world_server.cell.as_built import build_cell
 from world_server.cell.layout import CAMERA_IDS, CAMERA_SIZE
 from world_server.cell.profile import Profile
@@ -61,7 +65,7 @@ def test_the_controller_gets_the_file_it_catches_with(tmp_path, monkeypatch):
 def test_a_bad_calibration_is_refused_before_any_process_starts(tmp_path):
     with pytest.raises(ValueError, match="calibration truth: needs cameras real"):
         RunSettings(calibration="truth")
-    with pytest.raises(ValueError, match="calibration: expected nominal, truth or a file's path"):
+    with pytest.raises(ValueError, match="calibration: expected measured, nominal, truth or a file's path"):
         RunSettings(calibration="")
     with pytest.raises(CalibrationFileError, match="no such calibration file"):
         check_calibration_file(str(tmp_path / "none.yaml"))
@@ -72,7 +76,7 @@ def test_a_bad_calibration_is_refused_before_any_process_starts(tmp_path):
 
 
 def test_the_report_records_the_calibration():
-    assert RunSettings().report_settings()["calibration"] == "nominal"
+    assert RunSettings().report_settings()["calibration"] == "measured"
     assert RunSettings(cameras=CameraMode.REAL, calibration="truth").report_settings()["calibration"] == "truth"
 
 
@@ -87,8 +91,49 @@ def test_compare_has_a_calibration_dimension_for_real_cameras():
     )
     assert [c.label for c in grid] == [
         "real, standard",
-        "real, standard, real cameras",
+        "real, standard, real cameras, nominal calibration",
         "real, standard, real cameras, truth calibration",
     ]
     settings = CompareSettings(RunSettings(throws=1, cameras=CameraMode.REAL), grid)
     assert [settings.cell_run(c, settings.pipelines[1]).calibration for c in grid] == ["nominal", "nominal", "truth"]
+
+
+def test_camera_options_make_the_same_cameras_again():
+    for cameras in (
+        CameraModelConfig(mode=CameraMode.REAL, cell_seed=4),
+        CameraModelConfig(mode=CameraMode.REAL, shutters=ShutterMode.SYNCED, distractors=False, exposure_s=0.002),
+    ):
+        assert world_cameras(camera_options(cameras)) == cameras
+
+
+def test_a_cell_is_calibrated_once_and_its_file_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
+    calls = []
+
+    def calibrate(out, cameras):
+        calls.append(cameras.cell_seed)
+        write_calibration(out, true_calibration(cameras))
+
+    real = ["--cameras", "real", "--cell-seed", "3"]
+    path = measured_calibration(world_cameras(real), calibrate=calibrate)
+    assert calls == [3] and path.parent == tmp_path / "cache" / "calibration" and path.name.startswith("cell3-")
+    assert measured_calibration(world_cameras(real), calibrate=calibrate) == path and calls == [3]
+    # The run's controller is handed the cached file: no calibration runs again.
+    assert controller_calibration("measured", real, tmp_path) == ["--calibration", str(path.resolve())]
+    other = measured_calibration(world_cameras([*real, "--distortion", "off"]), calibrate=calibrate)
+    assert other != path and calls == [3, 3]
+    measured_calibration(world_cameras(real), calibrate=calibrate, refresh=True)
+    assert calls == [3, 3, 3]
+    assert controller_calibration("measured", ["--cameras", "ideal"], tmp_path) == []
+
+
+def test_a_calibration_that_writes_no_usable_file_is_not_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+
+    def broken(out, cameras):
+        out.write_text("version: 1\n")
+
+    cameras = world_cameras(["--cameras", "real"])
+    with pytest.raises(CalibrationFileError, match="partial.yaml"):
+        measured_calibration(cameras, calibrate=broken)
+    assert not list((tmp_path / "calibration").glob("*[0-9a-f].yaml"))

@@ -57,7 +57,7 @@ def test_compare_gives_the_parts_to_the_real_camera_conditions_only():
     ideal, real = (settings.cell_run(c, settings.pipelines[0]) for c in grid)
     assert (ideal.cameras, ideal.blur) == (CameraMode.IDEAL, None)
     assert (real.cameras, real.blur) == (CameraMode.REAL, Switch.OFF)
-    assert [c.label for c in grid] == ["real, standard", "real, standard, real cameras"]
+    assert [c.label for c in grid] == ["real, standard", "real, standard, real cameras, measured calibration"]
     with pytest.raises(ValueError, match="real cameras take no centroid noise"):
         CompareSettings(
             run,

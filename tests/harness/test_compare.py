@@ -90,7 +90,7 @@ def test_both_pipelines_run_every_condition_on_the_same_throws(tmp_path):
         "centroid_noise_px": 1.0,
         "drop_frames": 0.0,
         "cameras": "ideal",
-        "calibration": "nominal",
+        "calibration": "measured",
     }
     tables = compare_tables(result)
     assert "| thesis, standard, 1 px |" in tables and "drag+intercept: caught" in tables

@@ -22,7 +22,13 @@ pytestmark = pytest.mark.slow
 
 def test_a_real_camera_run_tells_the_controller_the_drawing_and_judges_detection(tmp_path):
     settings = RunSettings(
-        throws=2, seed=3, cameras=CameraMode.REAL, learning=Learning.PER_THROW, log_dir=tmp_path, report=None
+        throws=2,
+        seed=3,
+        cameras=CameraMode.REAL,
+        calibration="nominal",
+        learning=Learning.PER_THROW,
+        log_dir=tmp_path,
+        report=None,
     )
     evaluation = evaluate(settings)
     data, summary = evaluation.data, evaluation.summary
@@ -52,6 +58,7 @@ def test_compare_has_a_cameras_dimension(tmp_path):
         noise_px=[0.0],
         drops=[0.0],
         cameras=[CameraMode.IDEAL, CameraMode.REAL],
+        calibrations=["nominal"],
     )
     result = compare(CompareSettings(run, grid, (Pipeline(Estimator.DRAG, Planner.INTERCEPT),)))
     ideal, real = result.cells
