@@ -41,7 +41,9 @@ import numpy as np
 import protocol
 from protocol.conventions import CAMERA_IDS, STAGES, projection
 from vision_controller.__main__ import add_pipeline_arguments, pipeline_from_args
+from vision_controller.cameras.calibration_file import read_calibration
 from vision_controller.config import PlannerConfig, Profile
+from vision_controller.node.calibration_client import rig_from
 from vision_controller.pipeline import CatchPlanner, StereoRig
 
 
@@ -126,7 +128,7 @@ def rendered_throws(n: int, seed: int) -> tuple[StereoRig, Frames]:
     return rig, throws
 
 
-def recorded_throws(path: Path) -> tuple[StereoRig, Frames]:
+def recorded_throws(path: Path, calibration: Path | None = None, T_world_base=None) -> tuple[StereoRig, Frames]:
     try:
         from harness.mcap import read_messages
     except ImportError:  # before the recording package moved
@@ -153,7 +155,8 @@ def recorded_throws(path: Path) -> tuple[StereoRig, Frames]:
         raise SystemExit(f"{path}: no calibration (CameraInfo) for {', '.join(missing)}")
     if not pairs:
         raise SystemExit(f"{path}: no images")
-    rig = StereoRig(*CAMERA_IDS, *(projection(infos[cam].K, infos[cam].T_world_camera) for cam in CAMERA_IDS))
+    cell = None if calibration is None else read_calibration(calibration)
+    rig = rig_from(infos, cell, T_world_base=T_world_base)
     by_throw: dict[int, list] = defaultdict(list)
     for key, (t_s, images) in sorted(pairs.items()):
         by_throw[key[0]].append(Pair(t_s, images, latency_s.get(key), commands.get(key)))
@@ -275,13 +278,19 @@ def print_result(result: Result) -> None:
 
 
 def main(
-    throws: int, seed: int, passes: int, recording: Path | None, json_path: Path | None, config: PlannerConfig
+    throws: int,
+    seed: int,
+    passes: int,
+    recording: Path | None,
+    json_path: Path | None,
+    config: PlannerConfig,
+    calibration: Path | None = None,
 ) -> int:
     if recording is None:
         rig, frames = rendered_throws(throws, seed)
         source = f"rendered, seed {seed}"
     else:
-        rig, frames = recorded_throws(recording)
+        rig, frames = recorded_throws(recording, calibration, config.arm.T_world_base)
         source = str(recording)
     result = measure(rig, frames, passes, config, source)
     print_result(result)
@@ -297,14 +306,23 @@ if __name__ == "__main__":
     parser.add_argument("--seed", type=int, default=1, help="throw seed (default 1)")
     parser.add_argument("--passes", type=int, default=2, help="passes over the frames (default 2)")
     parser.add_argument("--recording", type=Path, help="replay this MCAP recording's frames instead")
+    parser.add_argument(
+        "--calibration",
+        type=Path,
+        metavar="FILE",
+        help="with --recording: the calibration file the live controller caught with (catchlab run "
+        "--calibration truth writes true-calibration.yaml in its --log-dir)",
+    )
     parser.add_argument("--json", type=Path, help="write the figures here")
     # The thesis's lab by default: the frames rendered are its cameras' (docs/speed.md's figures).
     add_pipeline_arguments(parser, profile=Profile.THESIS)
     args = parser.parse_args()
     if args.throws < 1 or args.passes < 1:
         parser.error("--throws and --passes must be >= 1")
+    if args.calibration is not None and args.recording is None:
+        parser.error("--calibration needs --recording")
     try:
         planner_config = pipeline_from_args(args)
     except ValueError as exc:
         parser.error(str(exc))
-    sys.exit(main(args.throws, args.seed, args.passes, args.recording, args.json, planner_config))
+    sys.exit(main(args.throws, args.seed, args.passes, args.recording, args.json, planner_config, args.calibration))

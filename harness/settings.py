@@ -12,7 +12,7 @@ from types import MappingProxyType
 
 from protocol import keys
 from protocol.conventions import Clock
-from vision_controller.config import CatchAt, Estimator, Learning, Planner
+from vision_controller.config import CatchAt, Detector, Estimator, Learning, Planner
 from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode, ShutterMode, Switch
@@ -132,6 +132,14 @@ class RunSettings:
     drop_frames: float = passed(
         "--drop-frames", 0.0, to=WORLD, help="probability that a camera frame is lost", metavar="P"
     )
+    detector: Detector | None = passed(
+        "--detector",
+        None,
+        to=CONTROLLER,
+        help="how the controller finds the ball in an image (see vision-controller --help; default: color,"
+        " the largest green blob; scene finds it among what moves)",
+        kind=Detector,
+    )
     estimator: Estimator | None = passed(
         "--estimator",
         None,
@@ -248,6 +256,11 @@ class RunSettings:
         return 1e3 * self.cell.latency_s
 
     @property
+    def run_detector(self) -> Detector:
+        """The controller's detector: ``detector``, else the controller's default (the colour one)."""
+        return Detector.COLOR if self.detector is None else self.detector
+
+    @property
     def run_estimator(self) -> Estimator:
         """The controller's estimator: ``estimator``, else the profile's (the thesis's regression in
         its lab, the drag-aware fit in the real cell)."""
@@ -330,6 +343,7 @@ class RunSettings:
                 continue  # an ideal-camera run's settings stay as they were before real cameras
             settings[f.name] = _report_value(getattr(self, f.name))
         settings["estimator"], settings["planner"] = self.run_estimator.value, self.run_planner.value  # those used
+        settings["detector"] = self.run_detector.value
         settings["calibration"] = self.calibration
         return settings
 

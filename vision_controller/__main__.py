@@ -14,6 +14,7 @@ import zenoh
 from protocol import transport
 from vision_controller.config import (
     CatchAt,
+    Detector,
     Estimator,
     Learning,
     Planner,
@@ -58,6 +59,15 @@ def add_pipeline_arguments(parser: argparse.ArgumentParser, profile: Profile = P
         default=profile.value,
         help="the cell served, and so every pipeline default below: real, the real cell and its catcher "
         f"(drag + intercept); thesis, the thesis's lab and pipeline (thesis + plane) (default: {profile.value})",
+    )
+    _add_choice(
+        parser,
+        "--detector",
+        Detector,
+        "how the ball is found in an image: color, the largest green blob (thesis 5.1); scene, the "
+        "ball among the green things that move (a background per camera learns what stays), gated "
+        "by its size and the track's prediction, its blur fitted",
+        _profiles(lambda c: c.detector.value),
     )
     _add_choice(
         parser,
@@ -141,6 +151,7 @@ def pipeline_from_args(args: argparse.Namespace) -> PlannerConfig:
     """The profile's pipeline with the options given (raises ValueError on a bad combination)."""
     base = pipeline_for(Profile(args.profile))
     given = {
+        "detector": None if args.detector is None else Detector(args.detector),
         "estimator": None if args.estimator is None else Estimator(args.estimator),
         "planner": None if args.planner is None else Planner(args.planner),
         "latency_s": None if args.latency_ms is None else 1e-3 * args.latency_ms,

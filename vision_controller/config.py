@@ -14,6 +14,7 @@ from vision_controller.arm.model import ArmModel
 from vision_controller.estimation.drag_fit import DragFitConfig
 from vision_controller.estimation.prediction import CATCH_PLANE_X_M
 from vision_controller.perception.color import GreenThreshold
+from vision_controller.perception.scene import SceneConfig
 from vision_controller.perception.tracking import TrackerConfig
 from vision_controller.planning.interception import InterceptConfig
 
@@ -22,6 +23,7 @@ __all__ = [
     "REAL_CELL_LATENCY_S",
     "REAL_CELL_READY_Q_DEG",
     "CatchAt",
+    "Detector",
     "Estimator",
     "Learning",
     "Planner",
@@ -38,6 +40,15 @@ READY_Q_DEG.setflags(write=False)
 # its arm waits for a throw, deg, and its nominal loop latency, s.
 REAL_CELL_READY_Q_DEG = (7.4, 35.4, 30.6, -15.6, -89.2, 6.9)
 REAL_CELL_LATENCY_S = 0.060
+
+
+class Detector(enum.Enum):
+    """How the ball is found in an image."""
+
+    COLOR = "color"  # the largest green blob (thesis 5.1)
+    # The ball among the green things that move: a green background per camera, candidates gated
+    # by size and the track's prediction, the blur fitted (perception.scene)
+    SCENE = "scene"
 
 
 class Estimator(enum.Enum):
@@ -82,6 +93,8 @@ class PlannerConfig:
     X_P: float = CATCH_PLANE_X_M
     first_prediction_sample: int = 6  # thesis 6.2: samples 1..6 give the first prediction
     threshold: GreenThreshold = GreenThreshold()
+    detector: Detector = Detector.COLOR
+    scene: SceneConfig = SceneConfig()  # the SCENE detector's settings
     # Where to look for the ball in each image; None searches every image whole (same centroids).
     tracking: TrackerConfig | None = TrackerConfig()
     # RAYS starts predicting from as many observations as ``first_prediction_sample`` two-camera
@@ -104,7 +117,12 @@ class PlannerConfig:
     horizon_s: float = 1.0  # how far ahead of a command's effect the flight is predicted
 
     def __post_init__(self) -> None:
-        for name, kind in (("estimator", Estimator), ("planner", Planner), ("learning", Learning)):
+        for name, kind in (
+            ("detector", Detector),
+            ("estimator", Estimator),
+            ("planner", Planner),
+            ("learning", Learning),
+        ):
             if not isinstance(value := getattr(self, name), kind):
                 members = ", ".join(m.value for m in kind)
                 raise ValueError(f"{name} must be one of {kind.__name__} ({members}), got {value!r}")

@@ -17,11 +17,12 @@ from vision_controller.arm.model import GRIPPER, grasp_pose_world
 from vision_controller.arm.motion import CommandedMotion
 from vision_controller.cameras.rig import CameraCorrection
 from vision_controller.cameras.triangulation import StereoPair
-from vision_controller.config import Estimator, Planner, PlannerConfig
+from vision_controller.config import Detector, Estimator, Planner, PlannerConfig
 from vision_controller.estimation.drag_fit import DragEstimate, DragPrior, identify_with_drag
 from vision_controller.estimation.flight import crossing_times
 from vision_controller.estimation.prediction import Crossing, predict_crossing
 from vision_controller.estimation.regression import ThrowEstimate, identify, identify_from_rays
+from vision_controller.perception.scene import SceneDetector
 from vision_controller.perception.tracking import BallTracker, Tracked
 from vision_controller.planning.catch_choice import choose, committed
 from vision_controller.planning.decision import Decision
@@ -82,6 +83,12 @@ class CatchPlanner:
         # The drag prior outlives throws: each finished throw teaches it the cell's k.
         self.drag_prior = DragPrior(config.drag, config.drag_spread_per_m)
         self._drag: DragEstimate | None = None
+        # The scene detector's backgrounds outlive throws too: the room stays while throws come.
+        self._scene = (
+            SceneDetector(config.tracking, config.threshold, config.scene)
+            if config.detector is Detector.SCENE
+            else None
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -102,7 +109,11 @@ class CatchPlanner:
         self._t_effect_s = 0.0
         self._effect_s: dict[float, float] = {}  # capture time -> when that frame's command acts
         self._latency_s: float | None = None
-        self._tracker = BallTracker(self.config.tracking, self.config.threshold)
+        if self._scene is None:
+            self._tracker = BallTracker(self.config.tracking, self.config.threshold)
+        else:
+            self._scene.reset()
+            self._tracker = self._scene
 
     @property
     def samples(self) -> int:

@@ -14,6 +14,8 @@ __all__ = [
     "GreenThreshold",
     "PixelBox",
     "ball_detection",
+    "blob_rim",
+    "coverage_weights",
     "detect_ball",
     "find_blobs",
     "green_margin",
@@ -161,7 +163,17 @@ def ball_detection(
     height, width = pixels.shape[:2]
     if x == 0 or y == 0 or x + w == width or y + h == height:
         return None
-    # The rim the weights look at is the blob grown by 2 px: work on that box only.
+    rim, blob = blob_rim(blobs, label, (height, width))
+    return BallDetection(
+        uv=_coverage_centroid(pixels[rim.r0 : rim.r1, rim.c0 : rim.c1], blob, rim.r0, rim.c0), pixels=area
+    )
+
+
+def blob_rim(blobs: Blobs, label: int, shape: tuple[int, ...]) -> tuple[PixelBox, np.ndarray]:
+    """The box of blob ``label`` grown by the 2 px rim the coverage weights look at (cut to an image
+    of ``shape``), and the blob's (h, w) bool mask in it. The blob must lie wholly in ``blobs.box``."""
+    x, y, w, h, _ = blobs.stats[label].tolist()
+    height, width = shape[:2]
     r0, r1 = max(y - _RIM_PX, 0), min(y + h + _RIM_PX, height)
     c0, c1 = max(x - _RIM_PX, 0), min(x + w + _RIM_PX, width)
     blob = np.zeros((r1 - r0, c1 - c0), bool)
@@ -170,7 +182,7 @@ def ball_detection(
     blob[rows.start - r0 : rows.stop - r0, cols.start - c0 : cols.stop - c0] = (
         blobs.labels[rows.start - b.r0 : rows.stop - b.r0, cols.start - b.c0 : cols.stop - b.c0] == label
     )
-    return BallDetection(uv=_coverage_centroid(pixels[r0:r1, c0:c1], blob, r0, c0), pixels=area)
+    return PixelBox(r0, r1, c0, c1), blob
 
 
 def detect_ball(pixels: np.ndarray, threshold: GreenThreshold = GreenThreshold()) -> BallDetection | None:
@@ -191,6 +203,18 @@ def _coverage_centroid(pixels: np.ndarray, blob: np.ndarray, r0: int, c0: int) -
     border only repeats pixels already inside its window; and the weights, in [0, 1], are masked by
     multiplying and raised to 1 inside by a maximum, as the reference assigns them.
     """
+    weight = coverage_weights(pixels, blob)
+    h, w = blob.shape
+    total = weight.sum()
+    return np.array(
+        [(weight * np.arange(c0, c0 + w)).sum() / total, (weight * np.arange(r0, r0 + h)[:, None]).sum() / total]
+    )
+
+
+def coverage_weights(pixels: np.ndarray, blob: np.ndarray) -> np.ndarray:
+    """(h, w) float64 in [0, 1]: how much of each pixel of the box ``pixels`` the ball of ``blob``
+    (h, w) bool covers; 1 inside the blob, its green margin against that of the nearest fully covered
+    pixels on the rim up to 2 px outside, 0 beyond (``_coverage_centroid``)."""
     h, w = blob.shape
     rows = pixels.reshape(h, 3 * w)
     margin = cv2.subtract(rows[:, 1:-1], cv2.max(rows[:, :-2], rows[:, 2:]))[:, ::3]
@@ -202,7 +226,4 @@ def _coverage_centroid(pixels: np.ndarray, blob: np.ndarray, r0: int, c0: int) -
     weight = np.minimum(margin / np.maximum(full, 1), 1.0)  # in [0, 1]: the margins are >= 0
     weight *= cv2.dilate(blob_u8, _CROSS, iterations=_RIM_PX)  # 0 beyond the blob grown by the rim
     np.maximum(weight, interior, out=weight)  # 1 inside it
-    total = weight.sum()
-    return np.array(
-        [(weight * np.arange(c0, c0 + w)).sum() / total, (weight * np.arange(r0, r0 + h)[:, None]).sum() / total]
-    )
+    return weight

@@ -130,10 +130,27 @@ class BallTracker:
     def reset(self) -> None:
         self._tracks.clear()
 
-    def window(
-        self, camera_id: str, t_s: float, shape: tuple[int, ...], predicted_uv: np.ndarray | None = None
-    ) -> PixelBox | None:
-        """Where to look in ``camera_id``'s frame at ``t_s``; None: search the whole image.
+    def forget_past(self, camera_id: str, t_s: float) -> None:
+        """Drop ``camera_id``'s track if ``t_s`` is not after its last detection (a new throw)."""
+        track = self._tracks.get(camera_id)
+        if track is not None and t_s <= track.t_s[-1]:
+            del self._tracks[camera_id]
+
+    def last_uv(self, camera_id: str) -> tuple[float, float] | None:
+        """Where ``camera_id``'s track last saw the ball, None without a track."""
+        track = self._tracks.get(camera_id)
+        return None if track is None else track.uv[-1]
+
+    def radius_px(self, camera_id: str) -> float | None:
+        """The area-equivalent radius of ``camera_id``'s last detection, None without a track."""
+        track = self._tracks.get(camera_id)
+        return None if track is None else track.radius_px
+
+    def prediction(
+        self, camera_id: str, t_s: float, predicted_uv: np.ndarray | None = None
+    ) -> tuple[tuple[float, float], float] | None:
+        """Where the ball is expected in ``camera_id``'s frame at ``t_s`` and the half side of the
+        window to search around it, px; None: no prediction (search the whole image).
 
         ``predicted_uv`` replaces the constant-velocity prediction (it needs one detection, for
         the ball's size and the displacement the window must allow for); a non-finite one is no
@@ -155,24 +172,35 @@ class BallTracker:
         half_px = c.radius_factor * track.radius_px + c.motion_fraction * math.hypot(du, dv) + c.margin_px
         if not (math.isfinite(u + du) and math.isfinite(v + dv) and math.isfinite(half_px)):
             return None  # a prediction gone wrong (a caller's NaN): search the whole image
-        return search_window((u + du, v + dv), half_px, shape)
+        return (u + du, v + dv), half_px
+
+    def window(
+        self, camera_id: str, t_s: float, shape: tuple[int, ...], predicted_uv: np.ndarray | None = None
+    ) -> PixelBox | None:
+        """Where to look in ``camera_id``'s frame at ``t_s`` (``prediction``'s square cut to an image
+        of ``shape``); None: search the whole image."""
+        predicted = self.prediction(camera_id, t_s, predicted_uv)
+        return None if predicted is None else search_window(*predicted, shape)
 
     def detect(self, camera_id: str, t_s: float, pixels: np.ndarray, predicted_uv: np.ndarray | None = None) -> Tracked:
         """The ball in ``camera_id``'s frame captured at ``t_s``: in the window if it is provably
         there, else by the full-frame search (the same centroid either way)."""
-        track = self._tracks.get(camera_id)
-        if track is not None and t_s <= track.t_s[-1]:
-            del self._tracks[camera_id]  # time went back: a new throw
-            track = None
+        self.forget_past(camera_id, t_s)
         window = self.window(camera_id, t_s, pixels.shape, predicted_uv)
         detection = None if window is None else detect_ball_in_window(pixels, window, self.threshold)
         tracked = (
             Tracked(detection, True) if detection is not None else Tracked(detect_ball(pixels, self.threshold), False)
         )
         if tracked.detection is not None:
-            if track is None:
-                track = self._tracks[camera_id] = _Track()
-            track.t_s = [*track.t_s[-1:], float(t_s)]
-            track.uv = [*track.uv[-1:], (float(tracked.detection.uv[0]), float(tracked.detection.uv[1]))]
-            track.radius_px = math.sqrt(tracked.detection.pixels / math.pi)
+            self.record(camera_id, t_s, tracked.detection)
         return tracked
+
+    def record(self, camera_id: str, t_s: float, detection: BallDetection) -> None:
+        """``detection`` (any result with ``uv`` and ``pixels``) found in ``camera_id``'s frame at
+        ``t_s``, after the camera's last: the next windows follow it."""
+        track = self._tracks.get(camera_id)
+        if track is None:
+            track = self._tracks[camera_id] = _Track()
+        track.t_s = [*track.t_s[-1:], float(t_s)]
+        track.uv = [*track.uv[-1:], (float(detection.uv[0]), float(detection.uv[1]))]
+        track.radius_px = math.sqrt(detection.pixels / math.pi)
