@@ -13,6 +13,7 @@ from pathlib import Path
 import zenoh
 
 from protocol import transport
+from vision_controller.config import Detector
 from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode
@@ -155,6 +156,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             drops=args.drop_levels,
             cameras=args.camera_modes,
             calibrations=args.calibrations,
+            detectors=args.detectors,
         )
         run = options.run_settings(args, cameras=CompareSettings.run_cameras(cells))
         settings = CompareSettings(run, cells, tuple(args.pipelines), report=args.report)
@@ -323,6 +325,13 @@ def _parser() -> argparse.ArgumentParser:
         metavar="C,..",
         help=f"what the controller catches with: {NOMINAL}, {TRUTH} (real cameras only) or calibration files "
         f"({NOMINAL})",
+    )
+    grid.add_argument(
+        "--detectors",
+        type=_names(Detector),
+        default=[Detector.COLOR],
+        metavar="D,..",
+        help="how the controller finds the ball: color, the largest green blob; scene, among what moves (color)",
     )
     cmp.add_argument(
         "--pipelines",

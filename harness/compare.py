@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.conventions import CAMERA_RATE_HZ
-from vision_controller.config import Estimator, Planner, PlannerConfig
+from vision_controller.config import Detector, Estimator, Planner, PlannerConfig
 from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode
@@ -41,7 +41,17 @@ __all__ = [
 ]
 
 # The RunSettings fields each cell sets itself (condition and pipeline): not options of the comparison.
-VARIED = ("profile", "window", "centroid_noise_px", "drop_frames", "estimator", "planner", "cameras", "calibration")
+VARIED = (
+    "profile",
+    "window",
+    "centroid_noise_px",
+    "drop_frames",
+    "estimator",
+    "planner",
+    "cameras",
+    "calibration",
+    "detector",
+)
 # Bins of the time left, at a prediction's frame, until the ball crosses the catch plane (s).
 TIME_TO_CATCH_EDGES_S = (0.0, 0.1, 0.2, 0.3, 0.4, math.inf)
 
@@ -83,6 +93,7 @@ class Condition:
     drop_frames: float = 0.0
     cameras: CameraMode = CameraMode.IDEAL
     calibration: str = NOMINAL  # harness.calibration: nominal, truth or a file's path
+    detector: Detector = Detector.COLOR
 
     @property
     def label(self) -> str:
@@ -91,6 +102,8 @@ class Condition:
             parts.append(f"{self.cameras.value} cameras")
         if self.calibration != NOMINAL:
             parts.append(f"{self.calibration} calibration")
+        if self.detector is not Detector.COLOR:
+            parts.append(f"{self.detector.value} detector")
         if self.centroid_noise_px:
             parts.append(f"{self.centroid_noise_px:g} px")
         if self.drop_frames:
@@ -106,14 +119,15 @@ def conditions(
     drops: Sequence[float],
     cameras: Sequence[CameraMode] = (CameraMode.IDEAL,),
     calibrations: Sequence[str] = (NOMINAL,),
+    detectors: Sequence[Detector] = (Detector.COLOR,),
 ) -> tuple[Condition, ...]:
-    """Every combination, cameras by cameras, calibration by calibration, profile by profile, window
-    by window, then noise, then frame loss; but ideal cameras with the truth (their camera info is
-    the truth: nominal covers it)."""
-    grid = itertools.product(cameras, calibrations, profiles, windows, noise_px, drops)
+    """Every combination, cameras by cameras, calibration by calibration, detector by detector,
+    profile by profile, window by window, then noise, then frame loss; but ideal cameras with the
+    truth (their camera info is the truth: nominal covers it)."""
+    grid = itertools.product(cameras, calibrations, detectors, profiles, windows, noise_px, drops)
     return tuple(
-        Condition(p, w, float(n), float(d), c, k)
-        for c, k, p, w, n, d in grid
+        Condition(p, w, float(n), float(d), c, k, detector)
+        for c, k, detector, p, w, n, d in grid
         if not (c is CameraMode.IDEAL and k == TRUTH)
     )
 
@@ -157,6 +171,7 @@ class CompareSettings:
             **parts,
             cameras=condition.cameras,
             calibration=condition.calibration,
+            detector=condition.detector,
             profile=condition.profile,
             window=condition.window,
             centroid_noise_px=condition.centroid_noise_px,
@@ -183,6 +198,7 @@ class Cell:
             "drop_frames": c.drop_frames,
             "cameras": c.cameras.value,
             "calibration": c.calibration,
+            "detector": c.detector.value,
         }
         return {"condition": condition, "pipeline": self.pipeline.name, **self.figures}
 

@@ -13,6 +13,7 @@ from vision_controller.config import (
     REAL_CELL_LATENCY_S,
     REAL_CELL_READY_Q_DEG,
     CatchAt,
+    Detector,
     Estimator,
     Learning,
     Planner,
@@ -42,7 +43,9 @@ def test_bad_catcher_options_are_one_line_errors(argv, message, capsys):
     assert message in err and len(err.splitlines()) == 1 and err.startswith("vision-controller: ")
 
 
-@pytest.mark.parametrize(("option", "value"), [("--estimator", "kalman"), ("--planner", "fixed")])
+@pytest.mark.parametrize(
+    ("option", "value"), [("--estimator", "kalman"), ("--planner", "fixed"), ("--detector", "blob")]
+)
 def test_unknown_choices_are_refused_by_argparse(option, value, capsys):
     with pytest.raises(SystemExit) as exit_info:
         cli([option, value])
@@ -76,6 +79,11 @@ def test_the_options_given_override_the_profile():
     assert (given.estimator, given.planner, given.latency_s) == (Estimator.DRAG, Planner.INTERCEPT, 0.04)
     assert given.intercept == catching_at(CatchAt.PLANE) and len(given.intercept.planes_x_m) == 1
     assert (given.learning, given.ready_q_deg) == (Learning.PER_THROW, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0))
+
+
+def test_the_detector_is_the_colour_one_unless_scene_is_chosen():
+    assert _pipeline().detector is _pipeline("--profile", "thesis").detector is Detector.COLOR
+    assert _pipeline("--detector", "scene").detector is Detector.SCENE
 
 
 def test_configs_are_hashable_and_compare_by_value():

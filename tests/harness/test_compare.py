@@ -20,10 +20,11 @@ from harness.compare import (
 )
 from harness.console import compare_tables
 from harness.evaluation import evaluate
-from harness.settings import RunSettings
-from vision_controller.config import Estimator, Planner
+from harness.settings import CONTROLLER, RunSettings
+from vision_controller.config import Detector, Estimator, Planner
 from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
+from world_server.imaging.camera_model import CameraMode
 
 
 def test_pipelines_are_named_estimator_plus_planner():
@@ -43,6 +44,25 @@ def test_conditions_are_every_combination_in_order():
     assert grid[0] == Condition(Profile.THESIS, Window.STANDARD, 0.0, 0.0)
     assert grid[3].label == "thesis, standard, 2 px, 20 % lost"
     assert grid[4].label == "real, standard"
+
+
+def test_the_detector_is_a_condition_each_cell_runs_with():
+    grid = conditions(
+        profiles=[Profile.REAL],
+        windows=[Window.STANDARD],
+        noise_px=[0],
+        drops=[0],
+        cameras=[CameraMode.REAL],
+        detectors=[Detector.COLOR, Detector.SCENE],
+    )
+    assert [c.detector for c in grid] == [Detector.COLOR, Detector.SCENE]
+    assert [c.label for c in grid] == ["real, standard, real cameras", "real, standard, real cameras, scene detector"]
+    settings = CompareSettings(RunSettings(cameras=CameraMode.REAL), grid)
+    runs = [settings.cell_run(c, CATCHER) for c in grid]
+    assert [r.run_detector for r in runs] == [Detector.COLOR, Detector.SCENE]
+    controller = runs[1].process_args(CONTROLLER)
+    assert controller[controller.index("--detector") + 1] == "scene"
+    assert all(r.report_settings()["detector"] == c.detector.value for r, c in zip(runs, grid))
 
 
 def test_a_pipeline_the_planner_refuses_is_refused_before_any_run():
@@ -83,7 +103,7 @@ def test_both_pipelines_run_every_condition_on_the_same_throws(tmp_path):
     assert result.cell(grid[1], THESIS_PIPELINE).figures["miss_m"] == alone["miss_m"]
     document = json.loads((tmp_path / "c.json").read_text())
     assert document["pipelines"] == ["thesis+plane", "drag+intercept"]
-    assert len(document["cells"]) == 4 and "estimator" not in document["settings"]
+    assert len(document["cells"]) == 4 and not {"estimator", "detector"} & document["settings"].keys()
     assert document["cells"][3]["condition"] == {
         "profile": "thesis",
         "window": "standard",
@@ -91,6 +111,7 @@ def test_both_pipelines_run_every_condition_on_the_same_throws(tmp_path):
         "drop_frames": 0.0,
         "cameras": "ideal",
         "calibration": "nominal",
+        "detector": "color",
     }
     tables = compare_tables(result)
     assert "| thesis, standard, 1 px |" in tables and "drag+intercept: caught" in tables

@@ -9,7 +9,7 @@ from harness import RunData
 from harness.report import build_report
 from harness.report_schema import validate_report
 from harness.settings import CONTROLLER, WORLD, RunSettings
-from vision_controller.config import CatchAt, Estimator, Planner, catching_at
+from vision_controller.config import CatchAt, Detector, Estimator, Planner, catching_at
 from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
 
@@ -24,6 +24,18 @@ def test_by_default_a_run_is_the_real_cell_with_the_drag_catcher():
         "region",
     ]
     assert (settings.report_settings()["estimator"], settings.report_settings()["planner"]) == ("drag", "intercept")
+
+
+def test_the_detector_is_the_controllers_own_unless_given():
+    settings = RunSettings()
+    assert "--detector" not in settings.process_args(CONTROLLER)  # its default: the colour detector
+    assert settings.report_settings()["detector"] == "color"
+    scene = RunSettings(detector=Detector.SCENE)
+    controller = scene.process_args(CONTROLLER)
+    assert controller[controller.index("--detector") + 1] == "scene"
+    assert scene.report_settings()["detector"] == "scene"
+    with pytest.raises(ValueError, match="detector: expected a Detector"):
+        RunSettings(detector="scene")
 
 
 def test_the_thesis_profile_is_the_thesis_lab_and_pipeline_with_no_real_cell_option():

@@ -69,11 +69,11 @@ class GreenBackground:
         c = self.config
         h, w = pixels.shape[:2]
         small = cv2.resize(pixels, (w // c.decimation, h // c.decimation), interpolation=cv2.INTER_AREA)
-        rgb = small.astype(np.float32)
-        r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-        margin = g - np.maximum(r, b)
-        total = r + g + b + np.float32(c.dark_dn)
-        return (margin > np.float32(c.green_chroma) * total).astype(np.float32)
+        r, g, b = cv2.split(small)
+        margin = cv2.subtract(g, cv2.max(r, b), dtype=cv2.CV_32F)
+        total = cv2.add(cv2.add(r, g, dtype=cv2.CV_32F), b, dtype=cv2.CV_32F)
+        limit = cv2.addWeighted(total, c.green_chroma, total, 0.0, c.green_chroma * c.dark_dn)
+        return cv2.compare(margin, limit, cv2.CMP_GT).astype(np.float32) / np.float32(255.0)
 
     def update(self, pixels: np.ndarray, keep_out: PixelBox | None = None) -> None:
         """Learn the frame ``pixels`` (h, w, 3) uint8, all but ``keep_out`` (image pixels; grown by

@@ -84,18 +84,16 @@ def fit_smear(weight: np.ndarray, r0: int, c0: int) -> tuple[np.ndarray, float, 
     u, v = np.arange(c0, c0 + w, dtype=float), np.arange(r0, r0 + h, dtype=float)[:, None]
     uv = np.array([(weight * u).sum() / total, (weight * v).sum() / total])
     du, dv = u - uv[0], v - uv[1]
-    cov = (
-        np.array(
-            [
-                [(weight * du * du).sum(), (weight * du * dv).sum()],
-                [(weight * du * dv).sum(), (weight * dv * dv).sum()],
-            ]
-        )
-        / total
+    suu, suv, svv = (
+        (weight * du * du).sum() / total,
+        (weight * du * dv).sum() / total,
+        (weight * dv * dv).sum() / total,
     )
-    eigenvalues, eigenvectors = np.linalg.eigh(cov)  # ascending
-    across, along = (float(x) for x in eigenvalues)
-    direction = eigenvectors[:, 1]
+    # The 2 x 2 covariance's eigenvalues and its major axis in closed form.
+    mean, half = 0.5 * (suu + svv), math.hypot(0.5 * (suu - svv), suv)
+    along, across = mean + half, mean - half
+    angle = 0.5 * math.atan2(2.0 * suv, suu - svv)
+    direction = np.array([math.cos(angle), math.sin(angle)])
     if direction[0] < 0.0 or (direction[0] == 0.0 and direction[1] < 0.0):
         direction = -direction
     return uv, 2.0 * math.sqrt(max(across, 0.0)), Smear(math.sqrt(max(12.0 * (along - across), 0.0)), direction)
