@@ -1,5 +1,8 @@
 """Finding the ball in an image."""
 
+# the scene detector's background: where each camera's room is green
+from .background import BackgroundConfig, GreenBackground
+
 # the colour detector: the green ball's centroid
 from .color import (
     BallDetection,
@@ -7,12 +10,17 @@ from .color import (
     GreenThreshold,
     PixelBox,
     ball_detection,
+    blob_rim,
+    coverage_weights,
     detect_ball,
     find_blobs,
     green_margin,
     largest_blob,
     segment_green,
 )
+
+# the scene detector: the ball among the green things that move
+from .scene import SceneConfig, SceneDetection, SceneDetector, Smear, fit_smear, moving_candidates
 
 # the tracking window: look where the ball is predicted
 from .tracking import BallTracker, Tracked, TrackerConfig, detect_ball_in_window, search_window
@@ -23,11 +31,21 @@ __all__ = [
     "GreenThreshold",
     "PixelBox",
     "ball_detection",
+    "blob_rim",
+    "coverage_weights",
     "detect_ball",
     "find_blobs",
     "green_margin",
     "largest_blob",
     "segment_green",
+    "BackgroundConfig",
+    "GreenBackground",
+    "SceneConfig",
+    "SceneDetection",
+    "SceneDetector",
+    "Smear",
+    "fit_smear",
+    "moving_candidates",
     "BallTracker",
     "Tracked",
     "TrackerConfig",

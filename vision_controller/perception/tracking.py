@@ -46,7 +46,8 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class Tracked:
-    """One camera's detection and which search found it."""
+    """One camera's detection and which search found it (the scene detector's ``SceneDetection``
+    has the same ``uv`` and ``pixels``)."""
 
     detection: BallDetection | None
     windowed: bool  # True: found in the tracking window; False: the whole image was searched
