@@ -10,7 +10,7 @@ from harness.calibration import TRUTH_FILE
 from harness.compare import CompareSettings, Pipeline, compare, conditions
 from harness.evaluation import evaluate
 from vision_controller.cameras.calibration_file import read_calibration
-from vision_controller.config import Estimator, Learning, Planner
+from vision_controller.config import Detector, Estimator, Learning, Planner
 from world_server.cell.as_built import build_cell
 from world_server.cell.layout import CAMERA_IDS, CAMERA_K, T_WORLD_CAMERA
 from world_server.cell.profile import Profile
@@ -78,3 +78,23 @@ def test_a_truth_calibration_run_catches_with_the_file_the_harness_wrote(tmp_pat
     assert evaluation.report["settings"]["calibration"] == "truth"
     assert summary["caught"] >= 2, summary["miss_reasons"]
     assert summary["catch_prediction_error_m"]["median"] < 0.02
+
+
+def test_compare_runs_the_scene_detector_beside_the_colour_one(tmp_path):
+    """With the green mug in view the colour detector often takes it for the ball; the scene
+    detector, judged from the same camera truth it never sees, does not."""
+    run = RunSettings(throws=2, seed=3, learning=Learning.PER_THROW, log_dir=tmp_path)
+    grid = conditions(
+        profiles=[Profile.REAL],
+        windows=[Window.STANDARD],
+        noise_px=[0.0],
+        drops=[0.0],
+        cameras=[CameraMode.REAL],
+        detectors=[Detector.COLOR, Detector.SCENE],
+    )
+    result = compare(CompareSettings(run, grid, (Pipeline(Estimator.DRAG, Planner.INTERCEPT),)))
+    color, scene = (cell.figures["detection"] for cell in result.cells)
+    assert color["false"] > 0 and scene["false"] == 0
+    # The scene detector's first frames are lost while its backgrounds learn the room.
+    assert scene["recall"] > max(0.9, color["recall"]), (scene, color)
+    assert result.cells[1].as_dict()["condition"]["detector"] == "scene"
