@@ -64,6 +64,13 @@ class GreenBackground:
     def ready(self) -> bool:
         return self._static is not None
 
+    @property
+    def settled(self) -> bool:
+        """Whether the first ``1 / learning_rate`` frames, weighed equally, are behind: what was
+        green in the very first frames (the ball's first places among it) has faded below
+        ``static_level`` unless it stayed."""
+        return self.frames * self.config.learning_rate >= 1.0
+
     def green(self, pixels: np.ndarray) -> np.ndarray:
         """(h / d, w / d) float32, 1 where the decimated image ``pixels`` (h, w, 3) uint8 is green."""
         c = self.config

@@ -111,8 +111,9 @@ def moving_candidates(
 ) -> list[_Candidate] | None:
     """The blobs of ``blobs`` that may be the ball: big enough, wholly in the image, on no green
     of the background (nor within the centroid's rim of it: a ball crossing a green thing is cut
-    by it). None when ``windowed`` (``blobs`` found in a window, ``blobs.box``) and a blob touches
-    the window's edge: the window cannot tell what it is."""
+    by it); while the background is not ``settled``, mostly off its green. None when ``windowed``
+    (``blobs`` found in a window, ``blobs.box``) and a blob touches the window's edge: the window
+    cannot tell what it is."""
     height, width = pixels.shape[:2]
     b = blobs.box
     candidates = []
@@ -124,8 +125,14 @@ def moving_candidates(
         if x == 0 or y == 0 or x + w == width or y + h == height:
             continue  # cut by the frame
         rim, blob = blob_rim(blobs, label, pixels.shape)
-        grown = cv2.dilate(blob.view(np.uint8), _CROSS, iterations=_RIM_PX).view(bool)
-        if (background.static(rim) & grown).any():
+        static = background.static(rim)
+        if background.settled:
+            grown = cv2.dilate(blob.view(np.uint8), _CROSS, iterations=_RIM_PX).view(bool)
+            if (static & grown).any():
+                continue
+        elif 2 * np.count_nonzero(static & blob) > area:
+            # Still learning, the background holds the ball's first places too: a blob mostly
+            # off its green has moved.
             continue
         candidates.append(_Candidate(label, area, np.array([x + 0.5 * (w - 1), y + 0.5 * (h - 1)])))
     return candidates
