@@ -222,7 +222,8 @@ def test_the_background_learns_what_stays_but_not_the_ball():
     frame[10:16, 10:16] = (20, 150, 20)  # a green thing that stays
     assert not background.ready and not background.static(PixelBox(0, 40, 0, 60)).any()
     ball = PixelBox(20, 30, 30, 40)
-    for _ in range(30):
+    for n in range(30):
+        assert background.settled is (n >= 20)  # the first 1 / learning_rate frames weigh equally
         shown = frame.copy()
         shown[ball.r0 : ball.r1, ball.c0 : ball.c1] = (20, 150, 20)  # the ball, found there each frame
         background.update(shown, keep_out=ball)
