@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/controller.py [--throws 20] [--seed 1] [--passes 2] [--json out.json]
     .venv/bin/python benchmarks/controller.py --recording run.mcap [--estimator drag --planner intercept]
+        [--calibration FILE] [--detector color|scene]
 
 Frames: by default seeded throws rendered here by the world's own scene and cameras
 (``world_server.lab.Lab``), every 30 Hz frame until the ball is 0.2 m past the catch plane; with
@@ -11,9 +12,11 @@ calibration. The drag catcher of the real cell is timed on a recording of it::
     .venv/bin/catchlab run --profile real --estimator drag --planner intercept --throws 20 --record out/real.mcap
     .venv/bin/python benchmarks/controller.py --recording out/real.mcap --estimator drag --planner intercept
 
-Each recorded frame pair is then planned with the loop latency its trace says the live controller
-assumed (its robot's reports measure it), so on the first pass the replay makes the live run's
-decisions: every command is compared with the recorded one (``recorded_commands_identical``;
+A run made with a calibration file (``catchlab run --calibration truth --log-dir L`` writes
+``L/true-calibration.yaml``) is replayed with it given as ``--calibration``, as the live
+controller caught with it. Each recorded frame pair is then planned with the loop latency its
+trace says the live controller assumed (its robot's reports measure it), so on the first pass the
+replay makes the live run's decisions: every command is compared with the recorded one (``recorded_commands_identical``;
 later passes start from a drag prior the first pass taught, and differ).
 
 Every frame pair goes through two ``CatchPlanner``s, one searching each image whole

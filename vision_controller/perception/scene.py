@@ -162,6 +162,7 @@ class SceneDetector:
         self._tracks.reset()
 
     def background(self, camera_id: str) -> GreenBackground:
+        """``camera_id``'s green background (a new one for a camera not seen yet)."""
         if camera_id not in self._backgrounds:
             self._backgrounds[camera_id] = GreenBackground(self.config.background)
         return self._backgrounds[camera_id]
