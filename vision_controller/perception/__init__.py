@@ -22,6 +22,9 @@ from .color import (
 # the scene detector: the ball among the green things that move
 from .scene import SceneConfig, SceneDetection, SceneDetector, Smear, fit_smear, moving_candidates
 
+# the robot-held calibration target: the green blob nearest where it is expected
+from .target import detect_target
+
 # the tracking window: look where the ball is predicted
 from .tracking import BallTracker, Tracked, TrackerConfig, detect_ball_in_window, search_window
 
@@ -51,4 +54,5 @@ __all__ = [
     "TrackerConfig",
     "detect_ball_in_window",
     "search_window",
+    "detect_target",
 ]
