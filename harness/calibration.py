@@ -59,9 +59,7 @@ _PROCEDURE_VERSION = 1
 def check_calibration(calibration: str, *, real_cameras: bool) -> None:
     """ValueError if ``calibration`` is none a run can take: ``truth`` needs real cameras."""
     if not isinstance(calibration, str) or not calibration:
-        raise ValueError(
-            f"calibration: expected {MEASURED}, {NOMINAL}, {TRUTH} or a file's path, got {calibration!r}"
-        )
+        raise ValueError(f"calibration: expected {MEASURED}, {NOMINAL}, {TRUTH} or a file's path, got {calibration!r}")
     if calibration == TRUTH and not real_cameras:
         raise ValueError("calibration truth: needs cameras real (ideal cameras' CameraInfo is the truth)")
 
