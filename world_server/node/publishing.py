@@ -144,6 +144,19 @@ class WorldPublisher:
         """The real cameras (None: ideal ones)."""
         return self._cameras
 
+    def _put_camera_truth(self, cam: str, throw_id: int, frame: int, shot) -> None:
+        """What camera ``cam``'s image of ``frame`` truly shows (``real_cameras.CameraFrame`` ``shot``)."""
+        truth = protocol.CameraTruth(
+            world_id=self.config.world_id,
+            camera_id=cam,
+            throw_id=throw_id,
+            frame=frame,
+            t_exposure_s=shot.t_exposure_s,
+            in_view=shot.in_view,
+            uv=shot.uv,
+        )
+        self._pub_camera_truth[cam].put(protocol.encode(truth))
+
     def render_cache_stats(self) -> dict[str, int]:
         """The still background's reuse, by whichever cameras render."""
         return self.lab.render_cache_stats() if self._cameras is None else self._cameras.cache_stats()
@@ -210,16 +223,7 @@ class WorldPublisher:
             else:
                 shot = rig.render(cam, frame, t_s)
                 pixels, stamp_s = noise.pixels(shot.pixels), shot.stamp_s
-                truth = protocol.CameraTruth(
-                    world_id=w,
-                    camera_id=cam,
-                    throw_id=throw_id,
-                    frame=frame,
-                    t_exposure_s=shot.t_exposure_s,
-                    in_view=shot.in_view,
-                    uv=shot.uv,
-                )
-                self._pub_camera_truth[cam].put(protocol.encode(truth))
+                self._put_camera_truth(cam, throw_id, frame, shot)
             self.stats.render_s.append(time.perf_counter() - started)
             render_s += self.stats.render_s[-1]
             if dropped:
@@ -284,16 +288,7 @@ class WorldPublisher:
             shot = self._cameras.render(cam, frame, t_s)
             self.stats.render_s.append(time.perf_counter() - started)
             render_s += self.stats.render_s[-1]
-            truth = protocol.CameraTruth(
-                world_id=w,
-                camera_id=cam,
-                throw_id=throw_id,
-                frame=frame,
-                t_exposure_s=shot.t_exposure_s,
-                in_view=shot.in_view,
-                uv=shot.uv,
-            )
-            self._pub_camera_truth[cam].put(protocol.encode(truth))
+            self._put_camera_truth(cam, throw_id, frame, shot)
             image = protocol.Image.from_pixels(
                 shot.pixels, world_id=w, camera_id=cam, throw_id=throw_id, frame=frame, t_s=shot.stamp_s
             )
