@@ -17,6 +17,7 @@ from protocol.codec import encode
 from protocol.messages import CameraInfo
 
 __all__ = [
+    "CLIENT_CONNECT_TIMEOUT_MS",
     "DEFAULT_ENDPOINT",
     "LINK_LEASE_MS",
     "LOG_LEVELS",
@@ -34,6 +35,9 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 # A peer that vanishes without closing its link (a cut cable) is declared gone, and its liveliness
 # tokens with it, after this lease; Zenoh's default of 10 s is too slow to stop a robot.
 LINK_LEASE_MS = 1000
+# A client started beside its router (a hub brought up by one script) may be a moment ahead of it;
+# Zenoh's default for a client is one attempt, then exit.
+CLIENT_CONNECT_TIMEOUT_MS = 15_000
 MODES = ("peer", "client", "router")
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")  # --log-level, matched case-insensitively
 
@@ -131,6 +135,8 @@ def _config(
         _insert(config, "scouting/multicast/enabled", False)
     if _unset(config, "transport/link/tx/lease"):
         _insert(config, "transport/link/tx/lease", LINK_LEASE_MS)
+    if _unset(config, "connect/timeout_ms"):
+        _insert(config, "connect/timeout_ms", {"router": -1, "peer": -1, "client": CLIENT_CONNECT_TIMEOUT_MS})
     if mode is not None:
         if mode not in MODES:
             raise ValueError(f"zenoh mode must be one of {', '.join(MODES)}, got {mode!r}")

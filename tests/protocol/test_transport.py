@@ -5,6 +5,7 @@ import json
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -161,6 +162,28 @@ def test_two_sessions_exchange_a_message_over_loopback():
         assert sample is not None, f"nothing received over {endpoint}"
         assert str(sample.key_expr) == key
         assert decode(sample.payload.to_bytes(), expected=JointCommand) == sent
+
+
+def test_a_client_started_before_its_router_waits_for_it():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    routers = []
+    late = threading.Timer(1.5, lambda: routers.append(zenoh.open(zenoh_config(mode="router", listen=[endpoint]))))
+    late.start()
+    try:
+        with zenoh.open(zenoh_config(mode="client", connect=[endpoint])) as session:
+            assert routers, "the client connected before any router listened"
+            assert str(session.zid())
+    finally:
+        late.join()
+        for router in routers:
+            router.close()
+
+
+def test_a_client_whose_router_never_comes_gives_up_with_a_zenoh_error():
+    config = zenoh_config(mode="client", connect=[f"tcp/127.0.0.1:{free_port()}"])
+    config.insert_json5("connect/timeout_ms", json.dumps({"router": -1, "peer": -1, "client": 300}))
+    with pytest.raises(zenoh.ZError, match="Unable to connect"):
+        zenoh.open(config)
 
 
 @pytest.mark.slow
