@@ -61,6 +61,8 @@ def _value(rng: np.random.Generator, name: str, spec) -> object:
         return f"id{int(rng.integers(1000))}"
     if spec.kind == "bytes":
         return rng.bytes(int(rng.integers(0, 32)))
+    if spec.kind == "ids":
+        return [f"id{i}" for i in range(int(rng.integers(1, 5)))]
     return rng.normal(size=spec.shape)
 
 
@@ -81,6 +83,9 @@ def valid_message(rng: np.random.Generator, cls):
             kwargs.update(
                 reason=kwargs["reason"] or "crossed", caught=bool(kwargs["caught"]), frames=kwargs["frames"] or 0
             )
+    elif cls.__name__ == "GripperMarkers":
+        n = len(kwargs["names"])
+        kwargs.update(colors_rgb=rng.integers(0, 256, (n, 3)), positions_tool_m=rng.normal(0, 0.1, (n, 3)))
     elif cls.__name__ == "ControllerTrace":
         kwargs["status"] = str(rng.choice([s.value for s in DecisionStatus]))
     return cls(**kwargs)

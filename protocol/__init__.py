@@ -7,6 +7,7 @@ from protocol.camera_truth import CameraTruth, TrueCalibration
 from protocol.codec import SCHEMAS, decode, encode
 from protocol.conventions import DecisionStatus
 from protocol.fields import Message, ProtocolError
+from protocol.gripper_markers import GripperMarkers
 from protocol.messages import (
     CameraInfo,
     ControllerInfo,
@@ -26,6 +27,7 @@ __all__ = [
     "ControllerInfo",
     "ControllerTrace",
     "DecisionStatus",
+    "GripperMarkers",
     "GroundTruth",
     "Image",
     "JointCommand",

@@ -10,7 +10,8 @@ import numpy as np
 
 from protocol.calibration_task import CalibrationTask
 from protocol.camera_truth import CameraTruth, TrueCalibration
-from protocol.fields import FieldSpec, Message, ProtocolError, field_specs
+from protocol.fields import MAX_LIST_ITEMS, FieldSpec, Message, ProtocolError, field_specs
+from protocol.gripper_markers import GripperMarkers
 from protocol.messages import (
     CameraInfo,
     ControllerInfo,
@@ -28,7 +29,7 @@ __all__ = ["MAX_DIMS", "MAX_FIELDS", "MAX_IMAGE_BYTES", "MAX_MESSAGE_BYTES", "SC
 SCHEMAS: dict[str, type[Message]] = {
     cls.SCHEMA: cls
     for cls in (CameraInfo, Image, JointCommand, RobotState, ThrowEvent, GroundTruth, ControllerTrace, ControllerInfo)
-    + (TrueCalibration, CameraTruth, CalibrationTask)
+    + (TrueCalibration, CameraTruth, CalibrationTask, GripperMarkers)
 }
 
 # Size limits per payload, the first thing checked. An Image carries its pixels (a 1920x1080 rgb8
@@ -239,12 +240,30 @@ def _shape_from_wire(reader: _Reader, where: str) -> list[int]:
     return shape
 
 
+def _ids_from_wire(reader: _Reader, where: str) -> list[str]:
+    family = reader.family()
+    if family != "list":
+        raise ProtocolError(f"{where}: expected a list of ids, got {family}")
+    items = reader.array_header()
+    if items > MAX_LIST_ITEMS:
+        raise ProtocolError(f"{where}: {items} items (at most {MAX_LIST_ITEMS})")
+    ids = []
+    for i in range(items):
+        family = reader.family()
+        if family != "str":
+            raise ProtocolError(f"{where}[{i}]: expected str, got {family}")
+        ids.append(reader.scalar(f"{where}[{i}]"))
+    return ids
+
+
 def _field_from_wire(reader: _Reader, where: str, spec: FieldSpec) -> object:
     family = reader.family()
     if family == "NoneType":
         return reader.scalar(where)
     if spec.kind == "array":
         return _array_from_wire(reader, where)
+    if spec.kind == "ids":
+        return _ids_from_wire(reader, where)
     if family not in _SCALARS:
         raise ProtocolError(f"{where}: expected {_NOT_SCALAR_FOR[spec.kind]}, got {family}")
     # The value's type and range are the constructor's to check, as for a message built in code.

@@ -11,6 +11,7 @@ import numpy as np
 from protocol.keys import check_chunk
 
 __all__ = [
+    "MAX_LIST_ITEMS",
     "FieldSpec",
     "Message",
     "ProtocolError",
@@ -23,6 +24,7 @@ __all__ = [
 ]
 
 _INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1  # what every MessagePack reader can hold
+MAX_LIST_ITEMS = 64  # items of an ``ids`` field, and rows of an array's free dimension
 
 
 class Rejection(enum.StrEnum):
@@ -62,8 +64,9 @@ class FieldSpec:
     """How one message field is checked and carried on the wire.
 
     ``kind`` is one of ``int``, ``float``, ``bool``, ``str``, ``id`` (a str usable as one Zenoh
-    key chunk), ``bytes`` or ``array`` (float64 of ``shape``). ``minimum`` bounds ints and floats;
-    an ``optional`` field defaults to None.
+    key chunk), ``ids`` (a list of at most ``MAX_LIST_ITEMS`` ids, held as a tuple), ``bytes`` or
+    ``array`` (float64 of ``shape``; a ``None`` dimension takes any length up to
+    ``MAX_LIST_ITEMS``). ``minimum`` bounds ints and floats; an ``optional`` field defaults to None.
     """
 
     kind: str
@@ -135,6 +138,14 @@ def _as_id(where: str, spec: FieldSpec, value: object) -> str:
         raise ProtocolError(str(e)) from None
 
 
+def _as_ids(where: str, spec: FieldSpec, value: object) -> tuple[str, ...]:
+    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+        raise ProtocolError(f"{where}: expected a list of ids, got {type_name(value)}")
+    if len(value) > MAX_LIST_ITEMS:
+        raise ProtocolError(f"{where}: {len(value)} items (at most {MAX_LIST_ITEMS})")
+    return tuple(_as_id(f"{where}[{i}]", spec, item) for i, item in enumerate(value))
+
+
 def _as_bytes(where: str, spec: FieldSpec, value: object) -> bytes:
     if not isinstance(value, (bytes, bytearray, memoryview)):
         raise ProtocolError(f"{where}: expected bytes, got {type_name(value)}")
@@ -148,8 +159,12 @@ def _as_array(where: str, spec: FieldSpec, value: object) -> np.ndarray:
         raise ProtocolError(f"{where}: expected a numeric array, got {type_name(value)}") from None
     if array.dtype.kind not in "iuf":
         raise ProtocolError(f"{where}: expected a real numeric array, got dtype {array.dtype}")
-    if array.shape != spec.shape:
-        raise ProtocolError(f"{where}: expected shape {spec.shape}, got {array.shape}")
+    fits = len(array.shape) == len(spec.shape) and all(
+        n == want or (want is None and n <= MAX_LIST_ITEMS) for n, want in zip(array.shape, spec.shape)
+    )
+    if not fits:
+        wanted = str(spec.shape).replace("None", "N")
+        raise ProtocolError(f"{where}: expected shape {wanted}, got {array.shape}")
     array = array.astype(np.float64)  # always a copy: the caller's array stays the caller's
     if not np.isfinite(array).all():
         raise ProtocolError(f"{where}: non-finite value")
@@ -163,6 +178,7 @@ _NORMALISE = {
     "bool": _as_bool,
     "str": _as_str,
     "id": _as_id,
+    "ids": _as_ids,
     "bytes": _as_bytes,
     "array": _as_array,
 }

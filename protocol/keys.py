@@ -25,6 +25,7 @@ __all__ = [
     "controller_trace",
     "everything",
     "everything_but_images",
+    "gripper_markers",
     "liveliness",
     "parse_board_view",
     "parse_camera",
@@ -142,6 +143,12 @@ def calibration_task(world: str) -> str:
     return f"{_world(world)}/calibration/task"
 
 
+def gripper_markers(world: str) -> str:
+    """``catch/<world>/robot/markers``: GripperMarkers, the gripper's markers by their drawing (a real
+    cell's world serves it as a queryable)."""
+    return f"{_world(world)}/robot/markers"
+
+
 def board_view(world: str, cam: str, view: int) -> str:
     """``catch/<world>/calibration/board/<cam>/<view>``: a queryable answering with an Image of the
     board's view ``view`` (0, 1, ...) in camera ``cam``."""
@@ -184,6 +191,7 @@ def everything_but_images(world: str) -> tuple[str, ...]:
         camera_truths(world),
         true_calibrations(world),
         calibration_task(world),
+        gripper_markers(world),
     )
 
 

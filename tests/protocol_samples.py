@@ -12,6 +12,7 @@ from protocol import (
     CameraTruth,
     ControllerInfo,
     ControllerTrace,
+    GripperMarkers,
     GroundTruth,
     Image,
     JointCommand,
@@ -90,6 +91,15 @@ def random_message(rng: np.random.Generator, cls: type):
             target_radius_m=float(rng.uniform(0.01, 0.1)),
             robot_state_hz=float(rng.uniform(30, 1000)),
             encoder_resolution_deg=float(rng.uniform(0, 1e-3)),
+        )
+    if cls is GripperMarkers:
+        n = int(rng.integers(1, 6))
+        return GripperMarkers(
+            world_id=f"w{rng.integers(100)}",
+            names=[f"m{i}" for i in range(n)],
+            colors_rgb=rng.integers(0, 256, (n, 3)),
+            positions_tool_m=rng.normal(0, 0.1, (n, 3)),
+            radius_m=float(rng.uniform(0.005, 0.05)),
         )
     if cls is TrueCalibration:
         return TrueCalibration(

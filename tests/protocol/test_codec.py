@@ -40,6 +40,7 @@ def test_registry_holds_every_message_once():
         "catchlab.TrueCalibration",
         "catchlab.CameraTruth",
         "catchlab.CalibrationTask",
+        "catchlab.GripperMarkers",
     }
     assert all(SCHEMAS[cls.SCHEMA] is cls and cls.VERSION == 1 for cls in ALL_TYPES)
 
@@ -65,7 +66,8 @@ def test_decoded_arrays_are_read_only_float64(cls):
         for name, spec in field_specs(cls):
             value = getattr(back, name)
             if spec.kind == "array" and value is not None:
-                assert value.dtype == np.float64 and value.shape == spec.shape
+                assert value.dtype == np.float64 and len(value.shape) == len(spec.shape)
+                assert all(n == want for n, want in zip(value.shape, spec.shape) if want is not None)
                 assert not value.flags.writeable
 
 

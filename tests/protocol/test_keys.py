@@ -38,7 +38,7 @@ def test_everything_but_images_covers_every_data_key_but_the_images():
     data_keys["camera_truth"] = keys.camera_truth("lab1", "cam2")
     data_keys["true_calibration"] = keys.true_calibration("lab1", "cam2")
     data_keys["board_view"] = keys.board_view("lab1", "cam2", 0)
-    assert len(data_keys) == 17
+    assert len(data_keys) == 18
     pixels = ("camera_image", "camera_images", "board_view", "board_views")
     for name, key in data_keys.items():
         heard = any(f.intersects(zenoh.KeyExpr(key)) for f in followed)
