@@ -13,11 +13,13 @@ import world_server.physics.scene as scene
 import world_server.robot.urdf as robot
 from world_server.cell.layout import CAMERA_IDS, CAMERA_K, CAMERA_SIZE, GRAVITY_M_S2, T_WORLD_CAMERA
 from world_server.cell.profile import THESIS_PHYSICS_HZ, CellConfig
+from world_server.cell.disturbances import ArmError, Disturbances, arm_error, base_shift_m
 from world_server.cell.throws import Throw, velocity
 from world_server.imaging.cameras import PinholeCamera
 from world_server.imaging.rendering import FrameRenderer
 from world_server.physics.contacts import BallContacts, Contact
 from world_server.physics.drag import BALL_MASS_KG, rk4_flight
+from world_server.robot.markers import MARKERS, true_marker_positions_tool_m
 
 __all__ = ["Lab", "PHYSICS_HZ", "REST_SPEED_M_S", "make_cameras"]
 
@@ -40,10 +42,21 @@ class Lab:
     ----------
     cell : CellConfig
         What to simulate; the default is the thesis's lab.
+    cell_seed : int
+        Which build of the cell: the gripper markers' mounts (``cell.markers``), the base shift's
+        direction and the arm's kinematic error.
+    disturbances : Disturbances
+        The arm's: ``base_shift_mm`` and ``kinematic_error`` (its knocks are the cameras').
     """
 
-    def __init__(self, cell: CellConfig = CellConfig()) -> None:
+    def __init__(
+        self, cell: CellConfig = CellConfig(), *, cell_seed: int = 1, disturbances: Disturbances = Disturbances()
+    ) -> None:
         self.cell = cell
+        self.arm_error = arm_error(cell_seed) if disturbances.kinematic_error else ArmError()
+        self.base_shift_m = base_shift_m(disturbances.base_shift_mm, cell_seed)
+        # The markers' true centres in the tool frame, (N, 3); None without markers.
+        self.marker_positions_tool_m = true_marker_positions_tool_m(cell_seed) if cell.markers else None
         self.dt_s = 1.0 / cell.rate_hz
         self.cameras = make_cameras()
         self._client = pybullet.connect(pybullet.DIRECT)
@@ -53,7 +66,19 @@ class Lab:
 
         self._ground = scene.add_ground(c)
         self.ball = scene.add_ball(c)
-        self.robot = scene.load_arm(c, cell.gripper)
+        markers = (
+            ()
+            if self.marker_positions_tool_m is None
+            else tuple((m.name, m.rgb, p) for m, p in zip(MARKERS, self.marker_positions_tool_m))
+        )
+        self.robot = scene.load_arm(
+            c,
+            cell.gripper,
+            markers=markers,
+            upper_arm_error_m=self.arm_error.upper_arm_m,
+            joint_offsets_rad=self.arm_error.joint_offsets_rad,
+            base_shift_m=self.base_shift_m,
+        )
         self._joints, self._tcp_link = scene.index_arm(c, self.robot)
         self._link_names = scene.link_names(c, self.robot)
         self._contacts = BallContacts(c, self.ball, self._ground, self.robot, self._link_names)
@@ -180,6 +205,13 @@ class Lab:
     def gripper_closed(self) -> float:
         """The finger stroke, 0 open .. 1 closed."""
         return float(np.clip(self.finger_stroke_m() / robot.FINGER_STROKE_M, 0.0, 1.0))
+
+    def markers_world(self) -> np.ndarray | None:
+        """The gripper markers' true centres now, shape (N, 3), world frame, m; None without markers."""
+        if self.marker_positions_tool_m is None:
+            return None
+        T = self.T_world_tool()
+        return self.marker_positions_tool_m @ T[:3, :3].T + T[:3, 3]
 
     def T_world_tool(self) -> np.ndarray:
         self._write_joints()

@@ -59,6 +59,7 @@ class CellConfig:
     as a cell set up for its work does; else in the thesis's start pose whatever the window.
     ``arm_windows``: a moved arm's ball-free frame is the last one with only the pixels the arm can
     cover re-rendered: the full render but at rare edge pixels (docs/lab.md).
+    ``markers``: the gripper carries coloured spherical markers, visual only (real gripper only).
     """
 
     drag: bool = False
@@ -71,8 +72,11 @@ class CellConfig:
     physics_hz: int | None = None
     home_for_window: bool = False
     arm_windows: bool = False
+    markers: bool = False
 
     def __post_init__(self) -> None:
+        if self.markers and not self.gripper:
+            raise ValueError("gripper markers need the real gripper")
         if not (math.isfinite(self.drag_spread) and 0.0 <= self.drag_spread < 1.0):
             raise ValueError(f"drag spread must be in [0, 1), got {self.drag_spread}")
         if not (math.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 1.0):
@@ -99,6 +103,7 @@ class CellConfig:
                 window=Window.EXTENDED,
                 home_for_window=True,
                 arm_windows=True,
+                markers=True,
             )
         elif profile is Profile.THESIS:
             base = cls()

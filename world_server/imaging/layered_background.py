@@ -109,6 +109,11 @@ class LayeredBackground:
             kept.popitem(last=False)
         return image.copy()
 
+    def forget(self, camera_id: str) -> None:
+        """Drop ``camera_id``'s room and arm layers (the camera moved)."""
+        self._room.pop(camera_id, None)
+        self._layers.pop(camera_id, None)
+
     def throw_started(self) -> None:
         """Nothing to forget: the room stays, the arm's layers are kept by pose."""
 

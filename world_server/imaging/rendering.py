@@ -89,6 +89,19 @@ def _window_of(camera: PinholeCamera, box_a, box_b) -> tuple[int, int, int, int]
     return u0, v0, u1, v1
 
 
+def _visual_only_pads_m(client: int, arm: int, links: list[int]) -> np.ndarray | None:
+    """Per link, how far its visual shapes may reach beyond its bounding box: a link with no collision
+    shape (a gripper marker) has a point for a box, so its visuals' largest extent; None when no link
+    is such."""
+    pads = np.zeros(len(links))
+    for visual in pybullet.getVisualShapeData(arm, physicsClientId=client):
+        link, dims, offset = visual[1], visual[3], visual[5]
+        if link in links and not pybullet.getCollisionShapeData(arm, link, physicsClientId=client):
+            i = links.index(link)
+            pads[i] = max(pads[i], max(dims) + float(np.linalg.norm(offset)))
+    return pads if pads.any() else None
+
+
 class FrameRenderer:
     """The lab's camera frames, with the ball-free renders kept per camera and arm pose.
 
@@ -108,6 +121,7 @@ class FrameRenderer:
         self._client, self._ball, self._arm = client, ball, arm
         self._all_joints = list(range(pybullet.getNumJoints(arm, physicsClientId=client)))
         self._arm_windows = arm_windows
+        self._pads_m = _visual_only_pads_m(client, arm, self._all_joints)
         # camera id -> {arm pose: (ball-free image, the arm's pixel box in it)}, least recently used
         # first; see _background.
         self._backgrounds: dict[str, OrderedDict[bytes, tuple[np.ndarray, tuple | None]]] = {
@@ -177,8 +191,15 @@ class FrameRenderer:
         """The corners (8 n, 3) of the world bounding boxes of the arm's moving links, as they stand."""
         c = self._client
         boxes = np.array([pybullet.getAABB(self._arm, link, physicsClientId=c) for link in self._all_joints])
+        if self._pads_m is not None:
+            boxes = boxes + self._pads_m[:, None, None] * np.array([-1.0, 1.0])[None, :, None]
         lo, hi = boxes[:, 0, None, :], boxes[:, 1, None, :]
         return np.where(_CORNER_SELECT, hi, lo).reshape(-1, 3)
+
+    def forget(self, camera_id: str) -> None:
+        """Drop ``camera_id``'s kept renders (the camera moved)."""
+        self._backgrounds[camera_id].clear()
+        self._start_pose[camera_id] = None
 
     def cache_stats(self) -> dict[str, int]:
         """Frames whose ball-free part was a kept render (hits) or rendered afresh (misses)."""

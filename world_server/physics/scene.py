@@ -53,14 +53,16 @@ def add_ball(c: int) -> int:
     return ball
 
 
-def load_arm(c: int, real_gripper: bool) -> int:
-    """The arm on its fixed base at ``T_WORLD_BASE``, with the thesis's gripper or the real one,
-    in client ``c``; its body id."""
+def load_arm(c: int, real_gripper: bool, *, base_shift_m=(0.0, 0.0, 0.0), **build) -> int:
+    """The arm on its fixed base at ``T_WORLD_BASE`` (moved by ``base_shift_m``, world frame), with
+    the thesis's gripper or the real one and ``build``'s markers and kinematic errors
+    (``robot.urdf_text``), in client ``c``; its body id."""
     with tempfile.TemporaryDirectory() as tmp:
-        urdf = robot.write_urdf(Path(tmp), real_gripper=real_gripper)
+        urdf = robot.write_urdf(Path(tmp), real_gripper=real_gripper, **build)
+        position = T_WORLD_BASE[:3, 3] + np.asarray(base_shift_m, dtype=float)
         return pybullet.loadURDF(
             str(urdf),
-            basePosition=T_WORLD_BASE[:3, 3].tolist(),
+            basePosition=position.tolist(),
             baseOrientation=_quaternion_xyzw(T_WORLD_BASE[:3, :3]),
             useFixedBase=True,
             physicsClientId=c,

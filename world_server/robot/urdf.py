@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from world_server.robot.markers import MARKER_RADIUS_M
+
 __all__ = [
     "A1_M",
     "A2_M",
@@ -170,9 +172,12 @@ def _link(robot: ET.Element, name: str, mass_kg: float, com=(0.0, 0.0, 0.0), box
     return link
 
 
-def _joint(robot: ET.Element, name: str, parent: str, child: str, xyz, rpy=(0.0, 0.0, 0.0), axis=None):
-    """A revolute joint about ``axis`` (with limits from the constants) or, without one, fixed."""
+def _joint(robot: ET.Element, name: str, parent: str, child: str, xyz, rpy=(0.0, 0.0, 0.0), axis=None, offset_rad=0.0):
+    """A revolute joint about ``axis`` (with limits from the constants) or, without one, fixed; a
+    revolute joint's zero turned by ``offset_rad`` about its axis (a kinematic error)."""
     joint = ET.SubElement(robot, "joint", name=name, type="revolute" if axis else "fixed")
+    if axis and offset_rad:
+        rpy = tuple(offset_rad * float(a) for a in axis)  # one principal axis: rpy is that rotation
     _origin(joint, xyz, rpy)
     ET.SubElement(joint, "parent", link=parent)
     ET.SubElement(joint, "child", link=child)
@@ -222,9 +227,35 @@ def _real_gripper(robot: ET.Element) -> None:
         _slide(robot, joint, GRIPPER_LINK, link, (0.0, side * FINGER_OPEN_Y_M, TOOL_LENGTH_M), (0.0, -side, 0.0))
 
 
-def urdf_text(real_gripper: bool = False) -> str:
+def _markers(robot: ET.Element, markers) -> None:
+    """The gripper's markers, visual only (no collision shape: nothing touches them), each a link of
+    its own on tool0 centred on its mount: ``markers`` is ``(name, rgb 0..255, position_tool_m)``."""
+    for name, rgb, position_tool_m in markers:
+        material = f"marker_{name}"
+        ET.SubElement(ET.SubElement(robot, "material", name=material), "color", rgba=_fmt([*np.divide(rgb, 255), 1]))
+        link = _link(robot, material, 1e-4, box=(0.05, 0.05, 0.05))
+        visual = ET.SubElement(link, "visual")
+        _origin(visual)
+        ET.SubElement(ET.SubElement(visual, "geometry"), "sphere", radius=repr(MARKER_RADIUS_M))
+        ET.SubElement(visual, "material", name=material)
+        x, y, z = (float(v) for v in position_tool_m)
+        _joint(robot, f"{material}_mount", TOOL0_LINK, material, (x, y, z + TOOL_LENGTH_M))
+
+
+def urdf_text(
+    real_gripper: bool = False,
+    *,
+    markers=(),
+    upper_arm_error_m: float = 0.0,
+    joint_offsets_rad=(0.0,) * 6,
+) -> str:
     """The arm and gripper as URDF text (metres, radians); with ``real_gripper`` the real cell's
-    palm and moving fingers instead of the thesis's rigid gripper."""
+    palm and moving fingers instead of the thesis's rigid gripper. ``markers``: the gripper's
+    markers as mounted, ``(name, rgb, position_tool_m)`` each (``robot.markers``; real gripper
+    only); ``upper_arm_error_m`` and ``joint_offsets_rad`` (6,): the arm's kinematic errors
+    against the drawing (its upper arm longer by that, each joint's zero turned by that)."""
+    if markers and not real_gripper:
+        raise ValueError("gripper markers need the real gripper")
     robot = ET.Element("robot", name="irb2000_gripper")
     for name, rgba in _MATERIALS.items():
         ET.SubElement(ET.SubElement(robot, "material", name=name), "color", rgba=_fmt(rgba))
@@ -293,25 +324,30 @@ def urdf_text(real_gripper: bool = False) -> str:
             _shape(gripper, "box", (0.04, 0.02, 0.12), "grey", finger_xyz)
     _link(robot, TCP_LINK, 1e-3, box=(0.01, 0.01, 0.01))
 
-    _joint(robot, "joint_1", BASE_LINK, "link_1", (0.0, 0.0, 0.0), axis=(0, 0, 1))
-    _joint(robot, "joint_2", "link_1", "link_2", (A1_M, 0.0, C1_M), axis=(0, 1, 0))
-    _joint(robot, "joint_3", "link_2", "link_3", (0.0, 0.0, C2_M), axis=(0, 1, 0))
-    _joint(robot, "joint_4", "link_3", "link_4", (j4_x, B_M, A2_M), axis=(1, 0, 0))
-    _joint(robot, "joint_5", "link_4", "link_5", (tube, 0.0, 0.0), axis=(0, 1, 0))
-    _joint(robot, "joint_6", "link_5", "link_6", (C4_M, 0.0, 0.0), axis=(1, 0, 0))
+    off = [float(v) for v in joint_offsets_rad]
+    _joint(robot, "joint_1", BASE_LINK, "link_1", (0.0, 0.0, 0.0), axis=(0, 0, 1), offset_rad=off[0])
+    _joint(robot, "joint_2", "link_1", "link_2", (A1_M, 0.0, C1_M), axis=(0, 1, 0), offset_rad=off[1])
+    _joint(
+        robot, "joint_3", "link_2", "link_3", (0.0, 0.0, C2_M + upper_arm_error_m), axis=(0, 1, 0), offset_rad=off[2]
+    )
+    _joint(robot, "joint_4", "link_3", "link_4", (j4_x, B_M, A2_M), axis=(1, 0, 0), offset_rad=off[3])
+    _joint(robot, "joint_5", "link_4", "link_5", (tube, 0.0, 0.0), axis=(0, 1, 0), offset_rad=off[4])
+    _joint(robot, "joint_6", "link_5", "link_6", (C4_M, 0.0, 0.0), axis=(1, 0, 0), offset_rad=off[5])
     # tool0 = Ry(+90 deg) of the wrist axes: z along the forearm, x along base -z at home.
     _joint(robot, "flange", "link_6", TOOL0_LINK, (0.0, 0.0, 0.0), (0.0, np.pi / 2, 0.0))
     _joint(robot, "gripper_mount", TOOL0_LINK, GRIPPER_LINK, (0.0, 0.0, 0.0))
     _joint(robot, "grasp_point", TOOL0_LINK, TCP_LINK, (0.0, 0.0, TOOL_LENGTH_M))
+    _markers(robot, markers)  # last: every other link keeps its index
 
     ET.indent(robot)
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
 
 
-def write_urdf(directory, real_gripper: bool = False) -> Path:
-    """Write ``urdf_text(real_gripper)`` to ``directory/URDF_FILENAME`` (directory created if missing)."""
+def write_urdf(directory, real_gripper: bool = False, **build) -> Path:
+    """Write ``urdf_text(real_gripper, **build)`` to ``directory/URDF_FILENAME`` (directory created if
+    missing)."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / URDF_FILENAME
-    path.write_text(urdf_text(real_gripper))
+    path.write_text(urdf_text(real_gripper, **build))
     return path
