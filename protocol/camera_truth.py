@@ -50,7 +50,8 @@ class CameraTruth(Message):
     ``t_exposure_s``: the true middle of its exposure, s since release (the image's ``t_s`` is the
     host's stamp); ``uv``: the ball centre's true image in the distorted frame (pixels, the Image's
     convention), None when the ball is behind the camera; ``in_view``: the ball's whole image lies
-    inside the frame.
+    inside the frame; ``markers_uv`` (N, 2): the gripper markers' centres' true images in the
+    distorted frame (``GripperMarkers`` order; the arm as drawn in that image), None without markers.
     """
 
     SCHEMA: ClassVar[str] = "catchlab.CameraTruth"
@@ -63,3 +64,4 @@ class CameraTruth(Message):
     t_exposure_s: float = spec("float")
     in_view: bool = spec("bool")
     uv: np.ndarray | None = spec("array", shape=(2,), optional=True)
+    markers_uv: np.ndarray | None = spec("array", shape=(None, 2), optional=True)

@@ -239,6 +239,8 @@ class GroundTruth(Message):
     """The true ball centre and grasp point (world, m) at frame ``frame``: for judging, not control.
 
     ``drag_k_per_m`` is the throw's true drag coefficient k of ``a = g - k |v| v`` (1/m), None in vacuum.
+    ``markers_world`` (N, 3): the gripper markers' true centres (world, m, in ``GripperMarkers``
+    order), None without markers.
     """
 
     SCHEMA: ClassVar[str] = "catchlab.GroundTruth"
@@ -250,6 +252,7 @@ class GroundTruth(Message):
     ball_world: np.ndarray = spec("array", shape=(3,))
     tcp_world: np.ndarray = spec("array", shape=(3,))
     drag_k_per_m: float | None = spec("float", minimum=0.0, optional=True)
+    markers_world: np.ndarray | None = spec("array", shape=(None, 3), optional=True)
 
 
 @dataclass(frozen=True, eq=False)

@@ -17,6 +17,7 @@ from world_server.cell.throws import WINDOWS, Window, generate_throws, load_thro
 from world_server.imaging.noise import NoiseConfig
 from world_server.node.camera_options import add_camera_arguments, cameras_from_args
 from world_server.node.config import Task, WorldConfig
+from world_server.node.disturbance_options import add_disturbance_arguments, disturbances_from_args
 from world_server.node.server import run
 from world_server.robot.interpolator import JointLimits
 
@@ -154,6 +155,7 @@ def _parser() -> argparse.ArgumentParser:
         help="physics rate, a multiple of 30 (default: 960 with the gripper, else 240)",
     )
     add_camera_arguments(parser)
+    add_disturbance_arguments(parser)
     parser.add_argument(
         "--stats-file", metavar="FILE.json", help="write the run's timing there at the end (per-stage, realtime)"
     )
@@ -245,6 +247,7 @@ def cli(argv: list[str] | None = None) -> int:
             await_observer=args.await_observer,
             task=Task(args.task),
             session_limit_s=args.session_limit,
+            disturbances=disturbances_from_args(args),
         )
     except ValueError as exc:
         print(f"world-server: {exc}", file=sys.stderr)

@@ -11,9 +11,9 @@ import pybullet
 
 import world_server.physics.scene as scene
 import world_server.robot.urdf as robot
+from world_server.cell.disturbances import ArmError, Disturbances, arm_error, base_shift_m
 from world_server.cell.layout import CAMERA_IDS, CAMERA_K, CAMERA_SIZE, GRAVITY_M_S2, T_WORLD_CAMERA
 from world_server.cell.profile import THESIS_PHYSICS_HZ, CellConfig
-from world_server.cell.disturbances import ArmError, Disturbances, arm_error, base_shift_m
 from world_server.cell.throws import Throw, velocity
 from world_server.imaging.cameras import PinholeCamera
 from world_server.imaging.rendering import FrameRenderer

@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from world_server.cell.as_built import AsBuiltCell, build_cell
 from world_server.cell.clutter import CABLE, LightingConfig, SwingingCable, cable_for_throw, throw_lighting
+from world_server.cell.disturbances import CameraKnock, knock_transform
 from world_server.cell.layout import (
     BALL_RADIUS_M,
     BALL_RGBA,
@@ -62,7 +63,8 @@ class CameraFrame:
 
     ``pixels`` (240, 320, 3) uint8; ``stamp_s`` the host's stamp (the Image's ``t_s``);
     ``t_exposure_s`` the exposure's true middle and ``uv`` the ball centre's true (distorted)
-    image, None behind the camera; ``in_view`` the ball's whole image lies in the frame.
+    image, None behind the camera; ``in_view`` the ball's whole image lies in the frame;
+    ``markers_uv`` (N, 2) the gripper markers' true (distorted) images, None without markers.
     """
 
     pixels: np.ndarray
@@ -70,6 +72,7 @@ class CameraFrame:
     t_exposure_s: float
     uv: np.ndarray | None
     in_view: bool
+    markers_uv: np.ndarray | None = None
 
 
 def _clocks() -> tuple[float, float]:
@@ -94,11 +97,15 @@ class RealCameras:
     config : CameraModelConfig
         Which parts are on.
     seed : int
-        The run's seed (shutter clocks, each throw's lighting, cable and release instant, noise).
+        The run's seed (shutter clocks, each throw's lighting, cable and release instant, noise,
+        the knocks' directions).
+    knocks : tuple of CameraKnock
+        Cameras knocked from a throw on (``apply_knocks``).
     """
 
-    def __init__(self, lab: Lab, config: CameraModelConfig, seed: int) -> None:
+    def __init__(self, lab: Lab, config: CameraModelConfig, seed: int, *, knocks: tuple[CameraKnock, ...] = ()) -> None:
         self.lab, self.config, self.seed = lab, config, seed
+        self._knocks = {k.camera_id: k for k in knocks}
         self.cell: AsBuiltCell | None = build_cell(config.cell_seed) if config.cell_as_built else None
         width, height = CAMERA_SIZE
         self.true_cameras: dict[str, PinholeCamera] = {}
@@ -115,7 +122,8 @@ class RealCameras:
             self._remap[cam] = remap
             wide = (remap.render_K, *remap.render_size) if remap else (K, width, height)
             self._render_cameras[cam] = PinholeCamera(cam, wide[0], T, wide[1], wide[2])
-        self.T_world_base = self.cell.T_world_base if self.cell else T_WORLD_BASE
+        self.T_world_base = (self.cell.T_world_base if self.cell else T_WORLD_BASE).copy()
+        self.T_world_base[:3, 3] += lab.base_shift_m  # a disturbance (the lab's base already has it)
         if self.cell is not None:
             self._move_base(self.cell.T_world_base)
         c = lab.client_id
@@ -149,6 +157,19 @@ class RealCameras:
 
     # -- per throw -----------------------------------------------------------------------------
 
+    def apply_knocks(self, throw_id: int) -> None:
+        """Move every camera knocked at or before throw ``throw_id`` (once): its true pose, its
+        render and its kept backgrounds follow."""
+        for cam, knock in list(self._knocks.items()):
+            if throw_id < knock.throw_id:
+                continue
+            del self._knocks[cam]
+            T = self.true_cameras[cam].T_world_camera @ knock_transform(knock, self.seed)
+            true, wide = self.true_cameras[cam], self._render_cameras[cam]
+            self.true_cameras[cam] = PinholeCamera(cam, true.K, T, true.width, true.height)
+            self._render_cameras[cam] = PinholeCamera(cam, wide.K, T, wide.width, wide.height)
+            self._renderer.forget(cam)
+
     def throw_started(self, throw_id: int, throw: Throw, drag_k_per_m: float | None) -> None:
         """A throw was released: its ball path, light, cable swing and release instant."""
         self.follow(BallPath(throw, drag_k_per_m), throw_id=throw_id)
@@ -158,6 +179,7 @@ class RealCameras:
         s since the start of throw or session ``throw_id``), with that throw's light, cable swing and
         start instant. With ``pose_arm``, the arm is posed where it was at each instant rendered
         (``pose_arm(t_s)``; it is left at the last one), so a moving arm is seen at its exposure."""
+        self.apply_knocks(throw_id)
         self._throw_id = throw_id
         self._path, self._pose_arm = path, pose_arm
         self._lighting = throw_lighting(LightingConfig(), self.seed, throw_id).level
@@ -225,7 +247,17 @@ class RealCameras:
         self._add("sensor", started)
         self.frames += 1
         uv, in_view = self.truth(camera_id, t_mid)
-        return CameraFrame(image, stamp, t_mid, uv, in_view)
+        return CameraFrame(image, stamp, t_mid, uv, in_view, self._markers_uv(camera_id, t_mid))
+
+    def _markers_uv(self, camera_id: str, t_mid: float) -> np.ndarray | None:
+        """The markers' true images at the exposure's middle (the arm where it is drawn then)."""
+        if self._pose_arm is not None:
+            self._pose_arm(t_mid)
+        markers = self.lab.markers_world()
+        if markers is None:
+            return None
+        cam = self.true_cameras[camera_id]
+        return distort_pixels(cam.project(markers), cam.K, self.dist_coeffs[camera_id])
 
     def _ideal_render(self, camera_id: str, t_mid: float) -> np.ndarray:
         """The wide ideal render at ``t_mid``: the kept still background, the cable's patch, the

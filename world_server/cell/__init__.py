@@ -21,6 +21,19 @@ from .clutter import (
     throw_lighting,
 )
 
+# after calibration: a knocked camera, a moved base, the arm's kinematic error
+from .disturbances import (
+    JOINT_OFFSET_RAD,
+    UPPER_ARM_ERROR_M,
+    ArmError,
+    CameraKnock,
+    Disturbances,
+    arm_error,
+    base_shift_m,
+    knock_transform,
+    parse_knock,
+)
+
 # where the robot, the cameras and the catch plane are
 from .layout import (
     BALL_RADIUS_M,
@@ -66,6 +79,15 @@ from .throws import (
 )
 
 __all__ = [
+    "JOINT_OFFSET_RAD",
+    "UPPER_ARM_ERROR_M",
+    "ArmError",
+    "CameraKnock",
+    "Disturbances",
+    "arm_error",
+    "base_shift_m",
+    "knock_transform",
+    "parse_knock",
     "BALL_RADIUS_M",
     "BALL_RGBA",
     "CAMERA_IDS",

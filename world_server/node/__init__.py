@@ -9,10 +9,11 @@ from .command_intake import accept_command
 from .config import Task, WorldConfig
 
 # what the world reports of a throw and a run
+from .disturbance_options import add_disturbance_arguments, disturbance_options, disturbances_from_args
 from .journal import end_event, end_line, joints_text, log_timing
 
 # what the world puts on the wire
-from .publishing import WorldPublisher
+from .publishing import WorldPublisher, gripper_markers
 
 # the run's counters
 from .run_stats import RunStats
@@ -24,6 +25,10 @@ from .server import WorldServer, run
 from .timing import LATE_FRAME_S, STAGES, RealtimeLedger, StageTimes, deadline_tick
 
 __all__ = [
+    "gripper_markers",
+    "add_disturbance_arguments",
+    "disturbance_options",
+    "disturbances_from_args",
     "CalibrationOffer",
     "calibration_task",
     "Task",

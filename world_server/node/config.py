@@ -8,6 +8,7 @@ from enum import Enum
 
 from protocol import keys
 from protocol.conventions import Clock
+from world_server.cell.disturbances import Disturbances
 from world_server.cell.profile import DEFAULT_PROFILE, CellConfig
 from world_server.imaging.camera_model import CameraModelConfig
 from world_server.imaging.noise import NoiseConfig
@@ -42,6 +43,7 @@ class WorldConfig:
     await_observer: bool = False
     task: Task = Task.CATCH
     session_limit_s: float = 1200.0  # the calibration task: its session ends after this much simulated time
+    disturbances: Disturbances = Disturbances()  # after calibration: knocked cameras, a moved base, the arm's error
 
     def __post_init__(self) -> None:
         if not isinstance(self.clock, Clock):
@@ -50,6 +52,13 @@ class WorldConfig:
             raise ValueError(f"task must be a Task, got {self.task!r}")
         if self.task is Task.CALIBRATION and not self.cameras.real:
             raise ValueError("the calibration task needs real cameras (--cameras real)")
+        d = self.disturbances
+        if d.any and not self.cell.gripper:
+            raise ValueError("disturbances (--knock-camera, --base-shift, --kinematic-error) need the real cell")
+        if d.knocks and not self.cameras.real:
+            raise ValueError("--knock-camera needs real cameras (--cameras real)")
+        if self.task is Task.CALIBRATION and (d.knocks or d.base_shift_mm):
+            raise ValueError("--knock-camera and --base-shift disturb a calibrated cell: not in the calibration task")
         keys.check_chunk(self.world_id, "world id")
         for name in (
             "command_timeout_s",

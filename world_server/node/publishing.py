@@ -23,12 +23,24 @@ from world_server.node.config import Task, WorldConfig
 from world_server.node.journal import end_event, end_line
 from world_server.node.run_stats import RunStats
 from world_server.real_cameras import RealCameras
+from world_server.robot.markers import MARKER_RADIUS_M, MARKERS
 from world_server.task.calibration import CalibrationSession
 from world_server.task.episode import Episode, ThrowResult
 
-__all__ = ["WorldPublisher"]
+__all__ = ["WorldPublisher", "gripper_markers"]
 
 log = logging.getLogger("world_server")
+
+
+def gripper_markers(world_id: str) -> protocol.GripperMarkers:
+    """The gripper's markers by their drawing (``robot.markers.MARKERS``), as the world serves them."""
+    return protocol.GripperMarkers(
+        world_id=world_id,
+        names=[m.name for m in MARKERS],
+        colors_rgb=[m.rgb for m in MARKERS],
+        positions_tool_m=[m.position_tool_m for m in MARKERS],
+        radius_m=MARKER_RADIUS_M,
+    )
 
 
 class WorldPublisher:
@@ -62,7 +74,8 @@ class WorldPublisher:
         w = config.world_id
         # Real cameras: the controller is told the drawing's cameras, flagged nominal; the truth
         # goes out on keys of its own, for judges only.
-        self._cameras = RealCameras(lab, config.cameras, config.seed) if config.cameras.real else None
+        knocks = config.disturbances.knocks
+        self._cameras = RealCameras(lab, config.cameras, config.seed, knocks=knocks) if config.cameras.real else None
         self._nominal = {"nominal": True} if self._cameras else {}
         calibrating = config.task is Task.CALIBRATION
         if calibrating:
@@ -97,6 +110,10 @@ class WorldPublisher:
             if self._cameras is not None:
                 self._pub_camera_truth = {cam: publisher(keys.camera_truth(w, cam)) for cam in CAMERA_IDS}
             handles.enter_context(transport.serve_camera_infos(session, w, self._infos))
+            self._markers = gripper_markers(w) if lab.marker_positions_tool_m is not None else None
+            if self._markers is not None:
+                key, payload = keys.gripper_markers(w), protocol.encode(self._markers)
+                handles.enter_context(session.declare_queryable(key, lambda query: query.reply(key, payload)))
             self._offer = None
             if calibrating:
                 self._offer = handles.enter_context(
@@ -118,6 +135,8 @@ class WorldPublisher:
             self.session.put(keys.camera_info(w, cam), protocol.encode(info))
         if self._offer is not None:
             self._offer.put_task()
+        if self._markers is not None:
+            self.session.put(keys.gripper_markers(w), protocol.encode(self._markers))
         self._put_true_calibrations()
 
     def _put_true_calibrations(self) -> None:
@@ -154,6 +173,7 @@ class WorldPublisher:
             t_exposure_s=shot.t_exposure_s,
             in_view=shot.in_view,
             uv=shot.uv,
+            markers_uv=shot.markers_uv,
         )
         self._pub_camera_truth[cam].put(protocol.encode(truth))
 
@@ -167,6 +187,8 @@ class WorldPublisher:
 
     def publish_start(self, throw_id: int, **params) -> None:
         """The throw's start event, with its release parameters ``params``."""
+        if self._cameras is not None:
+            self._cameras.apply_knocks(throw_id)  # the truth put next is the knocked camera's
         self._put_true_calibrations()
         self._pub_event.put(protocol.encode(protocol.ThrowEvent(throw_id=throw_id, event="start", t_s=0.0, **params)))
 
@@ -184,6 +206,7 @@ class WorldPublisher:
                     ball_world=lab.ball_world(),
                     tcp_world=T_world_tool[:3, 3],
                     drag_k_per_m=episode.drag_k_per_m,
+                    markers_world=lab.markers_world(),
                 )
             )
         )
@@ -265,7 +288,12 @@ class WorldPublisher:
         tick_started, render_s = time.perf_counter(), 0.0
         T_world_tool = session.T_world_tool()
         truth = protocol.GroundTruth(
-            throw_id=throw_id, frame=frame, t_s=t_s, ball_world=session.ball_world, tcp_world=T_world_tool[:3, 3]
+            throw_id=throw_id,
+            frame=frame,
+            t_s=t_s,
+            ball_world=session.ball_world,
+            tcp_world=T_world_tool[:3, 3],
+            markers_world=self.lab.markers_world(),
         )
         self._pub_truth.put(protocol.encode(truth))
         counters = dict(commands_rejected=self.rejections.total(), commands_timed_out=self.stats.command_timeouts)

@@ -377,7 +377,8 @@ def run(
 ) -> int:
     """Serve ``throws``; return the process exit code. With ``stats_path``, the run's timing
     (``run_stats``) is written there as JSON at the end."""
-    with zenoh.open(zenoh_config) as session, Lab(config.cell) as lab:
+    lab = Lab(config.cell, cell_seed=config.cameras.cell_seed, disturbances=config.disturbances)
+    with zenoh.open(zenoh_config) as session, lab:
         if config.task is Task.CALIBRATION:
             return _serve_calibration(session, lab, config, stop, stats_path)
         with WorldServer(session, lab=lab, config=config, stop=stop) as server:

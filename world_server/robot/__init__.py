@@ -8,6 +8,14 @@ from .command_schedule import Command, CommandSchedule, latency_steps
 from .interpolator import JointInterpolator, JointLimits
 
 # the thesis's joint servo
+from .markers import (
+    MARKER_MOUNT_TOLERANCE_M,
+    MARKER_RADIUS_M,
+    MARKERS,
+    Marker,
+    marker_mount_errors_m,
+    true_marker_positions_tool_m,
+)
 from .servo import check_target, step_toward
 from .urdf import (
     A1_M,
@@ -48,6 +56,12 @@ from .urdf import (
 )
 
 __all__ = [
+    "MARKER_MOUNT_TOLERANCE_M",
+    "MARKER_RADIUS_M",
+    "MARKERS",
+    "Marker",
+    "marker_mount_errors_m",
+    "true_marker_positions_tool_m",
     "A1_M",
     "A2_M",
     "BASE_LINK",
