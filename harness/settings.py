@@ -80,6 +80,9 @@ def _report_value(value):
     return str(value) if isinstance(value, Path) else value
 
 
+_DISTURBANCES = ("knock_camera", "base_shift_mm", "kinematic_error")
+
+
 class NoiseKind(enum.Enum):
     """The noise a sweep varies, by its ``RunSettings`` field (and report settings) name."""
 
@@ -198,6 +201,21 @@ class RunSettings:
     distractors: Switch | None = passed("--distractors", None, to=WORLD, help="real cameras: clutter", kind=Switch)
     cell_seed: int | None = passed("--cell-seed", None, to=WORLD, help="real cameras", metavar="N", kind=int)
     exposure_ms: float | None = passed("--exposure-ms", None, to=WORLD, help="real cameras", metavar="MS", kind=float)
+    # Disturbances after calibration (docs/world.md, "Disturbances"), passed to the world as they are.
+    knock_camera: str | None = passed(
+        "--knock-camera",
+        None,
+        to=WORLD,
+        help="camera CAM knocked from throw THROW on",
+        metavar="CAM:THROW:MM:DEG",
+        kind=str,
+    )
+    base_shift_mm: float | None = passed(
+        "--base-shift", None, to=WORLD, help="the robot base moved after calibration", metavar="MM", kind=float
+    )
+    kinematic_error: Switch | None = passed(
+        "--kinematic-error", None, to=WORLD, help="the arm's kinematics off its model by ~1 mm / 0.1 deg", kind=Switch
+    )
     calibration: str = MEASURED
     world_id: str = "lab"
     log_dir: Path | None = None
@@ -342,6 +360,8 @@ class RunSettings:
         for f, _ in passed_fields(type(self)):
             if f.name in CAMERA_PARTS and self.cameras is CameraMode.IDEAL:
                 continue  # an ideal-camera run's settings stay as they were before real cameras
+            if f.name in _DISTURBANCES and getattr(self, f.name) is None:
+                continue  # an undisturbed run's settings stay as they were before disturbances
             settings[f.name] = _report_value(getattr(self, f.name))
         settings["estimator"], settings["planner"] = self.run_estimator.value, self.run_planner.value  # those used
         settings["detector"] = self.run_detector.value

@@ -30,8 +30,9 @@ def add_disturbance_arguments(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--kinematic-error",
-        action="store_true",
-        default=None,
+        nargs="?",
+        const="on",
+        choices=("on", "off"),
         help="the arm's upper arm is 1 mm off and joint 2 or 3 off by 0.1 deg against its model "
         "(seeded by the cell seed; also in the calibration task: it is the arm's)",
     )
@@ -45,7 +46,7 @@ def disturbances_from_args(args: argparse.Namespace) -> Disturbances:
         raise ValueError(f"--knock-camera: {exc}") from None
     try:
         return Disturbances(
-            knocks=knocks, base_shift_mm=args.base_shift or 0.0, kinematic_error=bool(args.kinematic_error)
+            knocks=knocks, base_shift_mm=args.base_shift or 0.0, kinematic_error=args.kinematic_error == "on"
         )
     except ValueError as exc:
         option = "--knock-camera" if "knock" in str(exc) else "--base-shift"
@@ -60,5 +61,5 @@ def disturbance_options(disturbances: Disturbances) -> list[str]:
     if disturbances.base_shift_mm:
         options += ["--base-shift", repr(disturbances.base_shift_mm)]
     if disturbances.kinematic_error:
-        options.append("--kinematic-error")
+        options += ["--kinematic-error", "on"]
     return options
