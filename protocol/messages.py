@@ -153,9 +153,13 @@ class JointCommand(Message):
 
 @dataclass(frozen=True, eq=False)
 class RobotState(Message):
-    """The robot's joint angles (degrees) and TCP pose in the world at simulated time ``t_s``.
+    """The robot's joint angles (degrees) and TCP pose in the world at simulated time ``t_s``, as
+    its robot controller reports them.
 
-    ``T_world_tool`` maps points in the tool (TCP) frame to world points (metres). The optional
+    ``T_world_tool`` maps points in the tool (TCP) frame to world points (metres). In the real cell
+    (and with real cameras) ``q_deg`` is what the encoders read (0.001 deg) and ``T_world_tool`` the
+    robot model's forward kinematics of it on the drawing's base, not the true pose: a kinematic
+    error or a moved base is not in it (``GroundTruth.tcp_world`` has the true grasp point). The optional
     counters are the world server's running totals of joint commands it rejected and of frames
     whose command did not arrive in time, for monitoring.
 

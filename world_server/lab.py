@@ -19,6 +19,7 @@ from world_server.imaging.cameras import PinholeCamera
 from world_server.imaging.rendering import FrameRenderer
 from world_server.physics.contacts import BallContacts, Contact
 from world_server.physics.drag import BALL_MASS_KG, rk4_flight
+from world_server.physics.model_arm import ModelArm
 from world_server.robot.markers import MARKERS, true_marker_positions_tool_m
 
 __all__ = ["Lab", "PHYSICS_HZ", "REST_SPEED_M_S", "make_cameras"]
@@ -53,6 +54,7 @@ class Lab:
         self, cell: CellConfig = CellConfig(), *, cell_seed: int = 1, disturbances: Disturbances = Disturbances()
     ) -> None:
         self.cell = cell
+        self._model: ModelArm | None = None  # the robot controller's arm, made when first asked for
         self.arm_error = arm_error(cell_seed) if disturbances.kinematic_error else ArmError()
         self.base_shift_m = base_shift_m(disturbances.base_shift_mm, cell_seed)
         # The markers' true centres in the tool frame, (N, 3); None without markers.
@@ -222,6 +224,15 @@ class Lab:
         pose[:3, :3] = np.reshape(pybullet.getMatrixFromQuaternion(state[5]), (3, 3))
         pose[:3, 3] = state[4]
         return pose
+
+    def reported_T_world_tool(self, q_rad: np.ndarray) -> np.ndarray:
+        """The tool pose (4, 4) the robot's controller reports at joints ``q_rad`` (6,): its model's
+        forward kinematics (the drawing's arm, without this arm's kinematic error) on the drawing's
+        base, wherever the base truly stands; bit for bit ``T_world_tool`` of an undisturbed arm
+        on the drawing's base."""
+        if self._model is None:
+            self._model = ModelArm(self.cell.gripper)
+        return self._model.T_world_tool(q_rad)
 
     def ball_world(self) -> np.ndarray:
         if self._stale:
@@ -427,6 +438,8 @@ class Lab:
     # -- lifetime --------------------------------------------------------------------------------
 
     def close(self) -> None:
+        if self._model is not None:
+            self._model.close()
         if self._client is not None and pybullet.isConnected(self._client):
             pybullet.disconnect(self._client)
         self._client = None

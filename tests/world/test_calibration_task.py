@@ -42,7 +42,6 @@ def _session(lab: Lab, cell_seed: int = 1) -> tuple[CalibrationSession, RealCame
     session = CalibrationSession(
         lab,
         CELL,
-        T_world_base=rig.T_world_base,
         p_tool_ball=TARGET_TOOL_M + mount_error_m(cell_seed),
         state_every=STATE_EVERY,
     )
@@ -264,6 +263,6 @@ def test_the_calibration_task_needs_real_cameras():
 
 def test_a_session_refuses_a_lab_of_another_cell():
     with Lab(CellConfig()) as lab, pytest.raises(ValueError, match="another cell configuration"):
-        CalibrationSession(lab, CELL, T_world_base=T_WORLD_BASE, p_tool_ball=np.zeros(3), state_every=4)
+        CalibrationSession(lab, CELL, p_tool_ball=np.zeros(3), state_every=4)
     with Lab(CELL) as lab, pytest.raises(ValueError, match="state_every must be >= 1"):
-        CalibrationSession(lab, CELL, T_world_base=T_WORLD_BASE, p_tool_ball=np.zeros(3), state_every=0)
+        CalibrationSession(lab, CELL, p_tool_ball=np.zeros(3), state_every=0)

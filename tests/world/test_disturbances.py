@@ -1,5 +1,6 @@
 """Disturbances: the switches parse and refuse bad values, a knock moves a camera as drawn and the
-ball's image with it, the arm's errors reach the URDF only when asked."""
+ball's image with it, the arm's errors reach the URDF only when asked, and the robot reports its
+model's pose, not the disturbed arm's."""
 
 import argparse
 import math
@@ -8,9 +9,13 @@ import numpy as np
 import pytest
 
 import world_server.robot.urdf as robot
+from vision_controller.arm.kinematics import forward
+from vision_controller.arm.model import IRB2000
 from world_server.cell.disturbances import CameraKnock, Disturbances, arm_error, base_shift_m, knock_transform
-from world_server.cell.layout import CAMERA_K, T_WORLD_CAMERA
+from world_server.cell.layout import CAMERA_K, T_WORLD_BASE, T_WORLD_CAMERA
+from world_server.cell.profile import CellConfig, Profile
 from world_server.imaging.cameras import PinholeCamera
+from world_server.lab import Lab
 from world_server.node.disturbance_options import (
     add_disturbance_arguments,
     disturbance_options,
@@ -100,3 +105,20 @@ def test_marker_mounts_are_within_a_millimetre_and_the_thesis_urdf_has_none():
     assert "sphere" not in robot.urdf_text(False) and "sphere" not in robot.urdf_text(True)
     with pytest.raises(ValueError, match="gripper markers need the real gripper"):
         robot.urdf_text(False, markers=[("red", (255, 0, 0), (0.0, 0.0, 0.0))])
+
+
+def test_the_robot_reports_its_models_pose_and_that_is_the_true_one_when_undisturbed():
+    cell, rng = CellConfig.for_profile(Profile.REAL), np.random.default_rng(5)
+    samples = [cell.home_q_rad + rng.uniform(-0.4, 0.4, 6) for _ in range(30)]
+    with Lab(cell) as lab:
+        for q in samples:
+            lab.set_joints(q)
+            np.testing.assert_array_equal(lab.reported_T_world_tool(q), lab.T_world_tool())
+    disturbed = Disturbances(base_shift_mm=5.0, kinematic_error=True)
+    with Lab(cell, cell_seed=2, disturbances=disturbed) as lab:
+        for q in samples:
+            lab.set_joints(q)
+            reported = lab.reported_T_world_tool(q)
+            # The controller's own kinematics (not Bullet's) on the drawing's base: no truth in it.
+            np.testing.assert_allclose(reported, T_WORLD_BASE @ forward(IRB2000, q), atol=1e-6)
+            assert np.linalg.norm(lab.T_world_tool()[:3, 3] - reported[:3, 3]) > 0.003

@@ -24,7 +24,7 @@ from world_server.node.journal import end_event, end_line
 from world_server.node.run_stats import RunStats
 from world_server.real_cameras import RealCameras
 from world_server.robot.markers import MARKER_RADIUS_M, MARKERS
-from world_server.task.calibration import CalibrationSession
+from world_server.task.calibration import CalibrationSession, encoder_q_deg
 from world_server.task.episode import Episode, ThrowResult
 
 __all__ = ["WorldPublisher", "gripper_markers"]
@@ -77,6 +77,9 @@ class WorldPublisher:
         knocks = config.disturbances.knocks
         self._cameras = RealCameras(lab, config.cameras, config.seed, knocks=knocks) if config.cameras.real else None
         self._nominal = {"nominal": True} if self._cameras else {}
+        # The real cell's robot reports as a robot controller does: encoder-rounded joints and its
+        # model's tool pose of them on the drawing's base; the thesis's reports the true pose.
+        self._controller_reports = config.cell.gripper or self._cameras is not None
         calibrating = config.task is Task.CALIBRATION
         if calibrating:
             self._nominal["task"] = config.task.value
@@ -219,14 +222,18 @@ class WorldPublisher:
                 on_time=episode.on_time,
                 gripper_closed=lab.gripper_closed() if self.config.cell.gripper else None,
             )
+        q_deg, T_reported = np.rad2deg(episode.q_rad), T_world_tool
+        if self._controller_reports:
+            q_deg = encoder_q_deg(episode.q_rad)
+            T_reported = lab.reported_T_world_tool(np.deg2rad(q_deg))
         self._pub_state.put(
             protocol.encode(
                 protocol.RobotState(
                     throw_id=throw_id,
                     frame=frame,
                     t_s=t_s,
-                    q_deg=np.rad2deg(episode.q_rad),
-                    T_world_tool=T_world_tool,
+                    q_deg=q_deg,
+                    T_world_tool=T_reported,
                     commands_rejected=self.rejections.total(),
                     commands_timed_out=self.stats.command_timeouts,
                     **real,

@@ -252,11 +252,9 @@ class WorldServer:
         if not self.wait_for_controller():
             return None if not self.stop.is_set() else "stopped"
         cfg, stages = self.config, self.stats.stages
-        rig = self._publisher.cameras
         session = CalibrationSession(
             self.lab,
             cfg.cell,
-            T_world_base=rig.T_world_base,
             p_tool_ball=TARGET_TOOL_M + mount_error_m(cfg.cameras.cell_seed),
             state_every=round(cfg.cell.rate_hz / ROBOT_STATE_HZ),
         )

@@ -18,9 +18,13 @@ from .contacts import (
 
 # the ball in air: quadratic drag and RK4
 from .drag import AIR_DENSITY_KG_M3, BALL_MASS_KG, DRAG_CD, acceleration, drag_k_per_m, draw_drag_k, rk4_step
+
+# the arm as its robot controller models it
+from .model_arm import ModelArm
 from .scene import add_ball, add_ground, finger_joints, index_arm, link_names, load_arm
 
 __all__ = [
+    "ModelArm",
     "add_ball",
     "add_ground",
     "finger_joints",

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import world_server.robot.urdf as robot
-from world_server.cell.layout import BALL_RADIUS_M, T_WORLD_BASE
+from world_server.cell.layout import BALL_RADIUS_M
 from world_server.cell.profile import CellConfig
 from world_server.lab import Lab
 from world_server.robot.command_schedule import Command, CommandSchedule
@@ -58,8 +58,8 @@ def encoder_q_deg(q_rad: np.ndarray, resolution_deg: float = ENCODER_RESOLUTION_
 @dataclass(frozen=True, eq=False)
 class JointReport:
     """One robot-controller report: at ``t_s`` the joints ``q_deg`` (encoder resolution), their rates
-    ``qd_deg_s``, and ``T_world_tool`` by the controller's kinematics from ``q_deg`` and the drawing's
-    base pose."""
+    ``qd_deg_s``, and ``T_world_tool`` by the robot controller's model from ``q_deg`` on the drawing's
+    base pose (``Lab.reported_T_world_tool``)."""
 
     t_s: float
     q_deg: np.ndarray
@@ -122,11 +122,10 @@ class CalibrationSession:
     Parameters
     ----------
     lab : Lab
-        The scene (built for ``cell``), its arm's base where the cell was built (``T_world_base``).
+        The scene (built for ``cell``), its arm's base where the cell was built; its robot controller's
+        reports by ``Lab.reported_T_world_tool``.
     cell : CellConfig
         Latency, interpolator, physics rate.
-    T_world_base : ndarray, shape (4, 4)
-        The robot base's true pose (the drawing's ``T_WORLD_BASE`` for a cell as drawn).
     p_tool_ball : ndarray, shape (3,)
         The ball's true centre in the tool frame (``TARGET_TOOL_M`` plus ``mount_error_m``).
     state_every : int
@@ -142,7 +141,6 @@ class CalibrationSession:
         lab: Lab,
         cell: CellConfig,
         *,
-        T_world_base: np.ndarray,
         p_tool_ball: np.ndarray,
         state_every: int,
         resolution_deg: float = ENCODER_RESOLUTION_DEG,
@@ -153,8 +151,6 @@ class CalibrationSession:
             raise ValueError(f"state_every must be >= 1, got {state_every}")
         self.lab, self.cell = lab, cell
         self.p_tool_ball = np.asarray(p_tool_ball, dtype=float)
-        # What the robot's controller believes: its kinematics hang from the drawing's base pose.
-        self._T_reported_true = T_WORLD_BASE @ np.linalg.inv(T_world_base)
         self.state_every, self.resolution_deg = state_every, resolution_deg
         self.step_index = 0
         self.t_s = 0.0
@@ -203,8 +199,7 @@ class CalibrationSession:
         self.held.record(T_world_tool[:3, :3] @ self.p_tool_ball + T_world_tool[:3, 3], self.q_rad)
         if self.step_index % self.state_every == 0:
             q_deg = encoder_q_deg(self.q_rad, self.resolution_deg)
-            self.lab.set_joints(np.deg2rad(q_deg))
-            T_reported = self._T_reported_true @ self.lab.T_world_tool()
+            T_reported = self.lab.reported_T_world_tool(np.deg2rad(q_deg))
             self._reports.append(JointReport(self.t_s, q_deg, np.rad2deg(self.qd_rad_s), T_reported))
 
     def take_reports(self) -> list[JointReport]:
