@@ -20,7 +20,7 @@ from world_server.imaging.camera_model import CameraMode
 
 from . import options
 from .calibrate import CalibrateSettings
-from .calibration import MEASURED, NOMINAL, TRUTH, measured_calibration, world_cameras
+from .calibration import MEASURED, NOMINAL, TRUTH, kinematic_error, measured_calibration, world_cameras
 from .compare import CATCHER, THESIS_PIPELINE, VARIED, CompareSettings, Condition, Pipeline, compare, conditions
 from .net.pki import DEFAULT_DAYS, DEFAULT_HOSTS
 from .settings import (
@@ -48,11 +48,12 @@ def _fail(command: str, problem: object) -> int:
 
 def _calibrate_first(settings) -> None:
     """``--calibrate``: the cell's calibration measured afresh into the cache, before any shard starts."""
-    cameras = world_cameras(settings.process_args(WORLD))
+    world_args = settings.process_args(WORLD)
+    cameras = world_cameras(world_args)
     if settings.calibration != MEASURED or cameras.mode is not CameraMode.REAL:
         raise ValueError(f"--calibrate needs --cameras real and --calibration {MEASURED}")
     print(f"calibrating cell {cameras.cell_seed} first", file=sys.stderr)
-    measured_calibration(cameras, refresh=True)
+    measured_calibration(cameras, arm_error=kinematic_error(world_args), refresh=True)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

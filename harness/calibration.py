@@ -26,6 +26,7 @@ from world_server.cell.layout import CAMERA_SIZE
 from world_server.imaging.camera_model import CameraMode, CameraModelConfig
 from world_server.imaging.true_cameras import cell_truth
 from world_server.node.camera_options import PART_OPTIONS, add_camera_arguments, cameras_from_args
+from world_server.node.disturbance_options import add_disturbance_arguments, disturbances_from_args
 
 from .calibrate import CalibrateSettings, run_calibration
 
@@ -40,6 +41,7 @@ __all__ = [
     "check_calibration",
     "check_calibration_file",
     "controller_calibration",
+    "kinematic_error",
     "measured_calibration",
     "true_calibration",
     "world_cameras",
@@ -110,34 +112,51 @@ def camera_options(cameras: CameraModelConfig) -> list[str]:
     return [*options, "--cell-seed", str(cameras.cell_seed), "--exposure-ms", repr(1e3 * cameras.exposure_s)]
 
 
-def _cached_path(cameras: CameraModelConfig) -> Path:
-    """The cache file of a cell with these cameras: named by its cell seed, keyed by every camera part."""
-    key = " ".join([f"v{_PROCEDURE_VERSION}", *camera_options(cameras)])
+def kinematic_error(world_args: Sequence[str]) -> bool:
+    """Whether a world started with ``world_args`` has the arm's kinematic error: the arm's own, so
+    its cell is calibrated with it (a knocked camera or a moved base came after the calibration)."""
+    parser = argparse.ArgumentParser(add_help=False)
+    add_disturbance_arguments(parser)
+    return disturbances_from_args(parser.parse_known_args(list(world_args))[0]).kinematic_error
+
+
+def _calibration_options(cameras: CameraModelConfig, arm_error: bool) -> list[str]:
+    """The world options of the cell's calibration: its cameras and, if it has one, the arm's error."""
+    return [*camera_options(cameras), *(["--kinematic-error", "on"] if arm_error else [])]
+
+
+def _cached_path(cameras: CameraModelConfig, arm_error: bool) -> Path:
+    """The cache file of a cell with these cameras: named by its cell seed, keyed by every camera part
+    and the arm's error."""
+    key = " ".join([f"v{_PROCEDURE_VERSION}", *_calibration_options(cameras, arm_error)])
     digest = hashlib.sha256(key.encode()).hexdigest()[:12]
     return cache_dir() / f"cell{cameras.cell_seed}-{digest}.yaml"
 
 
-def _calibrate(out: Path, cameras: CameraModelConfig) -> None:
-    """``catchlab calibrate`` of the cell with ``cameras``, its file written to ``out``."""
-    run_calibration(CalibrateSettings(out=out, cell_seed=cameras.cell_seed, world_args=tuple(camera_options(cameras))))
+def _calibrate(out: Path, cameras: CameraModelConfig, world_args: Sequence[str]) -> None:
+    """``catchlab calibrate`` of the cell with ``cameras`` in a world with ``world_args``, its file
+    written to ``out``."""
+    run_calibration(CalibrateSettings(out=out, cell_seed=cameras.cell_seed, world_args=tuple(world_args)))
 
 
 def measured_calibration(
     cameras: CameraModelConfig,
     *,
+    arm_error: bool = False,
     refresh: bool = False,
-    calibrate: Callable[[Path, CameraModelConfig], None] = _calibrate,
+    calibrate: Callable[[Path, CameraModelConfig, Sequence[str]], None] = _calibrate,
 ) -> Path:
-    """The cached calibration of the cell with real ``cameras``, measured first if there is none (or
-    ``refresh``). Runs sharing the cache wait for one another: a cell is calibrated once."""
-    path = _cached_path(cameras)
+    """The cached calibration of the cell with real ``cameras`` (and with ``arm_error``, the arm's
+    kinematic error), measured first if there is none (or ``refresh``). Runs sharing the cache wait
+    for one another: a cell is calibrated once."""
+    path = _cached_path(cameras, arm_error)
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path.with_suffix(".lock"), "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if refresh or not path.exists():
             log.warning("calibrating cell %d once (about 2 minutes); cached in %s", cameras.cell_seed, path)
             partial = path.with_suffix(".partial.yaml")
-            calibrate(partial, cameras)
+            calibrate(partial, cameras, _calibration_options(cameras, arm_error))
             read_calibration(partial)  # a file the controller can take, or a clear error now
             partial.replace(path)
     return path
@@ -147,14 +166,16 @@ def controller_calibration(
     calibration: str, world_args: Sequence[str], log_dir: Path, *, refresh: bool = False
 ) -> list[str]:
     """The controller's options for ``calibration``: for measured, the cell's cached calibration
-    (calibrated first if there is none, or ``refresh``; with ideal cameras none, as for nominal);
+    (calibrated first if there is none, or ``refresh``; with the arm's kinematic error if the world
+    has it, never with its knocks or base shift; with ideal cameras none, as for nominal);
     none for nominal; the truth written to ``log_dir``/``TRUTH_FILE`` for truth (the world's cameras
     read from ``world_args``); else the file."""
     if calibration == MEASURED:
         cameras = world_cameras(world_args)
         if cameras.mode is not CameraMode.REAL:
             return []
-        return ["--calibration", str(measured_calibration(cameras, refresh=refresh).resolve())]
+        path = measured_calibration(cameras, arm_error=kinematic_error(world_args), refresh=refresh)
+        return ["--calibration", str(path.resolve())]
     if calibration == NOMINAL:
         return []
     if calibration == TRUTH:

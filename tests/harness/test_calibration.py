@@ -11,6 +11,7 @@ from harness.calibration import (
     camera_options,
     check_calibration_file,
     controller_calibration,
+    kinematic_error,
     measured_calibration,
     true_calibration,
     world_cameras,
@@ -110,7 +111,7 @@ def test_a_cell_is_calibrated_once_and_its_file_cached(tmp_path, monkeypatch):
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
     calls = []
 
-    def calibrate(out, cameras):
+    def calibrate(out, cameras, world_args):
         calls.append(cameras.cell_seed)
         write_calibration(out, true_calibration(cameras))
 
@@ -127,10 +128,31 @@ def test_a_cell_is_calibrated_once_and_its_file_cached(tmp_path, monkeypatch):
     assert controller_calibration("measured", ["--cameras", "ideal"], tmp_path) == []
 
 
+def test_the_arm_error_is_calibrated_with_but_a_knock_or_a_base_shift_is_not(tmp_path, monkeypatch):
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    worlds = []
+
+    def calibrate(out, cameras, world_args):
+        worlds.append(list(world_args))
+        write_calibration(out, true_calibration(cameras))
+
+    real = ["--cameras", "real", "--cell-seed", "2"]
+    after = [*real, "--knock-camera", "cam2:3:10:0.5", "--base-shift", "4"]
+    assert not kinematic_error(after) and kinematic_error([*after, "--kinematic-error"])
+    assert not kinematic_error([*real, "--kinematic-error", "off"])
+    plain = measured_calibration(world_cameras(after), arm_error=kinematic_error(after), calibrate=calibrate)
+    arm = measured_calibration(world_cameras(real), arm_error=True, calibrate=calibrate)
+    assert arm != plain and worlds == [camera_options(world_cameras(real)), [*worlds[0], "--kinematic-error", "on"]]
+    # A run is handed the calibration of its arm, whatever happened to the cell after it.
+    assert controller_calibration("measured", after, tmp_path) == ["--calibration", str(plain.resolve())]
+    arm_run = [*after, "--kinematic-error", "on"]
+    assert controller_calibration("measured", arm_run, tmp_path) == ["--calibration", str(arm.resolve())]
+
+
 def test_a_calibration_that_writes_no_usable_file_is_not_cached(tmp_path, monkeypatch):
     monkeypatch.setenv(CACHE_ENV, str(tmp_path))
 
-    def broken(out, cameras):
+    def broken(out, cameras, world_args):
         out.write_text("version: 1\n")
 
     cameras = world_cameras(["--cameras", "real"])
