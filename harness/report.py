@@ -121,6 +121,19 @@ def _throw(record: ThrowRecord) -> dict:
         "contact_t_s": None if end is None else _num(end.contact_t_s),
         "contact_speed_m_s": None if end is None else _num(end.contact_speed_m_s),
         **_real_catch(record),
+        **_disturbed_truth(record),
+    }
+
+
+def _disturbed_truth(record: ThrowRecord) -> dict:
+    """With a disturbance on, the throw's truth to judge a correction by: each camera's true pose and
+    the base's true offset since calibration; nothing otherwise, so the report stays as it was."""
+    truths = record.true_cameras
+    if not truths:
+        return {}
+    return {
+        "true_T_world_camera": {cam: truths[cam].T_world_camera.tolist() for cam in sorted(truths)},
+        "true_base_offset_m": _vec(next(iter(truths.values())).base_offset_m),
     }
 
 

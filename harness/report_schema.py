@@ -76,6 +76,9 @@ class Throw(_Object):
     contact_world: XYZ | None = None
     catch_prediction_error_m: Distance | None = None
     catch_time_error_s: float | None = None
+    # A disturbance on: the throw's true camera poses (by camera, 4x4 rows) and base offset.
+    true_T_world_camera: dict[str, list[list[float]]] | None = None
+    true_base_offset_m: XYZ | None = None
 
 
 class Stats95(_Object):

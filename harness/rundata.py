@@ -31,6 +31,8 @@ class ThrowRecord:
     truth: list[protocol.GroundTruth] = field(default_factory=list)
     camera_truth: list[protocol.CameraTruth] = field(default_factory=list)  # real cameras: each frame's truth
     states: list[protocol.RobotState] = field(default_factory=list)  # one per frame: joints, TCP, gripper
+    # With a disturbance on: each camera's truth from the throw's start on (a knocked camera moved).
+    true_cameras: dict[str, protocol.TrueCalibration] = field(default_factory=dict)
     # A few raw frames kept for figures (frame index -> camera id -> Image).
     images: dict[int, dict[str, protocol.Image]] = field(default_factory=dict)
 
@@ -91,7 +93,7 @@ class RunData:
         if isinstance(message, protocol.CameraInfo):
             self.cameras[message.camera_id] = message
             return None
-        if isinstance(message, protocol.TrueCalibration):
+        if isinstance(message, protocol.TrueCalibration) and message.throw_id is None:
             self.true_cameras[message.camera_id] = message
             return None
         if isinstance(message, protocol.ThrowEvent):
@@ -124,6 +126,8 @@ class RunData:
             record.camera_truth.append(message)
         elif isinstance(message, protocol.RobotState):
             record.states.append(message)
+        elif isinstance(message, protocol.TrueCalibration):
+            record.true_cameras[message.camera_id] = message
         elif isinstance(message, protocol.Image):
             record.images.setdefault(message.frame, {})[message.camera_id] = message
         return None

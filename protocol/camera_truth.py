@@ -19,7 +19,11 @@ class TrueCalibration(Message):
     ``K`` (pixels), ``T_world_camera`` (OpenCV camera axes, maps camera to world points, m) and
     ``dist_coeffs``, OpenCV's plumb bob ``(k1, k2, p1, p2, k3)`` of the lens; ``T_world_base`` the
     robot base's true pose (the same in every camera's message). Optional: ``time_offset_s`` the
-    camera's true delay from an exposure's middle to the host's stamp (None with synced shutters).
+    camera's true delay from an exposure's middle to the host's stamp (None with synced shutters);
+    with a disturbance on (``--knock-camera``, ``--base-shift``, ``--kinematic-error``), the
+    message is put again before each throw's start with ``throw_id`` that throw (the truth from its
+    start on: a knocked camera's moved pose) and ``base_offset_m`` (3,) the base's true offset from
+    where it stood when the cell was calibrated (world frame, m); both None otherwise.
     """
 
     SCHEMA: ClassVar[str] = "catchlab.TrueCalibration"
@@ -35,6 +39,8 @@ class TrueCalibration(Message):
     dist_coeffs: np.ndarray = spec("array", shape=(5,))
     T_world_base: np.ndarray = spec("array", shape=(4, 4))
     time_offset_s: float | None = spec("float", optional=True)
+    throw_id: int | None = spec("int", optional=True)
+    base_offset_m: np.ndarray | None = spec("array", shape=(3,), optional=True)
 
     def __post_init__(self) -> None:
         super().__post_init__()

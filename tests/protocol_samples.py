@@ -113,6 +113,8 @@ def random_message(rng: np.random.Generator, cls: type):
             dist_coeffs=rng.normal(0, 0.1, 5),
             T_world_base=random_pose(rng),
             time_offset_s=_maybe(rng, float(rng.uniform(0.0, 0.1))),
+            throw_id=_maybe(rng, throw_id),
+            base_offset_m=_maybe(rng, rng.normal(0, 0.005, 3)),
         )
     if cls is CameraTruth:
         return CameraTruth(

@@ -223,3 +223,41 @@ def test_messages_that_overtake_their_throws_start_are_filed_when_it_comes():
         x, y = a.throws[throw_id], b.throws[throw_id]
         assert (len(x.traces), len(x.commands), x.end) == (len(y.traces), len(y.commands), y.end)
     assert not b._early
+
+
+def test_a_disturbed_throws_truth_is_in_its_report_and_an_undisturbed_one_has_none():
+    """Per throw, the cameras' true poses and the base's true offset, from the world's throw-tagged
+    TrueCalibration (put before the throw's start, so it may come first); without them no field."""
+    from report_helpers import _end, _start
+
+    import protocol
+
+    crossing, offset = np.array([-3.0, 0.1, 0.7]), np.array([0.003, -0.004, 0.0])
+
+    def truth(throw_id, cam, dx):
+        T = np.eye(4)
+        T[:3, 3] = [dx, 0.0, 1.0]
+        return protocol.TrueCalibration(
+            world_id="lab", camera_id=cam, cell_seed=1, width=320, height=240, K=np.diag([500.0, 500.0, 1.0]),
+            T_world_camera=T, dist_coeffs=np.zeros(5), T_world_base=np.eye(4), throw_id=throw_id, base_offset_m=offset,
+        )  # fmt: skip
+
+    data = RunData()
+    for message in (
+        truth(4, "cam2", 0.5),
+        _start(4),
+        truth(4, "cam3", -0.5),
+        _end(4, crossing_world=crossing, tcp_world=crossing),
+    ):
+        data.add(message)
+    data.add(_start(5))
+    data.add(_end(5, crossing_world=crossing, tcp_world=crossing))
+    report = build_report(data)
+    validate_report(json.loads(json.dumps(report, allow_nan=False)))
+    disturbed, plain = report["throws"]
+    assert disturbed["true_base_offset_m"] == offset.tolist()
+    assert (
+        disturbed["true_T_world_camera"]["cam2"][0][3] == 0.5 and disturbed["true_T_world_camera"]["cam3"][0][3] == -0.5
+    )
+    assert "true_T_world_camera" not in plain and "true_base_offset_m" not in plain
+    assert data.true_cameras == {}  # the throw's truth, not the run's

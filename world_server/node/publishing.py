@@ -14,7 +14,7 @@ import protocol
 from protocol import keys, transport
 from protocol.conventions import Clock, pack_send_time
 from protocol.guard import Rejections
-from world_server.cell.layout import CAMERA_IDS
+from world_server.cell.layout import CAMERA_IDS, T_WORLD_BASE
 from world_server.cell.profile import CellConfig
 from world_server.imaging.noise import FrameNoise
 from world_server.lab import Lab
@@ -142,11 +142,19 @@ class WorldPublisher:
             self.session.put(keys.gripper_markers(w), protocol.encode(self._markers))
         self._put_true_calibrations()
 
-    def _put_true_calibrations(self) -> None:
-        rig, w = self._cameras, self.config.world_id
-        if rig is None:
+    def _put_true_calibrations(self, throw_id: int | None = None) -> None:
+        """The cameras' truth (real cameras); with a disturbance on, at a throw's start also that
+        throw's (its id and the base's offset; with ideal cameras the drawing's cameras)."""
+        rig, w, disturbed = self._cameras, self.config.world_id, self.config.disturbances.any
+        if rig is None and not (disturbed and throw_id is not None):
             return
-        for cam, c in rig.true_cameras.items():
+        if rig is not None:
+            cameras, T_world_base = rig.true_cameras, rig.T_world_base
+        else:
+            cameras, T_world_base = self.lab.cameras, T_WORLD_BASE.copy()
+            T_world_base[:3, 3] += self.lab.base_shift_m
+        per_throw = dict(throw_id=throw_id, base_offset_m=self.lab.base_shift_m) if disturbed else {}
+        for cam, c in cameras.items():
             true = protocol.TrueCalibration(
                 world_id=w,
                 camera_id=cam,
@@ -155,9 +163,10 @@ class WorldPublisher:
                 height=c.height,
                 K=c.K,
                 T_world_camera=c.T_world_camera,
-                dist_coeffs=rig.dist_coeffs[cam],
-                T_world_base=rig.T_world_base,
-                time_offset_s=rig.time_offset_s(cam),
+                dist_coeffs=np.zeros(5) if rig is None else rig.dist_coeffs[cam],
+                T_world_base=T_world_base,
+                time_offset_s=None if rig is None else rig.time_offset_s(cam),
+                **per_throw,
             )
             self.session.put(keys.true_calibration(w, cam), protocol.encode(true))
 
@@ -192,7 +201,7 @@ class WorldPublisher:
         """The throw's start event, with its release parameters ``params``."""
         if self._cameras is not None:
             self._cameras.apply_knocks(throw_id)  # the truth put next is the knocked camera's
-        self._put_true_calibrations()
+        self._put_true_calibrations(throw_id)
         self._pub_event.put(protocol.encode(protocol.ThrowEvent(throw_id=throw_id, event="start", t_s=0.0, **params)))
 
     def publish_tick(self, throw_id: int, frame: int, episode: Episode, noise: FrameNoise) -> bool:
