@@ -19,7 +19,11 @@ class TrueCalibration(Message):
     ``K`` (pixels), ``T_world_camera`` (OpenCV camera axes, maps camera to world points, m) and
     ``dist_coeffs``, OpenCV's plumb bob ``(k1, k2, p1, p2, k3)`` of the lens; ``T_world_base`` the
     robot base's true pose (the same in every camera's message). Optional: ``time_offset_s`` the
-    camera's true delay from an exposure's middle to the host's stamp (None with synced shutters).
+    camera's true delay from an exposure's middle to the host's stamp (None with synced shutters);
+    with a disturbance on (``--knock-camera``, ``--base-shift``, ``--kinematic-error``), the
+    message is put again before each throw's start with ``throw_id`` that throw (the truth from its
+    start on: a knocked camera's moved pose) and ``base_offset_m`` (3,) the base's true offset from
+    where it stood when the cell was calibrated (world frame, m); both None otherwise.
     """
 
     SCHEMA: ClassVar[str] = "catchlab.TrueCalibration"
@@ -35,6 +39,8 @@ class TrueCalibration(Message):
     dist_coeffs: np.ndarray = spec("array", shape=(5,))
     T_world_base: np.ndarray = spec("array", shape=(4, 4))
     time_offset_s: float | None = spec("float", optional=True)
+    throw_id: int | None = spec("int", optional=True)
+    base_offset_m: np.ndarray | None = spec("array", shape=(3,), optional=True)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -50,7 +56,8 @@ class CameraTruth(Message):
     ``t_exposure_s``: the true middle of its exposure, s since release (the image's ``t_s`` is the
     host's stamp); ``uv``: the ball centre's true image in the distorted frame (pixels, the Image's
     convention), None when the ball is behind the camera; ``in_view``: the ball's whole image lies
-    inside the frame.
+    inside the frame; ``markers_uv`` (N, 2): the gripper markers' centres' true images in the
+    distorted frame (``GripperMarkers`` order; the arm as drawn in that image), None without markers.
     """
 
     SCHEMA: ClassVar[str] = "catchlab.CameraTruth"
@@ -63,3 +70,4 @@ class CameraTruth(Message):
     t_exposure_s: float = spec("float")
     in_view: bool = spec("bool")
     uv: np.ndarray | None = spec("array", shape=(2,), optional=True)
+    markers_uv: np.ndarray | None = spec("array", shape=(None, 2), optional=True)

@@ -153,9 +153,13 @@ class JointCommand(Message):
 
 @dataclass(frozen=True, eq=False)
 class RobotState(Message):
-    """The robot's joint angles (degrees) and TCP pose in the world at simulated time ``t_s``.
+    """The robot's joint angles (degrees) and TCP pose in the world at simulated time ``t_s``, as
+    its robot controller reports them.
 
-    ``T_world_tool`` maps points in the tool (TCP) frame to world points (metres). The optional
+    ``T_world_tool`` maps points in the tool (TCP) frame to world points (metres). In the real cell
+    (and with real cameras) ``q_deg`` is what the encoders read (0.001 deg) and ``T_world_tool`` the
+    robot model's forward kinematics of it on the drawing's base, not the true pose: a kinematic
+    error or a moved base is not in it (``GroundTruth.tcp_world`` has the true grasp point). The optional
     counters are the world server's running totals of joint commands it rejected and of frames
     whose command did not arrive in time, for monitoring.
 
@@ -239,6 +243,8 @@ class GroundTruth(Message):
     """The true ball centre and grasp point (world, m) at frame ``frame``: for judging, not control.
 
     ``drag_k_per_m`` is the throw's true drag coefficient k of ``a = g - k |v| v`` (1/m), None in vacuum.
+    ``markers_world`` (N, 3): the gripper markers' true centres (world, m, in ``GripperMarkers``
+    order), None without markers.
     """
 
     SCHEMA: ClassVar[str] = "catchlab.GroundTruth"
@@ -250,6 +256,7 @@ class GroundTruth(Message):
     ball_world: np.ndarray = spec("array", shape=(3,))
     tcp_world: np.ndarray = spec("array", shape=(3,))
     drag_k_per_m: float | None = spec("float", minimum=0.0, optional=True)
+    markers_world: np.ndarray | None = spec("array", shape=(None, 3), optional=True)
 
 
 @dataclass(frozen=True, eq=False)

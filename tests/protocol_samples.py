@@ -12,6 +12,7 @@ from protocol import (
     CameraTruth,
     ControllerInfo,
     ControllerTrace,
+    GripperMarkers,
     GroundTruth,
     Image,
     JointCommand,
@@ -91,6 +92,15 @@ def random_message(rng: np.random.Generator, cls: type):
             robot_state_hz=float(rng.uniform(30, 1000)),
             encoder_resolution_deg=float(rng.uniform(0, 1e-3)),
         )
+    if cls is GripperMarkers:
+        n = int(rng.integers(1, 6))
+        return GripperMarkers(
+            world_id=f"w{rng.integers(100)}",
+            names=[f"m{i}" for i in range(n)],
+            colors_rgb=rng.integers(0, 256, (n, 3)),
+            positions_tool_m=rng.normal(0, 0.1, (n, 3)),
+            radius_m=float(rng.uniform(0.005, 0.05)),
+        )
     if cls is TrueCalibration:
         return TrueCalibration(
             world_id=f"w{rng.integers(100)}",
@@ -103,6 +113,8 @@ def random_message(rng: np.random.Generator, cls: type):
             dist_coeffs=rng.normal(0, 0.1, 5),
             T_world_base=random_pose(rng),
             time_offset_s=_maybe(rng, float(rng.uniform(0.0, 0.1))),
+            throw_id=_maybe(rng, throw_id),
+            base_offset_m=_maybe(rng, rng.normal(0, 0.005, 3)),
         )
     if cls is CameraTruth:
         return CameraTruth(

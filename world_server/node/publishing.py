@@ -14,7 +14,7 @@ import protocol
 from protocol import keys, transport
 from protocol.conventions import Clock, pack_send_time
 from protocol.guard import Rejections
-from world_server.cell.layout import CAMERA_IDS
+from world_server.cell.layout import CAMERA_IDS, T_WORLD_BASE
 from world_server.cell.profile import CellConfig
 from world_server.imaging.noise import FrameNoise
 from world_server.lab import Lab
@@ -23,12 +23,24 @@ from world_server.node.config import Task, WorldConfig
 from world_server.node.journal import end_event, end_line
 from world_server.node.run_stats import RunStats
 from world_server.real_cameras import RealCameras
-from world_server.task.calibration import CalibrationSession
+from world_server.robot.markers import MARKER_RADIUS_M, MARKERS
+from world_server.task.calibration import CalibrationSession, encoder_q_deg
 from world_server.task.episode import Episode, ThrowResult
 
-__all__ = ["WorldPublisher"]
+__all__ = ["WorldPublisher", "gripper_markers"]
 
 log = logging.getLogger("world_server")
+
+
+def gripper_markers(world_id: str) -> protocol.GripperMarkers:
+    """The gripper's markers by their drawing (``robot.markers.MARKERS``), as the world serves them."""
+    return protocol.GripperMarkers(
+        world_id=world_id,
+        names=[m.name for m in MARKERS],
+        colors_rgb=[m.rgb for m in MARKERS],
+        positions_tool_m=[m.position_tool_m for m in MARKERS],
+        radius_m=MARKER_RADIUS_M,
+    )
 
 
 class WorldPublisher:
@@ -62,8 +74,12 @@ class WorldPublisher:
         w = config.world_id
         # Real cameras: the controller is told the drawing's cameras, flagged nominal; the truth
         # goes out on keys of its own, for judges only.
-        self._cameras = RealCameras(lab, config.cameras, config.seed) if config.cameras.real else None
+        knocks = config.disturbances.knocks
+        self._cameras = RealCameras(lab, config.cameras, config.seed, knocks=knocks) if config.cameras.real else None
         self._nominal = {"nominal": True} if self._cameras else {}
+        # The real cell's robot reports as a robot controller does: encoder-rounded joints and its
+        # model's tool pose of them on the drawing's base; the thesis's reports the true pose.
+        self._controller_reports = config.cell.gripper or self._cameras is not None
         calibrating = config.task is Task.CALIBRATION
         if calibrating:
             self._nominal["task"] = config.task.value
@@ -97,6 +113,10 @@ class WorldPublisher:
             if self._cameras is not None:
                 self._pub_camera_truth = {cam: publisher(keys.camera_truth(w, cam)) for cam in CAMERA_IDS}
             handles.enter_context(transport.serve_camera_infos(session, w, self._infos))
+            self._markers = gripper_markers(w) if lab.marker_positions_tool_m is not None else None
+            if self._markers is not None:
+                key, payload = keys.gripper_markers(w), protocol.encode(self._markers)
+                handles.enter_context(session.declare_queryable(key, lambda query: query.reply(key, payload)))
             self._offer = None
             if calibrating:
                 self._offer = handles.enter_context(
@@ -118,13 +138,23 @@ class WorldPublisher:
             self.session.put(keys.camera_info(w, cam), protocol.encode(info))
         if self._offer is not None:
             self._offer.put_task()
+        if self._markers is not None:
+            self.session.put(keys.gripper_markers(w), protocol.encode(self._markers))
         self._put_true_calibrations()
 
-    def _put_true_calibrations(self) -> None:
-        rig, w = self._cameras, self.config.world_id
-        if rig is None:
+    def _put_true_calibrations(self, throw_id: int | None = None) -> None:
+        """The cameras' truth (real cameras); with a disturbance on, at a throw's start also that
+        throw's (its id and the base's offset; with ideal cameras the drawing's cameras)."""
+        rig, w, disturbed = self._cameras, self.config.world_id, self.config.disturbances.any
+        if rig is None and not (disturbed and throw_id is not None):
             return
-        for cam, c in rig.true_cameras.items():
+        if rig is not None:
+            cameras, T_world_base = rig.true_cameras, rig.T_world_base
+        else:
+            cameras, T_world_base = self.lab.cameras, T_WORLD_BASE.copy()
+            T_world_base[:3, 3] += self.lab.base_shift_m
+        per_throw = dict(throw_id=throw_id, base_offset_m=self.lab.base_shift_m) if disturbed else {}
+        for cam, c in cameras.items():
             true = protocol.TrueCalibration(
                 world_id=w,
                 camera_id=cam,
@@ -133,9 +163,10 @@ class WorldPublisher:
                 height=c.height,
                 K=c.K,
                 T_world_camera=c.T_world_camera,
-                dist_coeffs=rig.dist_coeffs[cam],
-                T_world_base=rig.T_world_base,
-                time_offset_s=rig.time_offset_s(cam),
+                dist_coeffs=np.zeros(5) if rig is None else rig.dist_coeffs[cam],
+                T_world_base=T_world_base,
+                time_offset_s=None if rig is None else rig.time_offset_s(cam),
+                **per_throw,
             )
             self.session.put(keys.true_calibration(w, cam), protocol.encode(true))
 
@@ -154,6 +185,7 @@ class WorldPublisher:
             t_exposure_s=shot.t_exposure_s,
             in_view=shot.in_view,
             uv=shot.uv,
+            markers_uv=shot.markers_uv,
         )
         self._pub_camera_truth[cam].put(protocol.encode(truth))
 
@@ -167,7 +199,9 @@ class WorldPublisher:
 
     def publish_start(self, throw_id: int, **params) -> None:
         """The throw's start event, with its release parameters ``params``."""
-        self._put_true_calibrations()
+        if self._cameras is not None:
+            self._cameras.apply_knocks(throw_id)  # the truth put next is the knocked camera's
+        self._put_true_calibrations(throw_id)
         self._pub_event.put(protocol.encode(protocol.ThrowEvent(throw_id=throw_id, event="start", t_s=0.0, **params)))
 
     def publish_tick(self, throw_id: int, frame: int, episode: Episode, noise: FrameNoise) -> bool:
@@ -184,6 +218,7 @@ class WorldPublisher:
                     ball_world=lab.ball_world(),
                     tcp_world=T_world_tool[:3, 3],
                     drag_k_per_m=episode.drag_k_per_m,
+                    markers_world=lab.markers_world(),
                 )
             )
         )
@@ -196,14 +231,18 @@ class WorldPublisher:
                 on_time=episode.on_time,
                 gripper_closed=lab.gripper_closed() if self.config.cell.gripper else None,
             )
+        q_deg, T_reported = np.rad2deg(episode.q_rad), T_world_tool
+        if self._controller_reports:
+            q_deg = encoder_q_deg(episode.q_rad)
+            T_reported = lab.reported_T_world_tool(np.deg2rad(q_deg))
         self._pub_state.put(
             protocol.encode(
                 protocol.RobotState(
                     throw_id=throw_id,
                     frame=frame,
                     t_s=t_s,
-                    q_deg=np.rad2deg(episode.q_rad),
-                    T_world_tool=T_world_tool,
+                    q_deg=q_deg,
+                    T_world_tool=T_reported,
                     commands_rejected=self.rejections.total(),
                     commands_timed_out=self.stats.command_timeouts,
                     **real,
@@ -265,7 +304,12 @@ class WorldPublisher:
         tick_started, render_s = time.perf_counter(), 0.0
         T_world_tool = session.T_world_tool()
         truth = protocol.GroundTruth(
-            throw_id=throw_id, frame=frame, t_s=t_s, ball_world=session.ball_world, tcp_world=T_world_tool[:3, 3]
+            throw_id=throw_id,
+            frame=frame,
+            t_s=t_s,
+            ball_world=session.ball_world,
+            tcp_world=T_world_tool[:3, 3],
+            markers_world=self.lab.markers_world(),
         )
         self._pub_truth.put(protocol.encode(truth))
         counters = dict(commands_rejected=self.rejections.total(), commands_timed_out=self.stats.command_timeouts)

@@ -252,11 +252,9 @@ class WorldServer:
         if not self.wait_for_controller():
             return None if not self.stop.is_set() else "stopped"
         cfg, stages = self.config, self.stats.stages
-        rig = self._publisher.cameras
         session = CalibrationSession(
             self.lab,
             cfg.cell,
-            T_world_base=rig.T_world_base,
             p_tool_ball=TARGET_TOOL_M + mount_error_m(cfg.cameras.cell_seed),
             state_every=round(cfg.cell.rate_hz / ROBOT_STATE_HZ),
         )
@@ -377,7 +375,8 @@ def run(
 ) -> int:
     """Serve ``throws``; return the process exit code. With ``stats_path``, the run's timing
     (``run_stats``) is written there as JSON at the end."""
-    with zenoh.open(zenoh_config) as session, Lab(config.cell) as lab:
+    lab = Lab(config.cell, cell_seed=config.cameras.cell_seed, disturbances=config.disturbances)
+    with zenoh.open(zenoh_config) as session, lab:
         if config.task is Task.CALIBRATION:
             return _serve_calibration(session, lab, config, stop, stats_path)
         with WorldServer(session, lab=lab, config=config, stop=stop) as server:
