@@ -93,7 +93,8 @@ class CellConfig:
 
     @classmethod
     def for_profile(cls, profile: Profile, **overrides) -> CellConfig:
-        """The profile's defaults with ``overrides`` (field name -> value) applied."""
+        """The profile's defaults with ``overrides`` (field name -> value) applied; a real cell without
+        its gripper has none of the gripper's markers either, unless ``overrides`` asks for them."""
         if profile is Profile.REAL:
             base = cls(
                 drag=True,
@@ -109,6 +110,8 @@ class CellConfig:
             base = cls()
         else:
             raise ValueError(f"profile must be a Profile, got {profile!r}")
+        if overrides.get("gripper") is False:
+            overrides.setdefault("markers", False)
         return dataclasses.replace(base, **overrides)
 
     @property
