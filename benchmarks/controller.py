@@ -20,9 +20,12 @@ replay makes the live run's decisions: every command is compared with the record
 later passes start from a drag prior the first pass taught, and differ).
 
 Every frame pair goes through two ``CatchPlanner``s, one searching each image whole
-(``PlannerConfig(tracking=None)``), one tracking, taking turns at going first. Each decodes its
-own copy of the pair's encoded ``Image`` messages just before its step, untimed, as the
-controller does on receipt (so the pixels are fresh in cache, as they are there). Printed and
+(``PlannerConfig(tracking=None)``), one tracking, taking turns at going first. Each takes the
+pair as the live controller does: it decodes its own copy of each encoded ``Image`` just before
+searching it (untimed; the pixels are fresh in cache, as they are there), searches it at that
+image's own stamp (free-running shutters stamp a pair's two images apart, and a calibration's
+exposure times follow each camera's stamp), then plans the pair at the time the live controller
+did (its trace's). Printed and
 written as JSON: per stage (``STAGES``) the median and p99 in ms of both, the share of images
 found in their window, whether every centroid and every command of the two is identical, and the
 machine's load while it ran.
@@ -52,8 +55,10 @@ from vision_controller.pipeline import CatchPlanner, StereoRig
 
 @dataclass(frozen=True)
 class Pair:
-    """One frame pair to replay: its capture time, its encoded ``Image`` per camera id, and from a
-    recording the loop latency the live controller assumed for it and the command it sent."""
+    """One frame pair to replay: the time it is planned at (from a recording, the one the live
+    controller's trace gives), its encoded ``Image`` per camera id in the order they came (each
+    searched at its own stamp), and from a recording the loop latency the live controller assumed
+    for it and the command it sent."""
 
     t_s: float
     images: dict[str, bytes]
@@ -140,6 +145,7 @@ def recorded_throws(path: Path, calibration: Path | None = None, T_world_base=No
     infos: dict[str, protocol.CameraInfo] = {}
     pairs: dict[tuple[int, int], tuple[float, dict[str, bytes]]] = {}
     latency_s: dict[tuple[int, int], float | None] = {}
+    decided_t_s: dict[tuple[int, int], float] = {}
     commands: dict[tuple[int, int], protocol.JointCommand] = {}
     with read_messages(path) as stream:
         for recorded in stream:
@@ -151,6 +157,7 @@ def recorded_throws(path: Path, calibration: Path | None = None, T_world_base=No
                 pair[1][message.camera_id] = recorded.payload
             elif isinstance(message, protocol.ControllerTrace):
                 latency_s[(message.throw_id, message.frame)] = message.latency_s
+                decided_t_s[(message.throw_id, message.frame)] = message.t_s
             elif isinstance(message, protocol.JointCommand):
                 commands[(message.throw_id, message.frame)] = message
     missing = [cam for cam in CAMERA_IDS if cam not in infos]
@@ -162,7 +169,7 @@ def recorded_throws(path: Path, calibration: Path | None = None, T_world_base=No
     rig = rig_from(infos, cell, T_world_base=T_world_base)
     by_throw: dict[int, list] = defaultdict(list)
     for key, (t_s, images) in sorted(pairs.items()):
-        by_throw[key[0]].append(Pair(t_s, images, latency_s.get(key), commands.get(key)))
+        by_throw[key[0]].append(Pair(decided_t_s.get(key, t_s), images, latency_s.get(key), commands.get(key)))
     return rig, list(by_throw.values())
 
 
@@ -173,6 +180,17 @@ def _same_command(decision, command: protocol.JointCommand) -> bool:
         and decision.t_arrive_s == command.t_arrive_s
         and decision.t_close_s == command.t_close_s
     )
+
+
+def _replay(planner: CatchPlanner, pair: Pair):
+    """``pair`` through ``planner`` as the live controller answers it: each image decoded on
+    receipt and searched at its own stamp (free-running shutters stamp the two cameras apart),
+    in the order it came, then the pair planned at its decision time."""
+    found = {}
+    for cam, payload in pair.images.items():
+        image = protocol.decode(payload, expected=protocol.Image)
+        found[cam] = planner.detect(cam, image.t_s, image.pixels())
+    return planner.step_found(pair.t_s, found, latency_s=pair.latency_s)
 
 
 def _summary(timings: dict[str, list[float]], windowed: int, images: int) -> Search:
@@ -207,10 +225,7 @@ def measure(rig: StereoRig, throws: Frames, passes: int, config: PlannerConfig, 
                 turn += 1
                 decisions = {}
                 for name in order:
-                    pixels = {
-                        cam: protocol.decode(p, expected=protocol.Image).pixels() for cam, p in pair.images.items()
-                    }
-                    decisions[name] = planners[name].step(pair.t_s, pixels, latency_s=pair.latency_s)
+                    decisions[name] = _replay(planners[name], pair)
                     for stage, seconds in planners[name].timings.items():
                         timings[name][stage].append(seconds)
                     windowed[name] += sum(decisions[name].window.values())
