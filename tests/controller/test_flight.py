@@ -87,6 +87,56 @@ def test_nodes_integrated_on_demand_or_shared_are_those_of_a_whole_integration()
         assert not np.array_equal(other.y, y)
 
 
+def _numpy_rk4(state, steps, step_s):
+    """The integration in numpy's elementwise form, all 48 numbers of a node at once: p, v,
+    dp/dstate (3 x 7), dv/dstate (3 x 7) (the form ``flight`` integrated before it went to floats)."""
+    k, g = float(state[6]), GRAVITY_M_S2
+
+    def derivative(y):
+        v = y[3:6]
+        speed = np.sqrt(v.dot(v))
+        out = np.multiply(y, -k * speed)
+        out[0:3] = v
+        out[5] -= g
+        out[6:27] = y[27:]
+        if speed > 0.0:
+            along = np.multiply.outer(v, v @ y[27:].reshape(3, 7))
+            along *= k / speed
+            out[27:] -= along.ravel()
+        out[33::7] -= speed * v
+        return out
+
+    y = np.zeros((steps + 1, 48))
+    y[0, :6] = state[:6]
+    S0 = np.zeros((6, 7))
+    S0[:, :6] = np.eye(6)
+    y[0, 6:27], y[0, 27:] = S0[:3].ravel(), S0[3:].ravel()
+    for n in range(steps):
+        k1 = derivative(y[n])
+        k2 = derivative(y[n] + 0.5 * step_s * k1)
+        k3 = derivative(y[n] + 0.5 * step_s * k2)
+        k4 = derivative(y[n] + step_s * k3)
+        y[n + 1] = y[n] + step_s / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return y
+
+
+def test_the_nodes_are_those_of_the_elementwise_numpy_form_bit_for_bit():
+    """Float by float, in the same order: every node and every interpolated value the same numbers,
+    and ``at``'s arrays laid out as before (C order: the fit's einsums round by their strides)."""
+    rng = np.random.default_rng(6)
+    for i, state in enumerate(_states(30, seed=6)):
+        if i == 0:
+            state[3:6] = 0.0  # at rest: no drag direction
+        step = (1.0 / 30.0, 1.0 / 60.0)[i % 2]
+        solution = integrate(state, 0.0, 0.9, step)
+        at = solution.at(np.sort(rng.uniform(0.0, 0.9, 11)))
+        assert all(a.base is None or a.base.flags.c_contiguous for a in at)
+        assert at[2].strides == (48 * 8, 7 * 8, 8)
+        reference = _numpy_rk4(state, len(solution.t_s) - 1, step)
+        p, v, dp, dv = solution.at(solution.t_s)
+        assert np.array_equal(np.c_[p, v, dp.reshape(-1, 21), dv.reshape(-1, 21)], reference)
+
+
 @pytest.mark.parametrize(
     ("call", "match"),
     [

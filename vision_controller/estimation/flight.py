@@ -13,24 +13,52 @@ __all__ = ["STATE_SIZE", "FlightSolution", "crossing_times", "integrate"]
 
 STATE_SIZE = 7  # p_ref (3), v_ref (3), k: the parameters a flight depends on
 
-_N = 6 + 6 * STATE_SIZE  # p, v and their sensitivities, flattened
+# A node's augmented state, 48 numbers: p and its sensitivities to (v_ref, k) (15, the "p part"),
+# v and its (15, the "v part"), then the sensitivities to p_ref (18), which stay what they start
+# as (the ODE does not depend on p: dp/dp_ref = I, dv/dp_ref = 0) and are not integrated.
+_PART = 3 + 3 * 4
+_LIVE = 2 * _PART
+_N = 6 + 6 * STATE_SIZE
+_X, _VX = 0, _PART  # where x and vx lie in a node
 
 
-def _derivative(y: np.ndarray, k: float, g: float) -> np.ndarray:
-    """dy/dt of the augmented state ``y`` (48,): p, v, dp/dstate (3x7), dv/dstate (3x7)."""
-    v = y[3:6]
-    speed = math.sqrt(v.dot(v))  # v @ v's dot product, correctly rounded root as np.sqrt's
-    # -k |v| times all of y at once: what dv/dt and dS_v/dt start from (the rest is overwritten).
-    out = np.multiply(y, -k * speed)
-    out[0:3] = v
-    out[5] -= g
-    out[6:27] = y[27:]
-    # d(|v| v)/dv = |v| I + v v^T / |v|, applied to S_v without forming it.
+def _layout() -> np.ndarray:
+    """Node index of each of ``at``'s columns: p, v, dp/dstate (3 x 7), dv/dstate (3 x 7)."""
+    p, v = np.arange(3), _PART + np.arange(3)
+    sensitivities = []
+    for part in (0, _PART):
+        rows = np.empty((3, STATE_SIZE), int)
+        rows[:, :3] = _LIVE + (9 if part else 0) + 3 * np.arange(3)[None, :] + np.arange(3)[:, None]
+        rows[:, 3:] = part + 3 + 3 * np.arange(4)[None, :] + np.arange(3)[:, None]
+        sensitivities.append(rows.ravel())
+    return np.concatenate([p, v, *sensitivities])
+
+
+_AS_RETURNED = _layout()
+
+
+def _v_slope(v_part: list[float], k: float, g: float) -> list[float]:
+    """d/dt of a node's v part (its p part's is the v part): drag and gravity on v, and on the
+    sensitivities d(-k |v| v)/d(v, k) = -k (|v| I + v v^T / |v|) and -|v| v.
+
+    Python floats, one IEEE operation at a time: the numbers of numpy's elementwise form
+    (``v @ S`` and ``v . v`` summed in index order), at a fraction of its calls.
+    """
+    vx, vy, vz = v_part[0], v_part[1], v_part[2]
+    speed = math.sqrt((vx * vx + vy * vy) + vz * vz)
+    c = -k * speed
+    out = [vx * c, vy * c, vz * c - g]
     if speed > 0.0:
-        along = np.multiply.outer(v, v @ y[27:].reshape(3, STATE_SIZE))
-        along *= k / speed
-        out[27:] -= along.ravel()
-    out[27 + 6 :: STATE_SIZE] -= speed * v  # the k column of dS_v
+        ks = k / speed
+        for o in (3, 6, 9, 12):
+            a, b, d = v_part[o], v_part[o + 1], v_part[o + 2]
+            w = (vx * a + vy * b) + vz * d
+            out += (a * c - (vx * w) * ks, b * c - (vy * w) * ks, d * c - (vz * w) * ks)
+    else:
+        out += [x * c for x in v_part[3:]]
+    out[12] -= speed * vx  # the k column
+    out[13] -= speed * vy
+    out[14] -= speed * vz
     return out
 
 
@@ -42,15 +70,22 @@ class _Nodes:
     def __init__(self, state: np.ndarray, t_ref_s: float, step_s: float, g: float) -> None:
         self.state, self.t_ref_s, self.step_s, self.g = state.copy(), t_ref_s, step_s, g
         self.k = float(state[6])
-        self.y = np.zeros((16, _N))
-        self.dy = np.empty((16, _N))
-        self.y[0, :6] = state[:6]
-        S0 = np.zeros((6, STATE_SIZE))
-        S0[:, :6] = np.eye(6)
-        self.y[0, 6:27] = S0[:3].ravel()
-        self.y[0, 27:] = S0[3:].ravel()
+        self.y = self._blank(16)
+        self.dy = np.zeros((16, _N))
+        p, v = state[:3].tolist(), state[3:6].tolist()
+        # The last node's parts, and its v part's slope once known.
+        self._p = p + [0.0] * 12
+        self._v = v + [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+        self._slope: list[float] | None = None
+        self.y[0, :_LIVE] = self._p + self._v
         self.count = 1  # nodes with their y
         self.with_dy = 0  # nodes with their dy too
+
+    @staticmethod
+    def _blank(count: int) -> np.ndarray:
+        y = np.zeros((count, _N))
+        y[:, _LIVE : _LIVE + 9 : 4] = 1.0  # dp/dp_ref = I
+        return y
 
     def same_flight(self, state: np.ndarray, t_ref_s: float, step_s: float, g: float) -> bool:
         return (t_ref_s, step_s, g) == (self.t_ref_s, self.step_s, self.g) and np.array_equal(state, self.state)
@@ -59,20 +94,32 @@ class _Nodes:
         """Integrate until the first ``count`` nodes have their y and dy."""
         if count > len(self.y):
             size = max(count, 2 * len(self.y))
-            self.y = np.concatenate([self.y, np.zeros((size - len(self.y), _N))])
-            self.dy = np.concatenate([self.dy, np.empty((size - len(self.dy), _N))])
-        y, dy, k, g, h = self.y, self.dy, self.k, self.g, self.step_s
+            self.y = np.concatenate([self.y, self._blank(size - len(self.y))])
+            self.dy = np.concatenate([self.dy, np.zeros((size - len(self.dy), _N))])
+        k, g, h = self.k, self.g, self.step_s
         half_h, sixth_h = 0.5 * h, h / 6.0
+        p, v, k1 = self._p, self._v, self._slope
         for n in range(self.count - 1, count - 1):
-            k1 = dy[n] if self.with_dy > n else _derivative(y[n], k, g)
-            k2 = _derivative(y[n] + half_h * k1, k, g)
-            k3 = _derivative(y[n] + half_h * k2, k, g)
-            k4 = _derivative(y[n] + h * k3, k, g)
-            dy[n] = k1
-            y[n + 1] = y[n] + sixth_h * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            if k1 is None:
+                k1 = _v_slope(v, k, g)
+            # A stage's state counts by its v part only: its slope's, and its p part's slope.
+            s2 = [a + half_h * b for a, b in zip(v, k1)]
+            k2 = _v_slope(s2, k, g)
+            s3 = [a + half_h * b for a, b in zip(v, k2)]
+            k3 = _v_slope(s3, k, g)
+            s4 = [a + h * b for a, b in zip(v, k3)]
+            k4 = _v_slope(s4, k, g)
+            self.dy[n, :_LIVE] = v + k1
+            # y + h / 6 (k1 + 2 k2 + 2 k3 + k4), in that order.
+            p = [a + sixth_h * (((b + 2.0 * c) + 2.0 * d) + e) for a, b, c, d, e in zip(p, v, s2, s3, s4)]
+            v = [a + sixth_h * (((b + 2.0 * c) + 2.0 * d) + e) for a, b, c, d, e in zip(v, k1, k2, k3, k4)]
+            self.y[n + 1, :_LIVE] = p + v
+            k1 = None
             self.count, self.with_dy = n + 2, n + 1
+        self._p, self._v, self._slope = p, v, k1
         if self.with_dy < count:
-            dy[count - 1] = _derivative(y[count - 1], k, g)
+            self._slope = _v_slope(v, k, g)
+            self.dy[count - 1, :_LIVE] = v + self._slope
             self.with_dy = count
 
 
@@ -138,7 +185,9 @@ class FlightSolution:
         slack = 1e-9 * max(1.0, abs(hi))
         if not np.all(np.isfinite(t)) or np.any(t < lo - slack) or np.any(t > hi + slack):
             raise ValueError(f"FlightSolution.at: times must lie in [{lo:.6f}, {hi:.6f}] s, got {t.min()}..{t.max()}")
-        y = self._interpolate(t)
+        # C order, as the callers' einsums have always seen it (a column gather gives F order,
+        # and einsum's sums may round otherwise on other strides).
+        y = np.ascontiguousarray(self._interpolate(t)[:, _AS_RETURNED])
         n = len(t)
         return (
             y[:, 0:3],
@@ -237,7 +286,7 @@ def crossing_times(flight: FlightSolution, planes_x_m) -> np.ndarray:
     count = max(2, min(flight._nodes.count, len(flight.t_s)))
     while True:
         y, _ = flight._upto(count)
-        x_nodes, vx_nodes = y[:, 0], y[:, 3]
+        x_nodes, vx_nodes = y[:, _X], y[:, _VX]
         open_ = j < 0
         crosses = (
             (x_nodes[None, :-1] > planes_x_m[open_, None])
@@ -262,6 +311,6 @@ def crossing_times(flight: FlightSolution, planes_x_m) -> np.ndarray:
         t[found] = flight.t_s[jf] + s * (flight.t_s[jf + 1] - flight.t_s[jf])
         # Newton on the interpolant: the node-wise linear guess is off by ~|a| h^2 / 8 / |v|.
         for _ in range(3):
-            x, vx = flight._interpolate(t[found], [0, 3]).T  # at()'s x and vx
+            x, vx = flight._interpolate(t[found], [_X, _VX]).T  # at()'s x and vx
             t[found] = np.clip(t[found] - (x - planes_x_m[found]) / vx, flight.t_s[0], flight.t_end_s)
     return t
