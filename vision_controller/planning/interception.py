@@ -196,6 +196,8 @@ def candidate_table(
         plane of the region above ``z_min_m`` after ``t_effect_s``.
     """
     planes = config.planes_x_m
+    if pose_key is not None:  # the other planes' candidates cannot be chosen: none is made
+        planes = planes[planes == pose_key[0]]
     t_cross = crossing_times(flight, planes)
     keep = np.isfinite(t_cross) & (t_cross > t_effect_s)
     if not np.any(keep):
@@ -210,17 +212,13 @@ def candidate_table(
     options = [(f, r, y) for f in config.tilt_fractions for r in config.rolls_rad for y in config.yaw_offsets_rad]
     index = np.repeat(np.arange(len(planes)), len(options))
     fractions, rolls, yaws = (np.tile([o[j] for o in options], len(planes)) for j in range(3))
+    if pose_key is not None:  # nor the other poses' (each row is computed on its own, as among all)
+        rows = np.flatnonzero((fractions == pose_key[1]) & (rolls == pose_key[2]) & (yaws == pose_key[3]))
+        index, fractions, rolls, yaws = (a[rows] for a in (index, fractions, rolls, yaws))
     T_world_tool = approach_poses_world(
         p[index], v[index], tilt_fraction=fractions, roll_rad=rolls, yaw_offset_rad=yaws
     )
     q = solve_many(arm, arm.T_base_world @ T_world_tool, q_near)
-    if pose_key is not None:  # the rest cannot be chosen: none of their motions is planned
-        rows = np.flatnonzero(
-            (planes[index] == pose_key[0]) & (fractions == pose_key[1]) & (rolls == pose_key[2]) & (yaws == pose_key[3])
-        )
-        index, fractions, rolls, yaws, T_world_tool, q = (
-            a[rows] for a in (index, fractions, rolls, yaws, T_world_tool, q)
-        )
     t_catch, p_catch, v_catch = t_cross[index], p[index], v[index]
     durations, q_at_catch = motion.reach(t_effect_s, q, t_catch)
     on_time = t_effect_s + durations + config.margin_s <= t_catch
