@@ -84,11 +84,15 @@ class CommandedMotion:
         self._input.current_velocity = state.qd.tolist()
         self._input.current_acceleration = state.qdd.tolist()
 
-    def _plan_from_start(self, q_target, duration_s: float | None) -> Trajectory | None:
-        """The motion from the state ``_start_at`` set (the input keeps it from plan to plan)."""
+    def _plan_from_start(
+        self, q_target, duration_s: float | None, trajectory: Trajectory | None = None
+    ) -> Trajectory | None:
+        """The motion from the state ``_start_at`` set (the input keeps it from plan to plan), in
+        ``trajectory`` if given (one a caller reads at once and plans into again), else a new one."""
         self._input.target_position = [float(v) for v in q_target]
         self._input.minimum_duration = duration_s if duration_s is not None and duration_s > 0.0 else None
-        trajectory = Trajectory(_DOFS)
+        if trajectory is None:
+            trajectory = Trajectory(_DOFS)
         try:
             result = self._otg.calculate(self._input, trajectory)
         except RuckigError:
@@ -137,11 +141,12 @@ class CommandedMotion:
         self._start_at(self.state_at(t_effect_s))  # every motion starts there
         duration = np.full(len(q_targets), np.inf)
         q_at = np.full(q_targets.shape, np.nan)
-        for i in np.flatnonzero(np.all(np.isfinite(q_targets), axis=1)):
-            trajectory = self._plan_from_start(q_targets[i].tolist(), None)
+        targets, times, scratch = q_targets.tolist(), t_at_s.tolist(), Trajectory(_DOFS)
+        for i in np.flatnonzero(np.all(np.isfinite(q_targets), axis=1)).tolist():
+            trajectory = self._plan_from_start(targets[i], None, scratch)
             if trajectory is not None:
                 duration[i] = trajectory.duration
-                elapsed = min(max(t_at_s[i] - t_effect_s, 0.0), trajectory.duration)
+                elapsed = min(max(times[i] - t_effect_s, 0.0), trajectory.duration)
                 q_at[i] = trajectory.at_time(elapsed)[0]
         return duration, q_at
 

@@ -164,7 +164,9 @@ def _normal_equations(w: np.ndarray, J: np.ndarray, residual: np.ndarray, k: flo
     prior_information = 1.0 / config.k_sigma_per_m**2
     H[6, 6] += prior_information
     b[6] += prior_information * (k - config.k_prior_per_m)
-    if 1.0 / np.linalg.cond(H) < _MIN_RCOND:
+    # np.linalg.cond's reciprocal, without its wrapping (a zero singular value: infinite).
+    singular_values = np.linalg.svd(H, compute_uv=False)
+    if not singular_values[-1] > 0.0 or 1.0 / (singular_values[0] / singular_values[-1]) < _MIN_RCOND:
         return None, None
     return H, b
 

@@ -183,7 +183,7 @@ class FlightSolution:
             raise ValueError(f"FlightSolution.at: expected times of shape (n,), got {t.shape}")
         lo, hi = self.t_s[0], self.t_s[-1]
         slack = 1e-9 * max(1.0, abs(hi))
-        if not np.all(np.isfinite(t)) or np.any(t < lo - slack) or np.any(t > hi + slack):
+        if not np.isfinite(t).all() or (t < lo - slack).any() or (t > hi + slack).any():
             raise ValueError(f"FlightSolution.at: times must lie in [{lo:.6f}, {hi:.6f}] s, got {t.min()}..{t.max()}")
         # C order, as the callers' einsums have always seen it (a column gather gives F order,
         # and einsum's sums may round otherwise on other strides).
@@ -199,7 +199,7 @@ class FlightSolution:
     def _interpolate(self, t: np.ndarray, columns=slice(None)) -> np.ndarray:
         """The cubic Hermite interpolant of the nodes' ``columns`` of y at the times ``t`` (n,)
         inside the span; elementwise, so a column is the same numbers whichever are asked."""
-        i = np.clip(np.searchsorted(self.t_s, t, side="right") - 1, 0, len(self.t_s) - 2)
+        i = np.minimum(np.maximum(np.searchsorted(self.t_s, t, side="right") - 1, 0), len(self.t_s) - 2)
         y_nodes, dy_nodes = self._upto(int(i.max()) + 2)
         y_nodes, dy_nodes = y_nodes[:, columns], dy_nodes[:, columns]
         h = self.t_s[i + 1] - self.t_s[i]
@@ -250,7 +250,7 @@ def integrate(
         not positive.
     """
     state = np.asarray(state, dtype=float)
-    if state.shape != (STATE_SIZE,) or not np.all(np.isfinite(state)):
+    if state.shape != (STATE_SIZE,) or not np.isfinite(state).all():
         raise ValueError(f"integrate: expected a finite state of shape (7,), got {state.shape} {state}")
     k = float(state[6])
     if k < 0.0:
@@ -293,8 +293,8 @@ def crossing_times(flight: FlightSolution, planes_x_m) -> np.ndarray:
             & (x_nodes[None, 1:] <= planes_x_m[open_, None])
             & (vx_nodes[None, 1:] < 0)
         )
-        j[open_] = np.where(np.any(crosses, axis=1), np.argmax(crosses, axis=1), -1)
-        if np.all(j >= 0) or count == len(flight.t_s):
+        j[open_] = np.where(crosses.any(axis=1), np.argmax(crosses, axis=1), -1)
+        if (j >= 0).all() or count == len(flight.t_s):
             break
         # On to where the ball, flying on as now, passes the farthest plane still to cross (all
         # the span when it is past that plane already or not flying toward it).
@@ -305,12 +305,12 @@ def crossing_times(flight: FlightSolution, planes_x_m) -> np.ndarray:
             count = len(flight.t_s)
     t = np.full(len(planes_x_m), np.nan)
     found = j >= 0
-    if np.any(found):
+    if found.any():
         jf = j[found]
         s = (x_nodes[jf] - planes_x_m[found]) / (x_nodes[jf] - x_nodes[jf + 1])
         t[found] = flight.t_s[jf] + s * (flight.t_s[jf + 1] - flight.t_s[jf])
         # Newton on the interpolant: the node-wise linear guess is off by ~|a| h^2 / 8 / |v|.
         for _ in range(3):
             x, vx = flight._interpolate(t[found], [_X, _VX]).T  # at()'s x and vx
-            t[found] = np.clip(t[found] - (x - planes_x_m[found]) / vx, flight.t_s[0], flight.t_end_s)
+            t[found] = np.minimum(np.maximum(t[found] - (x - planes_x_m[found]) / vx, flight.t_s[0]), flight.t_end_s)
     return t
