@@ -28,7 +28,8 @@ exposure times follow each camera's stamp), then plans the pair at the time the 
 did (its trace's). Printed and
 written as JSON: per stage (``STAGES``) the median and p99 in ms of both, the share of images
 found in their window, whether every centroid and every command of the two is identical, and the
-machine's load while it ran.
+machine's load while it ran; beside the stages' wall-clock times, each frame pair's CPU time
+(``frame_pair_cpu``), which holds better on a busy machine.
 """
 
 from __future__ import annotations
@@ -37,10 +38,12 @@ import argparse
 import os
 import platform
 import sys
+import time
 from collections import defaultdict
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import cv2
 import msgspec
 import numpy as np
 
@@ -79,6 +82,9 @@ class Search(msgspec.Struct, forbid_unknown_fields=True):
     stages: dict[str, StageTime]
     windowed: int  # images whose ball was found in the tracking window
     images: int
+    # The frame pair's CPU time (the thread's, decoding excluded): what holds on a loaded machine,
+    # where the wall-clock stages also count the time other processes had the core.
+    frame_pair_cpu: StageTime | None = None
 
 
 class Machine(msgspec.Struct, forbid_unknown_fields=True):
@@ -185,26 +191,31 @@ def _same_command(decision, command: protocol.JointCommand) -> bool:
 def _replay(planner: CatchPlanner, pair: Pair):
     """``pair`` through ``planner`` as the live controller answers it: each image decoded on
     receipt and searched at its own stamp (free-running shutters stamp the two cameras apart),
-    in the order it came, then the pair planned at its decision time."""
-    found = {}
+    in the order it came, then the pair planned at its decision time. Returns the decision and
+    the thread's CPU seconds the pair took, decoding excluded."""
+    found, cpu_s = {}, 0.0
     for cam, payload in pair.images.items():
         image = protocol.decode(payload, expected=protocol.Image)
-        found[cam] = planner.detect(cam, image.t_s, image.pixels())
-    return planner.step_found(pair.t_s, found, latency_s=pair.latency_s)
+        pixels = image.pixels()
+        started = time.thread_time()
+        found[cam] = planner.detect(cam, image.t_s, pixels)
+        cpu_s += time.thread_time() - started
+    started = time.thread_time()
+    decision = planner.step_found(pair.t_s, found, latency_s=pair.latency_s)
+    return decision, cpu_s + time.thread_time() - started
+
+
+def _stage_time(seconds: list[float]) -> StageTime:
+    return StageTime(1e3 * float(np.median(seconds)), 1e3 * float(np.percentile(seconds, 99)), len(seconds))
 
 
 def _summary(timings: dict[str, list[float]], windowed: int, images: int) -> Search:
-    stages = {
-        stage: StageTime(
-            1e3 * float(np.median(timings[stage])), 1e3 * float(np.percentile(timings[stage], 99)), len(timings[stage])
-        )
-        for stage in STAGES
-        if timings[stage]
-    }
-    return Search(stages, windowed, images)
+    stages = {stage: _stage_time(timings[stage]) for stage in STAGES if timings[stage]}
+    return Search(stages, windowed, images, _stage_time(timings["cpu"]) if timings["cpu"] else None)
 
 
 def measure(rig: StereoRig, throws: Frames, passes: int, config: PlannerConfig, source: str) -> Result:
+    cv2.setNumThreads(1)  # as the controller process runs OpenCV
     load_before = os.getloadavg()[0]
     load_max = load_before
     planners = {"full": CatchPlanner(rig, replace(config, tracking=None)), "tracked": CatchPlanner(rig, config)}
@@ -225,7 +236,8 @@ def measure(rig: StereoRig, throws: Frames, passes: int, config: PlannerConfig, 
                 turn += 1
                 decisions = {}
                 for name in order:
-                    decisions[name] = _replay(planners[name], pair)
+                    decisions[name], cpu_s = _replay(planners[name], pair)
+                    timings[name]["cpu"].append(cpu_s)
                     for stage, seconds in planners[name].timings.items():
                         timings[name][stage].append(seconds)
                     windowed[name] += sum(decisions[name].window.values())
@@ -286,6 +298,10 @@ def print_result(result: Result) -> None:
         full, tracked = f"{f.median_ms:>9.3f} ms{f.p99_ms:>7.3f} ms", f"{t.median_ms:>13.3f} ms{t.p99_ms:>7.3f} ms"
         print(f"{stage:<15}{full}{tracked}{ratio:>13.2f}x")
     tracked = result.tracked
+    f, t = result.full.frame_pair_cpu, tracked.frame_pair_cpu
+    if f is not None and t is not None:
+        full, cpu = f"{f.median_ms:>9.3f} ms{f.p99_ms:>7.3f} ms", f"{t.median_ms:>13.3f} ms{t.p99_ms:>7.3f} ms"
+        print(f"{'frame pair CPU':<15}{full}{cpu}{f.median_ms / t.median_ms:>13.2f}x")
     share = tracked.windowed / max(tracked.images, 1)
     print(f"images found in their window: {tracked.windowed} of {tracked.images} ({share:.1%})")
     print(f"centroids identical: {result.centroids_identical}; commands identical: {result.commands_identical}")

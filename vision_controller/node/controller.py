@@ -11,6 +11,7 @@ import time
 from collections import deque
 from contextlib import ExitStack
 
+import cv2
 import zenoh
 
 import protocol
@@ -329,6 +330,9 @@ def _rig(
 def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Event) -> int:
     """Serve one world until stopped; return the process exit code (2: no usable calibration)."""
     rejections = Rejections(RateLimitedLog(log))
+    # A 320x240 image's search is too small to share out: OpenCV's worker threads would only
+    # compete with the world for the cores (the same pixels either way).
+    cv2.setNumThreads(1)
     calibration = None
     if config.calibration is not None:
         try:
