@@ -44,22 +44,36 @@ def _v_slope(v_part: list[float], k: float, g: float) -> list[float]:
     Python floats, one IEEE operation at a time: the numbers of numpy's elementwise form
     (``v @ S`` and ``v . v`` summed in index order), at a fraction of its calls.
     """
-    vx, vy, vz = v_part[0], v_part[1], v_part[2]
+    vx, vy, vz, a0, b0, c0, a1, b1, c1, a2, b2, c2, a3, b3, c3 = v_part
     speed = math.sqrt((vx * vx + vy * vy) + vz * vz)
     c = -k * speed
-    out = [vx * c, vy * c, vz * c - g]
-    if speed > 0.0:
-        ks = k / speed
-        for o in (3, 6, 9, 12):
-            a, b, d = v_part[o], v_part[o + 1], v_part[o + 2]
-            w = (vx * a + vy * b) + vz * d
-            out += (a * c - (vx * w) * ks, b * c - (vy * w) * ks, d * c - (vz * w) * ks)
-    else:
-        out += [x * c for x in v_part[3:]]
-    out[12] -= speed * vx  # the k column
-    out[13] -= speed * vy
-    out[14] -= speed * vz
-    return out
+    if not speed > 0.0:
+        return [vx * c, vy * c, vz * c - g, *(x * c for x in v_part[3:12])] + [
+            a3 * c - speed * vx,
+            b3 * c - speed * vy,
+            c3 * c - speed * vz,
+        ]
+    ks = k / speed
+    # v^T applied to each sensitivity column (v_ref x, y, z, k).
+    w0, w1 = (vx * a0 + vy * b0) + vz * c0, (vx * a1 + vy * b1) + vz * c1
+    w2, w3 = (vx * a2 + vy * b2) + vz * c2, (vx * a3 + vy * b3) + vz * c3
+    return [
+        vx * c,
+        vy * c,
+        vz * c - g,
+        a0 * c - (vx * w0) * ks,
+        b0 * c - (vy * w0) * ks,
+        c0 * c - (vz * w0) * ks,
+        a1 * c - (vx * w1) * ks,
+        b1 * c - (vy * w1) * ks,
+        c1 * c - (vz * w1) * ks,
+        a2 * c - (vx * w2) * ks,
+        b2 * c - (vy * w2) * ks,
+        c2 * c - (vz * w2) * ks,
+        (a3 * c - (vx * w3) * ks) - speed * vx,  # the k column
+        (b3 * c - (vy * w3) * ks) - speed * vy,
+        (c3 * c - (vz * w3) * ks) - speed * vz,
+    ]
 
 
 class _Nodes:
