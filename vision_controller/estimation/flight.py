@@ -213,17 +213,25 @@ class FlightSolution:
     def _interpolate(self, t: np.ndarray, columns=slice(None)) -> np.ndarray:
         """The cubic Hermite interpolant of the nodes' ``columns`` of y at the times ``t`` (n,)
         inside the span; elementwise, so a column is the same numbers whichever are asked."""
-        i = np.minimum(np.maximum(np.searchsorted(self.t_s, t, side="right") - 1, 0), len(self.t_s) - 2)
+        t_s = self.t_s
+        i = np.minimum(np.maximum(np.searchsorted(t_s, t, side="right") - 1, 0), len(t_s) - 2)
+        j = i + 1
         y_nodes, dy_nodes = self._upto(int(i.max()) + 2)
         y_nodes, dy_nodes = y_nodes[:, columns], dy_nodes[:, columns]
-        h = self.t_s[i + 1] - self.t_s[i]
-        s = ((t - self.t_s[i]) / h)[:, None]
-        s2, s3 = s * s, s * s * s
+        t_i = t_s[i]
+        h = t_s[j] - t_i
+        s = ((t - t_i) / h)[:, None]
+        s2 = s * s
+        s3 = s2 * s
+        h = h[:, None]
+        # The basis 2s^3 - 3s^2 + 1, s^3 - 2s^2 + s, 3s^2 - 2s^3, s^3 - s^2 (3s^2 - 2s^3 is the
+        # same number as -2s^3 + 3s^2: IEEE adds commute, and b - a is b + (-a)).
+        twice_s3, thrice_s2 = 2 * s3, 3 * s2
         return (
-            (2 * s3 - 3 * s2 + 1) * y_nodes[i]
-            + (s3 - 2 * s2 + s) * h[:, None] * dy_nodes[i]
-            + (-2 * s3 + 3 * s2) * y_nodes[i + 1]
-            + (s3 - s2) * h[:, None] * dy_nodes[i + 1]
+            (twice_s3 - thrice_s2 + 1) * y_nodes[i]
+            + (s3 - 2 * s2 + s) * h * dy_nodes[i]
+            + (thrice_s2 - twice_s3) * y_nodes[j]
+            + (s3 - s2) * h * dy_nodes[j]
         )
 
 

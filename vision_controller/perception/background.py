@@ -80,7 +80,7 @@ class GreenBackground:
         margin = cv2.subtract(g, cv2.max(r, b), dtype=cv2.CV_32F)
         total = cv2.add(cv2.add(r, g, dtype=cv2.CV_32F), b, dtype=cv2.CV_32F)
         limit = cv2.addWeighted(total, c.green_chroma, total, 0.0, c.green_chroma * c.dark_dn)
-        return cv2.compare(margin, limit, cv2.CMP_GT).astype(np.float32) / np.float32(255.0)
+        return np.divide(cv2.compare(margin, limit, cv2.CMP_GT), np.float32(255.0), dtype=np.float32)
 
     def update(self, pixels: np.ndarray, keep_out: PixelBox | None = None) -> None:
         """Learn the frame ``pixels`` (h, w, 3) uint8, all but ``keep_out`` (image pixels; grown by
