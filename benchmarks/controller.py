@@ -20,12 +20,16 @@ replay makes the live run's decisions: every command is compared with the record
 later passes start from a drag prior the first pass taught, and differ).
 
 Every frame pair goes through two ``CatchPlanner``s, one searching each image whole
-(``PlannerConfig(tracking=None)``), one tracking, taking turns at going first. Each decodes its
-own copy of the pair's encoded ``Image`` messages just before its step, untimed, as the
-controller does on receipt (so the pixels are fresh in cache, as they are there). Printed and
+(``PlannerConfig(tracking=None)``), one tracking, taking turns at going first. Each takes the
+pair as the live controller does: it decodes its own copy of each encoded ``Image`` just before
+searching it (untimed; the pixels are fresh in cache, as they are there), searches it at that
+image's own stamp (free-running shutters stamp a pair's two images apart, and a calibration's
+exposure times follow each camera's stamp), then plans the pair at the time the live controller
+did (its trace's). Printed and
 written as JSON: per stage (``STAGES``) the median and p99 in ms of both, the share of images
 found in their window, whether every centroid and every command of the two is identical, and the
-machine's load while it ran.
+machine's load while it ran; beside the stages' wall-clock times, each frame pair's CPU time
+(``frame_pair_cpu``), which holds better on a busy machine.
 """
 
 from __future__ import annotations
@@ -34,10 +38,12 @@ import argparse
 import os
 import platform
 import sys
+import time
 from collections import defaultdict
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import cv2
 import msgspec
 import numpy as np
 
@@ -52,8 +58,10 @@ from vision_controller.pipeline import CatchPlanner, StereoRig
 
 @dataclass(frozen=True)
 class Pair:
-    """One frame pair to replay: its capture time, its encoded ``Image`` per camera id, and from a
-    recording the loop latency the live controller assumed for it and the command it sent."""
+    """One frame pair to replay: the time it is planned at (from a recording, the one the live
+    controller's trace gives), its encoded ``Image`` per camera id in the order they came (each
+    searched at its own stamp), and from a recording the loop latency the live controller assumed
+    for it and the command it sent."""
 
     t_s: float
     images: dict[str, bytes]
@@ -74,6 +82,9 @@ class Search(msgspec.Struct, forbid_unknown_fields=True):
     stages: dict[str, StageTime]
     windowed: int  # images whose ball was found in the tracking window
     images: int
+    # The frame pair's CPU time (the thread's, decoding excluded): what holds on a loaded machine,
+    # where the wall-clock stages also count the time other processes had the core.
+    frame_pair_cpu: StageTime | None = None
 
 
 class Machine(msgspec.Struct, forbid_unknown_fields=True):
@@ -140,6 +151,7 @@ def recorded_throws(path: Path, calibration: Path | None = None, T_world_base=No
     infos: dict[str, protocol.CameraInfo] = {}
     pairs: dict[tuple[int, int], tuple[float, dict[str, bytes]]] = {}
     latency_s: dict[tuple[int, int], float | None] = {}
+    decided_t_s: dict[tuple[int, int], float] = {}
     commands: dict[tuple[int, int], protocol.JointCommand] = {}
     with read_messages(path) as stream:
         for recorded in stream:
@@ -151,6 +163,7 @@ def recorded_throws(path: Path, calibration: Path | None = None, T_world_base=No
                 pair[1][message.camera_id] = recorded.payload
             elif isinstance(message, protocol.ControllerTrace):
                 latency_s[(message.throw_id, message.frame)] = message.latency_s
+                decided_t_s[(message.throw_id, message.frame)] = message.t_s
             elif isinstance(message, protocol.JointCommand):
                 commands[(message.throw_id, message.frame)] = message
     missing = [cam for cam in CAMERA_IDS if cam not in infos]
@@ -162,7 +175,7 @@ def recorded_throws(path: Path, calibration: Path | None = None, T_world_base=No
     rig = rig_from(infos, cell, T_world_base=T_world_base)
     by_throw: dict[int, list] = defaultdict(list)
     for key, (t_s, images) in sorted(pairs.items()):
-        by_throw[key[0]].append(Pair(t_s, images, latency_s.get(key), commands.get(key)))
+        by_throw[key[0]].append(Pair(decided_t_s.get(key, t_s), images, latency_s.get(key), commands.get(key)))
     return rig, list(by_throw.values())
 
 
@@ -175,18 +188,34 @@ def _same_command(decision, command: protocol.JointCommand) -> bool:
     )
 
 
+def _replay(planner: CatchPlanner, pair: Pair):
+    """``pair`` through ``planner`` as the live controller answers it: each image decoded on
+    receipt and searched at its own stamp (free-running shutters stamp the two cameras apart),
+    in the order it came, then the pair planned at its decision time. Returns the decision and
+    the thread's CPU seconds the pair took, decoding excluded."""
+    found, cpu_s = {}, 0.0
+    for cam, payload in pair.images.items():
+        image = protocol.decode(payload, expected=protocol.Image)
+        pixels = image.pixels()
+        started = time.thread_time()
+        found[cam] = planner.detect(cam, image.t_s, pixels)
+        cpu_s += time.thread_time() - started
+    started = time.thread_time()
+    decision = planner.step_found(pair.t_s, found, latency_s=pair.latency_s)
+    return decision, cpu_s + time.thread_time() - started
+
+
+def _stage_time(seconds: list[float]) -> StageTime:
+    return StageTime(1e3 * float(np.median(seconds)), 1e3 * float(np.percentile(seconds, 99)), len(seconds))
+
+
 def _summary(timings: dict[str, list[float]], windowed: int, images: int) -> Search:
-    stages = {
-        stage: StageTime(
-            1e3 * float(np.median(timings[stage])), 1e3 * float(np.percentile(timings[stage], 99)), len(timings[stage])
-        )
-        for stage in STAGES
-        if timings[stage]
-    }
-    return Search(stages, windowed, images)
+    stages = {stage: _stage_time(timings[stage]) for stage in STAGES if timings[stage]}
+    return Search(stages, windowed, images, _stage_time(timings["cpu"]) if timings["cpu"] else None)
 
 
 def measure(rig: StereoRig, throws: Frames, passes: int, config: PlannerConfig, source: str) -> Result:
+    cv2.setNumThreads(1)  # as the controller process runs OpenCV
     load_before = os.getloadavg()[0]
     load_max = load_before
     planners = {"full": CatchPlanner(rig, replace(config, tracking=None)), "tracked": CatchPlanner(rig, config)}
@@ -207,10 +236,8 @@ def measure(rig: StereoRig, throws: Frames, passes: int, config: PlannerConfig, 
                 turn += 1
                 decisions = {}
                 for name in order:
-                    pixels = {
-                        cam: protocol.decode(p, expected=protocol.Image).pixels() for cam, p in pair.images.items()
-                    }
-                    decisions[name] = planners[name].step(pair.t_s, pixels, latency_s=pair.latency_s)
+                    decisions[name], cpu_s = _replay(planners[name], pair)
+                    timings[name]["cpu"].append(cpu_s)
                     for stage, seconds in planners[name].timings.items():
                         timings[name][stage].append(seconds)
                     windowed[name] += sum(decisions[name].window.values())
@@ -271,6 +298,10 @@ def print_result(result: Result) -> None:
         full, tracked = f"{f.median_ms:>9.3f} ms{f.p99_ms:>7.3f} ms", f"{t.median_ms:>13.3f} ms{t.p99_ms:>7.3f} ms"
         print(f"{stage:<15}{full}{tracked}{ratio:>13.2f}x")
     tracked = result.tracked
+    f, t = result.full.frame_pair_cpu, tracked.frame_pair_cpu
+    if f is not None and t is not None:
+        full, cpu = f"{f.median_ms:>9.3f} ms{f.p99_ms:>7.3f} ms", f"{t.median_ms:>13.3f} ms{t.p99_ms:>7.3f} ms"
+        print(f"{'frame pair CPU':<15}{full}{cpu}{f.median_ms / t.median_ms:>13.2f}x")
     share = tracked.windowed / max(tracked.images, 1)
     print(f"images found in their window: {tracked.windowed} of {tracked.images} ({share:.1%})")
     print(f"centroids identical: {result.centroids_identical}; commands identical: {result.commands_identical}")
