@@ -19,6 +19,9 @@ from .color import (
     segment_green,
 )
 
+# the gripper's coloured markers near where they are predicted
+from .markers import MarkerConfig, MarkerDetections, MarkerStatus, detect_markers, marker_score
+
 # the scene detector: the ball among the green things that move
 from .scene import SceneConfig, SceneDetection, SceneDetector, Smear, fit_smear, moving_candidates
 
@@ -55,4 +58,9 @@ __all__ = [
     "detect_ball_in_window",
     "search_window",
     "detect_target",
+    "MarkerConfig",
+    "MarkerDetections",
+    "MarkerStatus",
+    "detect_markers",
+    "marker_score",
 ]

@@ -1,0 +1,177 @@
+"""The gripper's pose from its markers, and each camera's correction learnt from them: a camera
+moved after calibration is found within a few throws; with none, the correction stays none."""
+
+import math
+
+import numpy as np
+import pytest
+
+from protocol.conventions import projection
+from vision_controller.cameras.triangulation import StereoPair
+from vision_controller.servo.correction import (
+    CorrectionConfig,
+    PoseCorrection,
+    corrected_projection,
+    split_projection,
+    update_correction,
+)
+from vision_controller.servo.gripper_pose import marker_points, project_points, rotation, solve_tool_pose
+from world_server.cell.layout import CAMERA_IDS, CAMERA_K, T_WORLD_CAMERA
+
+# A palm's back and the fingers' bases: 4 markers spread over ~12 cm of the tool frame.
+MARKERS_TOOL_M = np.array([[-0.06, 0.0, -0.05], [0.04, 0.05, -0.04], [0.04, -0.05, -0.04], [-0.02, 0.0, -0.10]])
+REGION = (np.array([-3.3, -0.5, 0.5]), np.array([-2.7, 0.3, 1.1]))
+
+
+def _cameras():
+    return {cam: projection(CAMERA_K[cam], T_WORLD_CAMERA[cam]) for cam in CAMERA_IDS}
+
+
+def _moved(P, rotation_deg, offset_m, rng):
+    """``P`` moved in its own frame by a rotation of ``rotation_deg`` about a random axis and a
+    random offset of ``offset_m``."""
+    axis = rng.normal(size=3)
+    xi = np.concatenate([math.radians(rotation_deg) * axis / np.linalg.norm(axis), offset_m * rng.normal(size=3)])
+    xi[3:] *= offset_m / np.linalg.norm(xi[3:])
+    return corrected_projection(P, PoseCorrection(xi, np.eye(6))), xi
+
+
+def _tool_poses(rng, count):
+    """Tool poses facing the cameras over the catch region (the gripper along world +x, turned a little)."""
+    R0 = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    poses = []
+    for _ in range(count):
+        T = np.eye(4)
+        T[:3, :3] = rotation(rng.normal(scale=0.3, size=3)) @ R0
+        T[:3, 3] = rng.uniform(*REGION)
+        poses.append(T)
+    return poses
+
+
+def _region_points(rng, n=200):
+    return rng.uniform(*REGION, size=(n, 3))
+
+
+def test_split_projection_round_trip():
+    for P in _cameras().values():
+        K, T = split_projection(P)
+        assert np.allclose(projection(K, np.linalg.inv(T)), P, atol=1e-6)
+    with pytest.raises(ValueError, match="finite"):
+        split_projection(np.full((3, 4), np.nan))
+
+
+def test_tool_pose_from_both_cameras():
+    rng = np.random.default_rng(240)
+    cams = _cameras()
+    for T_true in _tool_poses(rng, 30):
+        p = marker_points(T_true, MARKERS_TOOL_M)
+        uv = [project_points(P, p) + rng.normal(scale=0.2, size=(4, 2)) for P in cams.values()]
+        uv[1][rng.integers(4)] = np.nan  # one marker hidden from one camera
+        guess = T_true.copy()
+        guess[:3, 3] += rng.normal(scale=0.01, size=3)
+        guess[:3, :3] = rotation(rng.normal(scale=0.02, size=3)) @ guess[:3, :3]
+        pose = solve_tool_pose(
+            projections=list(cams.values()),
+            uv=uv,
+            sigma_px=[np.full(4, 0.2)] * 2,
+            positions_tool_m=MARKERS_TOOL_M,
+            T_world_tool_guess=guess,
+        )
+        assert pose is not None and pose.observations == 7
+        error = pose.T_world_tool[:3, 3] - T_true[:3, 3]
+        sigma = np.sqrt(np.diag(pose.covariance)[3:])
+        assert np.all(np.abs(error) < 5 * sigma + 1e-4), (error, sigma)
+        assert np.linalg.norm(error) < 0.02
+    few = [np.full((4, 2), np.nan)] * 2
+    assert (
+        solve_tool_pose(
+            projections=list(cams.values()),
+            uv=few,
+            sigma_px=[np.full(4, 0.2)] * 2,
+            positions_tool_m=MARKERS_TOOL_M,
+            T_world_tool_guess=np.eye(4),
+        )
+        is None
+    )
+
+
+def _run(rng, true_cams, cal_cams, throws, frames_per_throw=12, config=CorrectionConfig(), start=None):
+    corrections = start or {cam: PoseCorrection.none(config) for cam in cal_cams}
+    history = []
+    for _ in range(throws):
+        for T in _tool_poses(rng, frames_per_throw):
+            p = marker_points(T, MARKERS_TOOL_M)
+            for cam in cal_cams:
+                uv = project_points(true_cams[cam], p) + rng.normal(scale=0.2, size=(4, 2))
+                corrections[cam] = update_correction(
+                    corrections[cam], P=cal_cams[cam], p_world=p, uv=uv, sigma_px=np.full(4, 0.2), config=config
+                ).correction
+        history.append(dict(corrections))
+    return corrections, history
+
+
+def _catch_error_m(rng, true_cams, cal_cams, corrections):
+    """RMS over the catch region of points seen by the true cameras, triangulated by the corrected ones."""
+    pts = _region_points(rng)
+    pair = StereoPair(*(corrected_projection(cal_cams[c], corrections[c]) for c in CAMERA_IDS))
+    uv = {c: project_points(true_cams[c], pts) for c in CAMERA_IDS}
+    est = np.array([pair.triangulate(uv["cam2"][i], uv["cam3"][i]) for i in range(len(pts))])
+    return float(np.sqrt(np.mean(np.sum((est - pts) ** 2, axis=1))))
+
+
+@pytest.mark.parametrize("knocked", ["cam2", "cam3"])
+def test_knocked_camera_found_within_a_few_throws(knocked):
+    rng = np.random.default_rng(31 if knocked == "cam2" else 32)
+    cal = _cameras()
+    true = dict(cal)
+    true[knocked], xi = _moved(cal[knocked], 0.5, 0.01, rng)
+    none = {c: PoseCorrection.none() for c in CAMERA_IDS}
+    before = _catch_error_m(rng, true, cal, none)
+    assert before > 0.01  # open loop: a centimetre or more off
+    corrections, history = _run(rng, true, cal, throws=3)
+    after = [_catch_error_m(rng, true, cal, h) for h in history]
+    assert after[-1] < 0.003, after
+    # the image the corrected camera predicts over the region is the true camera's
+    pts = _region_points(rng)
+    shift = project_points(corrected_projection(cal[knocked], corrections[knocked]), pts) - project_points(
+        true[knocked], pts
+    )
+    assert np.abs(shift).max() < 0.3
+
+
+def test_no_error_stays_no_correction():
+    rng = np.random.default_rng(33)
+    cal = _cameras()
+    corrections, _ = _run(rng, cal, cal, throws=5)
+    assert _catch_error_m(rng, cal, cal, corrections) < 0.0015
+    for c in CAMERA_IDS:
+        pts = _region_points(rng)
+        shift = project_points(corrected_projection(cal[c], corrections[c]), pts) - project_points(cal[c], pts)
+        assert np.abs(shift).max() < 0.1
+
+
+def test_knock_after_learning_is_relearned():
+    """Learnt a camera's place, then it is knocked again: the change is seen and learnt afresh."""
+    rng = np.random.default_rng(34)
+    cal = _cameras()
+    true = dict(cal)
+    true["cam3"], _ = _moved(cal["cam3"], 0.5, 0.01, rng)
+    corrections, _ = _run(rng, true, cal, throws=4)
+    true["cam3"], _ = _moved(true["cam3"], 0.5, 0.01, rng)
+    corrections, history = _run(rng, true, cal, throws=2, start=corrections)
+    assert _catch_error_m(rng, true, cal, history[-1]) < 0.003
+
+
+def test_correction_refusals():
+    with pytest.raises(ValueError, match="forgetting"):
+        CorrectionConfig(forgetting=1.5)
+    P = _cameras()["cam2"]
+    with pytest.raises(ValueError, match="expected p_world"):
+        update_correction(
+            PoseCorrection.none(), P=P, p_world=np.zeros((2, 3)), uv=np.zeros((3, 2)), sigma_px=np.ones(3)
+        )
+    # nothing seen: forgets, learns nothing
+    up = update_correction(
+        PoseCorrection.none(), P=P, p_world=np.zeros((1, 3)) + [-3, 0, 1], uv=np.full((1, 2), np.nan), sigma_px=[0.2]
+    )
+    assert not up.used.any() and math.isnan(up.nis) and np.all(up.correction.xi == 0)

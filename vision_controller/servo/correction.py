@@ -1,0 +1,237 @@
+"""Where each camera really is, learnt online from the gripper's markers: a small rigid correction of
+its calibrated pose, recursive with forgetting, regularised toward none (``docs/servo.md``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from vision_controller.servo.gripper_pose import project_points, projection_jacobian, rotation, skew
+
+__all__ = [
+    "CorrectionConfig",
+    "CorrectionUpdate",
+    "PoseCorrection",
+    "corrected_projection",
+    "split_projection",
+    "update_correction",
+]
+
+
+@dataclass(frozen=True)
+class CorrectionConfig:
+    """How a camera's correction is learnt.
+
+    Each update first forgets: the information is multiplied by ``forgetting`` and the prior's
+    share ``1 - forgetting`` of it added back, centred on no correction, so what is not seen decays
+    to the prior (a knock's old estimate fades) and an axis the markers never excite stays near
+    identity. An update whose innovation is beyond ``change_gate`` (chi-square per degree of
+    freedom) ``change_after`` times in a row says the camera moved: its information falls to the
+    prior and the new place is learnt afresh.
+    """
+
+    forgetting: float = 0.98  # per update (a frame of one camera): ~50 frames of memory
+    prior_rotation_rad: float = math.radians(1.0)
+    prior_translation_m: float = 0.02
+    # Model error on top of the detector's: the markers' mounts and the arm's kinematics (~1 mm at
+    # 5 m is ~0.1 px) and the arm's motion between the state and the exposure.
+    model_sigma_px: float = 0.25
+    gate_sigmas: float = 5.0  # a marker this far off its prediction is not used
+    gate_floor_px: float = 3.0
+    change_gate: float = 9.0
+    change_after: int = 3
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.forgetting <= 1.0:
+            raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting}")
+        for name in ("prior_rotation_rad", "prior_translation_m", "model_sigma_px", "gate_sigmas", "change_gate"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0, got {value}")
+        if not (isinstance(self.change_after, int) and self.change_after >= 1):
+            raise ValueError(f"change_after must be an integer >= 1, got {self.change_after!r}")
+
+    @property
+    def prior_information(self) -> np.ndarray:
+        """(6, 6): the prior's information on (rotation vector, translation)."""
+        return np.diag([self.prior_rotation_rad**-2] * 3 + [self.prior_translation_m**-2] * 3)
+
+
+@dataclass(frozen=True, eq=False)
+class PoseCorrection:
+    """One camera's correction: ``xi`` (6,) = (rotation vector, rad; translation, m), in the camera
+    frame: the camera's true pose is ``T_camera_world_true = exp(xi) @ T_camera_world``;
+    ``information`` (6, 6) its inverse covariance; ``updates`` how many frames taught it;
+    ``surprises`` how many updates in a row said the camera moved."""
+
+    xi: np.ndarray
+    information: np.ndarray
+    updates: int = 0
+    surprises: int = 0
+
+    @classmethod
+    def none(cls, config: CorrectionConfig = CorrectionConfig()) -> PoseCorrection:
+        """No correction, with the prior's information."""
+        return cls(np.zeros(6), config.prior_information)
+
+    @property
+    def T(self) -> np.ndarray:
+        """(4, 4) ``exp(xi)``: maps the calibrated camera's frame to the true camera's."""
+        T = np.eye(4)
+        T[:3, :3] = rotation(self.xi[:3])
+        T[:3, 3] = self.xi[3:]
+        return T
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return np.linalg.inv(self.information)
+
+    @property
+    def rotation_deg(self) -> float:
+        return math.degrees(float(np.linalg.norm(self.xi[:3])))
+
+    @property
+    def translation_m(self) -> float:
+        return float(np.linalg.norm(self.xi[3:]))
+
+
+@dataclass(frozen=True, eq=False)
+class CorrectionUpdate:
+    """An update's result: the new ``correction``, which markers it ``used`` (N,) bool, and its
+    innovation's chi-square per degree of freedom ``nis``, the median over the markers seen (NaN: none)."""
+
+    correction: PoseCorrection
+    used: np.ndarray
+    nis: float
+
+
+def split_projection(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``K`` (3, 3) and ``T_camera_world`` (4, 4) of a finite camera ``P`` (3, 4) = K [R | t]."""
+    P = np.asarray(P, dtype=float)
+    if P.shape != (3, 4) or not np.all(np.isfinite(P)):
+        raise ValueError(f"expected a finite (3, 4) projection, got shape {P.shape}")
+    K, R, c = cv2.decomposeProjectionMatrix(P)[:3]
+    signs = np.diag(np.sign(np.diag(K)))  # RQ leaves the signs free: make K's diagonal positive
+    K, R = K @ signs, signs @ R
+    if np.linalg.det(R) < 0:  # P given up to a negative scale
+        R = -R
+        K = -K
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = -R @ (c[:3, 0] / c[3, 0])
+    return K / K[2, 2], T
+
+
+def corrected_projection(P: np.ndarray, correction: PoseCorrection) -> np.ndarray:
+    """(3, 4): the camera ``P`` moved by ``correction``, ``K exp(xi) [R | t]``."""
+    K, T_camera_world = split_projection(P)
+    return K @ (correction.T @ T_camera_world)[:3]
+
+
+def update_correction(
+    correction: PoseCorrection,
+    *,
+    P: np.ndarray,
+    p_world: np.ndarray,
+    uv: np.ndarray,
+    sigma_px: np.ndarray,
+    config: CorrectionConfig = CorrectionConfig(),
+) -> CorrectionUpdate:
+    """Learn one camera's correction from one image of the markers.
+
+    Parameters
+    ----------
+    correction : PoseCorrection
+        What was learnt so far.
+    P : array-like, shape (3, 4)
+        The camera as calibrated (to undistorted pixels), uncorrected.
+    p_world : array-like, shape (N, 3)
+        The markers where the kinematics put them.
+    uv : array-like, shape (N, 2)
+        Where the camera saw them (undistorted pixels), NaN rows where it did not.
+    sigma_px : array-like, shape (N,)
+        Each detection's 1-sigma error, pixels (the model's error is added).
+    config : CorrectionConfig
+
+    Returns
+    -------
+    CorrectionUpdate
+        Unchanged (but forgetting) when no marker passed the gate.
+
+    Raises
+    ------
+    ValueError
+        If the shapes disagree.
+    """
+    p_world = np.asarray(p_world, dtype=float)
+    uv = np.asarray(uv, dtype=float)
+    sigma_px = np.asarray(sigma_px, dtype=float)
+    n = len(p_world)
+    if p_world.shape != (n, 3) or uv.shape != (n, 2) or sigma_px.shape != (n,):
+        raise ValueError(
+            f"expected p_world (N, 3), uv (N, 2), sigma_px (N,), got {p_world.shape}, {uv.shape}, {sigma_px.shape}"
+        )
+    K, T_camera_world = split_projection(P)
+    prior = config.prior_information
+    lam = config.forgetting
+    information = lam * correction.information + (1.0 - lam) * prior
+    xi = correction.xi
+    sigma = np.sqrt(np.where(np.isfinite(sigma_px), sigma_px, np.inf) ** 2 + config.model_sigma_px**2)
+    seen = np.all(np.isfinite(uv), axis=1) & np.isfinite(sigma)
+    p_camera = p_world @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
+    P0 = np.hstack([K, np.zeros((3, 1))])  # projects camera-frame points
+
+    def residual_and_jacobian(xi_at):
+        R = rotation(xi_at[:3])
+        q = p_camera @ R.T + xi_at[3:]
+        r = uv - project_points(P0, q)
+        J_q = projection_jacobian(P0, q)
+        # d q / d(rotation, translation): a small extra rotation turns q - t about the camera.
+        J = np.concatenate([-J_q @ skew(q - xi_at[3:]), J_q], axis=2)
+        return r, J
+
+    r, J = residual_and_jacobian(xi)
+    if not seen.any():
+        return CorrectionUpdate(
+            PoseCorrection(xi, information, correction.updates, correction.surprises), seen, math.nan
+        )
+    # The innovation against what is known, over every marker seen: one camera that moved shows
+    # all its markers beyond their spread (an outlier, one).
+    nis = _nis(r[seen], J[seen], np.linalg.inv(information), sigma[seen])
+    surprises = correction.surprises + 1 if np.median(nis) > config.change_gate else 0
+    if surprises >= config.change_after:
+        information, surprises = prior.copy(), 0
+    # Gate on the prediction's own spread: what the correction's uncertainty and the detection allow.
+    cov = np.linalg.inv(information)
+    spread = np.sqrt(np.einsum("nij,jk,nik->ni", J, cov, J) + sigma[:, None] ** 2)
+    with np.errstate(invalid="ignore"):
+        used = seen & np.all(np.abs(r) <= np.maximum(config.gate_sigmas * spread, config.gate_floor_px), axis=1)
+    if not used.any():
+        return CorrectionUpdate(
+            PoseCorrection(xi, information, correction.updates, surprises), used, float(np.median(nis))
+        )
+    # Gauss-Newton on the forgotten prior (centred where it was) plus this image, relinearised twice.
+    xi0, info0 = xi.copy(), information
+    for _ in range(2):
+        w = 1.0 / sigma[used]
+        Jw = (J[used] * w[:, None, None]).reshape(-1, 6)
+        rw = (r[used] * w[:, None]).ravel()
+        # The prior's pull: back toward identity by its own share, the rest toward the last estimate.
+        H = info0 + Jw.T @ Jw
+        g = Jw.T @ rw - info0 @ (xi - xi0) - (1.0 - lam) * prior @ xi0
+        xi = xi + np.linalg.solve(H, g)
+        r, J = residual_and_jacobian(xi)
+    w = 1.0 / sigma[used]
+    Jw = (J[used] * w[:, None, None]).reshape(-1, 6)
+    return CorrectionUpdate(
+        PoseCorrection(xi, info0 + Jw.T @ Jw, correction.updates + 1, surprises), used, float(np.median(nis))
+    )
+
+
+def _nis(r: np.ndarray, J: np.ndarray, cov: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """(N,): each residual's (N, 2) chi-square per degree of freedom against its predicted spread."""
+    S = np.einsum("nij,jk,nlk->nil", J, cov, J) + np.eye(2) * (sigma**2)[:, None, None]
+    return np.einsum("ni,ni->n", r, np.linalg.solve(S, r[..., None])[..., 0]) / 2.0
