@@ -121,7 +121,28 @@ def _throw(record: ThrowRecord) -> dict:
         "contact_t_s": None if end is None else _num(end.contact_t_s),
         "contact_speed_m_s": None if end is None else _num(end.contact_speed_m_s),
         **_real_catch(record),
+        **_servo(record),
     }
+
+
+def _servo(record: ThrowRecord) -> dict:
+    """The correction of each camera a closed servo loop used in the throw (the last trace's that
+    carries one); nothing for a controller without one, so its report stays as it was."""
+    for trace in reversed(record.traces):
+        if trace.correction_cam2 is not None or trace.correction_cam3 is not None:
+            corrections = {cam: getattr(trace, f"correction_{cam}") for cam in ("cam2", "cam3")}
+            return {
+                "servo_correction": {
+                    cam: {
+                        "xi": _vec(xi),
+                        "rotation_deg": math.degrees(float(np.linalg.norm(xi[:3]))),
+                        "translation_m": float(np.linalg.norm(xi[3:])),
+                    }
+                    for cam, xi in corrections.items()
+                    if xi is not None
+                }
+            }
+    return {}
 
 
 def _real_catch(record: ThrowRecord) -> dict:

@@ -49,6 +49,15 @@ class Prediction(_Object):
     t_P_error_s: float | None
 
 
+class ServoCorrection(_Object):
+    """One camera's correction: ``xi`` rotation vector (rad) then translation (m) in its calibrated
+    frame, and their sizes."""
+
+    xi: list[float]
+    rotation_deg: float
+    translation_m: float
+
+
 class Throw(_Object):
     throw_id: int
     params: Params
@@ -76,6 +85,8 @@ class Throw(_Object):
     contact_world: XYZ | None = None
     catch_prediction_error_m: Distance | None = None
     catch_time_error_s: float | None = None
+    # A closed servo loop: by camera, the correction of its calibrated pose the throw's rays used.
+    servo_correction: dict[str, ServoCorrection] | None = None
 
 
 class Stats95(_Object):

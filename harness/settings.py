@@ -12,7 +12,7 @@ from types import MappingProxyType
 
 from protocol import keys
 from protocol.conventions import Clock
-from vision_controller.config import CatchAt, Detector, Estimator, Learning, Planner
+from vision_controller.config import CatchAt, Detector, Estimator, Learning, Planner, Servo
 from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode, ShutterMode, Switch
@@ -140,6 +140,14 @@ class RunSettings:
         help="how the controller finds the ball in an image (see vision-controller --help; default: color,"
         " the largest green blob; scene finds it among what moves)",
         kind=Detector,
+    )
+    servo: Servo | None = passed(
+        "--servo",
+        None,
+        to=CONTROLLER,
+        help="the controller's servo loop (see vision-controller --help; default: open, the calibration and"
+        " kinematics believed; closed corrects each camera from the gripper's markers)",
+        kind=Servo,
     )
     estimator: Estimator | None = passed(
         "--estimator",
@@ -342,6 +350,8 @@ class RunSettings:
         for f, _ in passed_fields(type(self)):
             if f.name in CAMERA_PARTS and self.cameras is CameraMode.IDEAL:
                 continue  # an ideal-camera run's settings stay as they were before real cameras
+            if f.name == "servo" and self.servo is None:
+                continue  # a run without it reports as before there was a servo loop
             settings[f.name] = _report_value(getattr(self, f.name))
         settings["estimator"], settings["planner"] = self.run_estimator.value, self.run_planner.value  # those used
         settings["detector"] = self.run_detector.value

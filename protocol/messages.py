@@ -269,7 +269,10 @@ class ControllerTrace(Message):
     its predicted position (tracking), False when the whole image was searched; and, from a
     drag-aware catcher, the estimated drag coefficient ``drag_k_per_m`` (1/m), the 1-sigma
     uncertainty of the catch point ``catch_sigma_m`` (m), the loop latency it assumes
-    ``latency_s`` (s) and the gripper close time it commanded ``t_close_s`` (s since release).
+    ``latency_s`` (s) and the gripper close time it commanded ``t_close_s`` (s since release);
+    from a closed servo loop, ``correction_cam2`` / ``correction_cam3`` the correction of each
+    camera's calibrated pose the throw's rays used: rotation vector (rad) then translation (m), in
+    that camera's frame (its true pose taken as ``exp(correction) @ T_camera_world``).
     """
 
     SCHEMA: ClassVar[str] = "catchlab.ControllerTrace"
@@ -295,6 +298,8 @@ class ControllerTrace(Message):
     catch_sigma_m: float | None = spec("float", minimum=0.0, optional=True)
     latency_s: float | None = spec("float", optional=True)
     t_close_s: float | None = spec("float", optional=True)
+    correction_cam2: np.ndarray | None = spec("array", shape=(6,), optional=True)
+    correction_cam3: np.ndarray | None = spec("array", shape=(6,), optional=True)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -22,6 +22,7 @@ from vision_controller.config import (
     Planner,
     PlannerConfig,
     Profile,
+    Servo,
     catching_at,
     pipeline_for,
 )
@@ -71,6 +72,15 @@ def add_pipeline_arguments(parser: argparse.ArgumentParser, profile: Profile = P
         "ball among the green things that move (a background per camera learns what stays), gated "
         "by its size and the track's prediction, its blur fitted",
         _profiles(lambda c: c.detector.value),
+    )
+    _add_choice(
+        parser,
+        "--servo",
+        Servo,
+        "open: believe the calibration and the arm's kinematics; closed: find the gripper's markers in "
+        "both cameras, correct each camera's place online from them, and track and catch the ball in "
+        "that corrected frame (needs the intercept planner and a world serving its markers)",
+        _profiles(lambda c: c.servo.value),
     )
     _add_choice(
         parser,
@@ -160,6 +170,7 @@ def pipeline_from_args(args: argparse.Namespace) -> PlannerConfig:
         "latency_s": None if args.latency_ms is None else 1e-3 * args.latency_ms,
         "learning": None if args.learning is None else Learning(args.learning),
         "ready_q_deg": args.ready_pose,
+        "servo": None if args.servo is None else Servo(args.servo),
     }
     if args.catch_at is not None:
         given["intercept"] = catching_at(CatchAt(args.catch_at), base.intercept, base.X_P)

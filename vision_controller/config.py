@@ -17,6 +17,7 @@ from vision_controller.perception.color import GreenThreshold
 from vision_controller.perception.scene import SceneConfig
 from vision_controller.perception.tracking import TrackerConfig
 from vision_controller.planning.interception import InterceptConfig
+from vision_controller.servo.observer import ServoConfig
 
 __all__ = [
     "READY_Q_DEG",
@@ -29,6 +30,7 @@ __all__ = [
     "Planner",
     "PlannerConfig",
     "Profile",
+    "Servo",
     "catching_at",
     "pipeline_for",
 ]
@@ -73,6 +75,15 @@ class CatchAt(enum.Enum):
     PLANE = "plane"  # at the thesis's plane X = X_P only, where its lab judges a catch (thesis 6.2)
 
 
+class Servo(enum.Enum):
+    """Whether the controller checks where the arm and the cameras really are (docs/servo.md)."""
+
+    OPEN = "open"  # it believes the calibration and the arm's kinematics
+    # Each camera's place corrected online from the gripper's markers it sees, so the ball is
+    # tracked and caught in the frame where ball and gripper were measured together.
+    CLOSED = "closed"
+
+
 class Learning(enum.Enum):
     """What the controller carries from one throw to the next (the drag-aware catcher learns)."""
 
@@ -115,6 +126,8 @@ class PlannerConfig:
     # moving lets the ball roll off the palm sooner, so early in that range.
     shut_after_s: float = 0.02
     horizon_s: float = 1.0  # how far ahead of a command's effect the flight is predicted
+    servo: Servo = Servo.OPEN
+    servo_loop: ServoConfig = ServoConfig()  # CLOSED: the markers' detector and the corrections' learning
 
     def __post_init__(self) -> None:
         for name, kind in (
@@ -122,6 +135,7 @@ class PlannerConfig:
             ("estimator", Estimator),
             ("planner", Planner),
             ("learning", Learning),
+            ("servo", Servo),
         ):
             if not isinstance(value := getattr(self, name), kind):
                 members = ", ".join(m.value for m in kind)
@@ -130,6 +144,11 @@ class PlannerConfig:
             raise ValueError(
                 f"planner {self.planner.value} needs estimator {Estimator.DRAG.value} (it plans with the"
                 f" estimate's covariance), got estimator {self.estimator.value}"
+            )
+        if self.servo is Servo.CLOSED and self.planner is not Planner.INTERCEPT:
+            raise ValueError(
+                f"servo {self.servo.value} needs planner {Planner.INTERCEPT.value} (it follows the robot's"
+                f" states for the joints its images show), got planner {self.planner.value}"
             )
         if not (np.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 1.0):
             raise ValueError(f"latency must be in [0, 1000] ms, got {1e3 * self.latency_s:g} ms")

@@ -17,7 +17,7 @@ from vision_controller.arm.model import GRIPPER, grasp_pose_world
 from vision_controller.arm.motion import CommandedMotion
 from vision_controller.cameras.rig import CameraCorrection
 from vision_controller.cameras.triangulation import StereoPair
-from vision_controller.config import Detector, Estimator, Planner, PlannerConfig
+from vision_controller.config import Detector, Estimator, Planner, PlannerConfig, Servo
 from vision_controller.estimation.drag_fit import DragEstimate, DragPrior, identify_with_drag
 from vision_controller.estimation.flight import crossing_times
 from vision_controller.estimation.prediction import Crossing, predict_crossing
@@ -27,6 +27,7 @@ from vision_controller.perception.tracking import BallTracker, Tracked
 from vision_controller.planning.catch_choice import choose, committed
 from vision_controller.planning.decision import Decision
 from vision_controller.planning.interception import CandidateTable, CatchCandidate, candidate_table, still_meets
+from vision_controller.servo.observer import GripperMarkerModel, MarkerObserver
 
 __all__ = ["CatchPlanner", "Detected", "StereoRig", "timed"]
 
@@ -76,8 +77,9 @@ class CatchPlanner:
     """Per-throw state: the samples so far and the last command."""
 
     def __init__(self, rig: StereoRig, config: PlannerConfig = PlannerConfig()):
-        self.rig = rig
         self.config = config
+        self.servo: MarkerObserver | None = None  # servo CLOSED, once the gripper's markers are known
+        self.rig = rig
         self._T_base_world = config.arm.T_base_world
         self.timings: dict[str, float] = {}
         # The drag prior outlives throws: each finished throw teaches it the cell's k.
@@ -119,6 +121,39 @@ class CatchPlanner:
     def samples(self) -> int:
         return len(self._t)
 
+    @property
+    def rig(self) -> StereoRig:
+        """The rig the ball is seen through: the calibrated one, with servo CLOSED each camera as
+        corrected when this throw's first observation came."""
+        return self._rig
+
+    @rig.setter
+    def rig(self, rig: StereoRig) -> None:
+        self._rig = self._calibrated_rig = rig
+        if self.servo is not None:  # other cameras: what was learnt of the old ones does not hold
+            self.set_markers(self.servo.markers)
+
+    def set_markers(self, markers: GripperMarkerModel) -> None:
+        """The gripper's markers by their drawing: with servo CLOSED they are looked for from now on."""
+        if self.config.servo is not Servo.CLOSED:
+            return
+        rig = self._calibrated_rig
+        self.servo = MarkerObserver(
+            markers,
+            self.config.arm,
+            {rig.camera_a: rig.P_a, rig.camera_b: rig.P_b},
+            dict(rig.corrections),
+            self.config.servo_loop,
+        )
+
+    def _servo_rig(self) -> StereoRig:
+        """The calibrated rig with each camera as corrected so far (their corrections noted)."""
+        rig = self._calibrated_rig
+        cams = (rig.camera_a, rig.camera_b)
+        self._rig_xi = {cam: self.servo.correction(cam).xi.copy() for cam in cams}
+        a, b = (self.servo.corrected(cam) for cam in cams)
+        return StereoRig(rig.camera_a, rig.camera_b, a, b, rig.corrections)
+
     def step(self, t_s: float, pixels: dict[str, np.ndarray | None], *, latency_s: float | None = None) -> Decision:
         """Take one frame pair (camera id -> (h, w, 3) uint8 RGB or None if lost) captured at ``t_s``.
 
@@ -132,12 +167,25 @@ class CatchPlanner:
                 found[cam] = self.detect(cam, t_s, image)
         return self.step_found(t_s, found, latency_s=latency_s)
 
-    def detect(self, camera_id: str, t_s: float, pixels: np.ndarray) -> Detected:
+    def detect(
+        self,
+        camera_id: str,
+        t_s: float,
+        pixels: np.ndarray,
+        *,
+        joints: tuple[np.ndarray, np.ndarray | None] | None = None,
+    ) -> Detected:
         """One camera's image of the frame pair captured at ``t_s``, searched as it comes (a
-        camera's images in the order of their frames): ``step_found`` takes the pair's."""
+        camera's images in the order of their frames): ``step_found`` takes the pair's.
+
+        ``joints``: the arm's joints (rad) and their speeds (rad/s, or None) when the image was
+        taken, as the robot reported them; with servo CLOSED the gripper's markers are looked for.
+        """
         timings: dict[str, float] = {}
         with timed(timings, "segmentation"):
             tracked = self._tracker.detect(camera_id, t_s, pixels)
+            if self.servo is not None and joints is not None:
+                self.servo.observe(camera_id, pixels, q_rad=joints[0], qd_rad_s=joints[1])
         uv = None if tracked.detection is None else tracked.detection.uv
         correction = self.rig.corrections.get(camera_id)
         if correction is None:
@@ -184,7 +232,11 @@ class CatchPlanner:
     ) -> Decision:
         """``uv``: the centroids in the images (the decision's); ``seen``: camera id -> (exposure
         time, centroid undistorted) for the math, by default ``(t_s, uv)``."""
-        cfg, rig = self.config, self.rig
+        cfg = self.config
+        if self.servo is not None and not self._observations:
+            # Before the ball's first ray the rig may follow the corrections; after, the throw keeps it.
+            self._rig = self._servo_rig()
+        rig = self.rig
         if seen is None:
             seen = {cam: (t_s, c) for cam, c in uv.items()}
         for cam, P in ((rig.camera_a, rig.P_a), (rig.camera_b, rig.P_b)):
@@ -356,10 +408,13 @@ class CatchPlanner:
         )
 
     def _intercept_fields(self) -> dict:
-        """The Decision fields of the drag estimator and the intercept planner, as last decided."""
+        """The Decision fields of the drag estimator, the intercept planner and the servo loop, as
+        last decided."""
         if self.config.estimator is not Estimator.DRAG:
             return {}
         fields = {"drag_k_per_m": None if self._drag is None else self._drag.k_per_m}
+        if self.servo is not None:
+            fields["servo_correction"] = self._applied_correction()
         if self.config.planner is Planner.INTERCEPT:
             fields.update(
                 t_arrive_s=self._t_arrive_s,
@@ -368,6 +423,13 @@ class CatchPlanner:
                 latency_s=self._latency_s,
             )
         return fields
+
+    def _applied_correction(self) -> dict:
+        """Camera id -> the correction (6,) the rig in use carries (none: zeros)."""
+        rig = self._rig
+        if rig is self._calibrated_rig:
+            return {cam: np.zeros(6) for cam in (rig.camera_a, rig.camera_b)}
+        return dict(self._rig_xi)
 
     def _keep(
         self,

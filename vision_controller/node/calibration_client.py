@@ -18,7 +18,7 @@ from vision_controller.cameras.calibration_file import CellCalibration
 from vision_controller.cameras.rig import calibrated_cameras
 from vision_controller.pipeline import StereoRig
 
-__all__ = ["fetch_calibration", "rig_from"]
+__all__ = ["fetch_calibration", "fetch_markers", "rig_from"]
 
 
 def rig_from(
@@ -77,4 +77,36 @@ def fetch_calibration(
         if all(cam in infos for cam in CAMERA_IDS):
             return infos
         time.sleep(0.05)  # the world may be coming up alongside
+    return None
+
+
+def fetch_markers(
+    session: zenoh.Session, world_id: str, *, timeout_s: float, rejections: Rejections
+) -> protocol.GripperMarkers | None:
+    """Ask the world for its gripper's markers (a real cell's serves them); None if no valid
+    reply for this world came within ``timeout_s``, or two replies disagreed."""
+    key = keys.gripper_markers(world_id)
+    deadline = time.monotonic() + timeout_s
+    every = dict(target=zenoh.QueryTarget.ALL, consolidation=zenoh.ConsolidationMode.NONE)
+    while time.monotonic() < deadline:
+        found = []
+        for reply in session.get(key, timeout=min(1.0, timeout_s), **every):
+            if reply.ok is None:
+                continue
+            try:
+                markers = protocol.decode(reply.ok.payload.to_bytes(), expected=protocol.GripperMarkers)
+                if markers.world_id != world_id:
+                    raise protocol.ProtocolError(
+                        f"GripperMarkers of {markers.world_id!r}, not {world_id!r}", Rejection.KEY_MISMATCH
+                    )
+            except protocol.ProtocolError as exc:
+                rejections.reject(exc.kind, "rejected gripper markers on %s: %s", reply.ok.key_expr, exc)
+                continue
+            found.append(markers)
+        if found:
+            first = found[0]
+            if all(protocol.encode(m) == protocol.encode(first) for m in found[1:]):
+                return first
+            rejections.reject(Rejection.CALIBRATION, "rejected gripper markers: %d replies disagree", len(found))
+        time.sleep(0.05)
     return None

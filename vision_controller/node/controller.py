@@ -20,8 +20,8 @@ from protocol.conventions import CAMERA_IDS, CAMERA_RATE_HZ
 from protocol.fields import Rejection
 from protocol.guard import RateLimitedLog, Rejections
 from vision_controller.cameras.calibration_file import CalibrationFileError, CellCalibration, read_calibration
-from vision_controller.config import Learning, Planner
-from vision_controller.node.calibration_client import fetch_calibration, rig_from
+from vision_controller.config import Learning, Planner, Servo
+from vision_controller.node.calibration_client import fetch_calibration, fetch_markers, rig_from
 from vision_controller.node.config import ControllerConfig
 from vision_controller.node.controller_info import serve_controller_info
 from vision_controller.node.intake import Intake, WorldPresence
@@ -29,6 +29,7 @@ from vision_controller.node.outbox import Outbox
 from vision_controller.node.robot_feedback import RobotFeedback
 from vision_controller.node.trace import StageTimes, log_timing
 from vision_controller.pipeline import CatchPlanner, Detected, StereoRig
+from vision_controller.servo.observer import GripperMarkerModel
 
 __all__ = ["VisionController", "run"]
 
@@ -56,12 +57,15 @@ class VisionController:
         infos: dict[str, protocol.CameraInfo],
         rejections: Rejections,
         calibration: CellCalibration | None = None,
+        markers: protocol.GripperMarkers | None = None,
     ):
         self.session = session
         self.config = config
         self.stop = stop
         pipeline = config.pipeline
         self.planner = CatchPlanner(rig, pipeline)
+        if markers is not None:
+            self.planner.set_markers(GripperMarkerModel(markers.colors_rgb, markers.positions_tool_m, markers.radius_m))
         self.times = StageTimes()
         self.rejections = rejections
         self._infos = infos  # the world's calibration: images must match its sizes
@@ -276,7 +280,8 @@ class VisionController:
         pair = self._pending.setdefault((image.throw_id, image.frame), {})
         if image.camera_id in pair:
             return  # that camera's image of this frame came already: the tracker has seen it
-        pair[image.camera_id] = (image, self.planner.detect(image.camera_id, image.t_s, image.pixels()))
+        joints = self.feedback.joints_at(image.throw_id, image.frame) if self.planner.servo is not None else None
+        pair[image.camera_id] = (image, self.planner.detect(image.camera_id, image.t_s, image.pixels(), joints=joints))
         if len(pair) == len(CAMERA_IDS):
             self._answer(image.throw_id, image.frame, pair)
 
@@ -360,8 +365,17 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
             log.warning(
                 "catching with nominal calibration: the world's drawing and datasheet values (no --calibration)"
             )
+        markers = None
+        if config.pipeline.servo is Servo.CLOSED:
+            markers = fetch_markers(
+                session, config.world_id, timeout_s=config.calibration_timeout_s, rejections=rejections
+            )
+            if markers is None:
+                log.error("servo closed, but world %r serves no gripper markers", config.world_id)
+                return 2
+            log.info("servo closed: looking for %d gripper markers (%s)", len(markers.names), ", ".join(markers.names))
         with VisionController(
-            session, rig, config, stop, infos=infos, rejections=rejections, calibration=calibration
+            session, rig, config, stop, infos=infos, rejections=rejections, calibration=calibration, markers=markers
         ) as controller:
             gc.freeze()  # the set-up's objects stay: later collections need not walk them again
             log.info("ready")

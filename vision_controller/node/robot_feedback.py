@@ -3,6 +3,8 @@ which commands the robot passed over."""
 
 from __future__ import annotations
 
+import numpy as np
+
 import protocol
 from vision_controller.estimation.loop_latency import LatencyEstimator
 from vision_controller.pipeline import CatchPlanner
@@ -25,13 +27,25 @@ class RobotFeedback:
         self._followed_frame = -1  # the latest frame whose command the robot's state showed it following
         self._states: list[protocol.RobotState] = []  # this throw's, not yet folded into the latency
         self.seen: tuple[int, int] = (-1, -1)  # (throw id, frame) of the latest robot state
+        self.latest: protocol.RobotState | None = None  # that state
 
     def add(self, state: protocol.RobotState, throw_id: int | None) -> None:
         """Take a checked robot state; ``throw_id`` is the throw in progress (None: none)."""
         if (state.throw_id, state.frame) > self.seen:
             self.seen = (state.throw_id, state.frame)
+            self.latest = state
         if throw_id is None or state.throw_id >= throw_id:
             self._states.append(state)
+
+    def joints_at(self, throw_id: int, frame: int) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """The arm's joints (rad) and speeds (rad/s, None if not reported) at frame ``frame`` of
+        throw ``throw_id``, if the latest state is that frame's (the world reports a frame's state
+        before its images)."""
+        state = self.latest
+        if state is None or (state.throw_id, state.frame) != (throw_id, frame):
+            return None
+        qd = None if state.qd_deg_s is None else np.deg2rad(state.qd_deg_s)
+        return np.deg2rad(state.q_deg), qd
 
     def start_throw(self, throw_id: int, forget_latency: bool = False) -> None:
         """Forget the last throw's frames (with ``forget_latency`` its latency measurements too:

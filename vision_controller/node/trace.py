@@ -56,6 +56,8 @@ def trace_message(
         catch_sigma_m=decision.catch_sigma_m,
         latency_s=decision.latency_s,
         t_close_s=decision.t_close_s,
+        correction_cam2=decision.servo_correction.get("cam2"),
+        correction_cam3=decision.servo_correction.get("cam3"),
     )
 
 

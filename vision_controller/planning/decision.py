@@ -33,5 +33,8 @@ class Decision:
     drag_k_per_m: float | None = None
     catch_sigma_m: float | None = None
     latency_s: float | None = None
+    # Servo CLOSED: camera id -> the correction (6,) its projection carried, rotation vector (rad)
+    # and translation (m) in its calibrated frame (``servo.PoseCorrection.xi``).
+    servo_correction: dict = field(default_factory=dict)
     # Camera id -> True if the ball was found in its tracking window, False if the image was searched whole.
     window: dict = field(default_factory=dict)

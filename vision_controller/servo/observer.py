@@ -1,0 +1,167 @@
+"""The servo loop's eyes: per camera image, the gripper's markers predicted from the joints and the
+corrected camera, found near there, and that camera's correction learnt (``docs/servo.md``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from vision_controller.arm.kinematics import forward
+from vision_controller.arm.model import ArmModel
+from vision_controller.cameras.extrinsics import CameraModel, project_px
+from vision_controller.cameras.rig import CameraCorrection
+from vision_controller.perception.markers import MarkerConfig, MarkerDetections, detect_markers
+from vision_controller.servo.correction import (
+    CorrectionConfig,
+    PoseCorrection,
+    corrected_projection,
+    split_projection,
+    update_correction,
+)
+from vision_controller.servo.gripper_pose import marker_points, project_points, projection_jacobian, skew
+
+__all__ = ["GripperMarkerModel", "MarkerObserver", "ServoConfig"]
+
+
+@dataclass(frozen=True, eq=False)
+class GripperMarkerModel:
+    """The gripper's markers by their drawing: ``colors_rgb`` (N, 3) 0..255, ``positions_tool_m``
+    (N, 3) centres in the arm model's tool frame, ``radius_m`` every marker's radius."""
+
+    colors_rgb: np.ndarray
+    positions_tool_m: np.ndarray
+    radius_m: float
+
+    def __post_init__(self) -> None:
+        colors = np.asarray(self.colors_rgb, dtype=float)
+        positions = np.asarray(self.positions_tool_m, dtype=float)
+        n = len(positions)
+        if n < 3 or colors.shape != (n, 3) or positions.shape != (n, 3):
+            raise ValueError(f"expected >= 3 markers, colors_rgb and positions_tool_m (N, 3), got {colors.shape}")
+        if not (math.isfinite(self.radius_m) and self.radius_m > 0.0):
+            raise ValueError(f"radius_m must be finite and > 0, got {self.radius_m}")
+        object.__setattr__(self, "colors_rgb", colors)
+        object.__setattr__(self, "positions_tool_m", positions)
+
+
+@dataclass(frozen=True)
+class ServoConfig:
+    """The servo loop's settings: the markers' detector, the corrections' learning, and how much
+    the arm's motion between its reported joints and the exposure may cost (``timing_sigma_s``)."""
+
+    markers: MarkerConfig = MarkerConfig()
+    correction: CorrectionConfig = CorrectionConfig()
+    timing_sigma_s: float = 0.005
+    window_sigmas: float = 3.0  # the window also holds this many sigmas of the correction's spread
+    max_window_px: float = 40.0
+    lost_after: int = 3  # frames a camera sees too few markers where predicted before it widens its search
+    min_markers: int = 2  # an image with fewer found teaches nothing (a lone blob may be anything)
+
+    def __post_init__(self) -> None:
+        for name in ("timing_sigma_s", "window_sigmas", "max_window_px"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        for name in ("lost_after", "min_markers"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
+
+
+@dataclass
+class _CameraState:
+    correction: PoseCorrection
+    lost: int = 0
+
+
+@dataclass
+class MarkerObserver:
+    """Each camera's correction, learnt from every image of it that came with the arm's joints.
+
+    ``projections``: each camera's calibrated ``P`` (3, 4) to undistorted pixels; ``lenses``: the
+    calibration's correction of its detections (none: the image is the pinhole's).
+    """
+
+    markers: GripperMarkerModel
+    arm: ArmModel
+    projections: dict[str, np.ndarray]
+    lenses: dict[str, CameraCorrection] = field(default_factory=dict)
+    config: ServoConfig = ServoConfig()
+    last: dict[str, MarkerDetections] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._cameras = {cam: _CameraState(PoseCorrection.none(self.config.correction)) for cam in self.projections}
+
+    def correction(self, camera_id: str) -> PoseCorrection:
+        return self._cameras[camera_id].correction
+
+    def corrected(self, camera_id: str) -> np.ndarray:
+        """(3, 4): camera ``camera_id``'s ``P`` as corrected so far."""
+        return corrected_projection(self.projections[camera_id], self.correction(camera_id))
+
+    def observe(
+        self, camera_id: str, pixels: np.ndarray, *, q_rad: np.ndarray, qd_rad_s: np.ndarray | None
+    ) -> MarkerDetections | None:
+        """Search camera ``camera_id``'s image ``pixels`` for the markers of the arm at joints
+        ``q_rad`` (moving at ``qd_rad_s``, if known) and learn from what it finds; None when no
+        marker is in front of the camera."""
+        cfg = self.config
+        state = self._cameras[camera_id]
+        T_world_tool = self.arm.T_world_base @ forward(self.arm.geometry, q_rad)
+        p_world = marker_points(T_world_tool, self.markers.positions_tool_m)
+        P = self.projections[camera_id]
+        K, T_camera_world = split_projection(P)
+        T_camera = state.correction.T @ T_camera_world
+        depth = p_world @ T_camera[2, :3] + T_camera[2, 3]
+        if np.any(depth <= 0.0):
+            return None
+        uv_ideal = project_points(K @ T_camera[:3], p_world)
+        lens = self.lenses.get(camera_id)
+        uv_raw = (
+            uv_ideal if lens is None else project_px(CameraModel(lens.K, lens.dist, np.linalg.inv(T_camera)), p_world)
+        )
+        # The window holds what the correction's uncertainty allows (a knock not yet learnt: wide).
+        J = _pose_jacobian(K, p_world, T_camera)
+        spread = np.sqrt(np.max(np.linalg.eigvalsh(J @ state.correction.covariance @ np.swapaxes(J, 1, 2)), axis=1))
+        margin = np.minimum(cfg.markers.margin_px + cfg.window_sigmas * spread, cfg.max_window_px)
+        radius_px = K[0, 0] * self.markers.radius_m / depth
+        found = detect_markers(
+            pixels,
+            uv_predicted=uv_raw,
+            colors_rgb=self.markers.colors_rgb,
+            radius_px=radius_px,
+            config=replace(cfg.markers, margin_px=float(np.max(margin))),
+        )
+        self.last[camera_id] = found
+        if found.found.sum() < cfg.min_markers:
+            state.lost += 1
+            if state.lost >= cfg.lost_after:  # too long unseen where expected: search as the prior allows
+                state.correction = PoseCorrection(state.correction.xi, cfg.correction.prior_information)
+                state.lost = 0
+            return found
+        state.lost = 0
+        uv = found.uv.copy()
+        if lens is not None:
+            uv[found.found] = np.array([lens.undistort(c) for c in uv[found.found]])
+        sigma = found.sigma_px.copy()
+        if qd_rad_s is not None and cfg.timing_sigma_s > 0.0:
+            # The arm's motion over the timing's uncertainty: moving frames count less than still ones.
+            dt = 0.01
+            later = marker_points(
+                self.arm.T_world_base @ forward(self.arm.geometry, q_rad + dt * qd_rad_s), self.markers.positions_tool_m
+            )
+            speed_px_s = np.linalg.norm(project_points(K @ T_camera[:3], later) - uv_ideal, axis=1) / dt
+            sigma = np.hypot(sigma, speed_px_s * cfg.timing_sigma_s)
+        state.correction = update_correction(
+            state.correction, P=P, p_world=p_world, uv=uv, sigma_px=sigma, config=cfg.correction
+        ).correction
+        return found
+
+
+def _pose_jacobian(K: np.ndarray, p_world: np.ndarray, T_camera_world: np.ndarray) -> np.ndarray:
+    """(N, 2, 6): d(pixel)/d(correction) at the markers, as ``update_correction`` linearises it."""
+    q = p_world @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
+    K0 = np.hstack([K, np.zeros((3, 1))])
+    J_q = projection_jacobian(K0, q)
+    return np.concatenate([-J_q @ skew(q), J_q], axis=2)
