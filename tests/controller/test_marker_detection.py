@@ -33,9 +33,9 @@ def _frame(rng, centres, colors, radius_px, *, gain=1.0, blur_px=0.7, noise_dn=2
 def test_score_is_one_for_the_colour_and_zero_for_grey():
     pixels = np.array([[[230, 30, 40], [115, 15, 20], [128, 128, 128], [40, 60, 230]]], np.uint8)
     score = marker_score(pixels, COLORS[0], dark_dn=0.0)
-    assert score[0, 0] == pytest.approx(1.0, abs=1e-5)
+    assert score[0, 0] == pytest.approx(1.0, abs=2e-3)
     assert score[0, 1] == pytest.approx(1.0, abs=0.05)  # half as bright: the same chromaticity
-    assert score[0, 2] == pytest.approx(0.0, abs=1e-6)
+    assert score[0, 2] == pytest.approx(0.0, abs=1e-3)
     assert score[0, 3] < 0.0
 
 

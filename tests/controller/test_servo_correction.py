@@ -33,7 +33,7 @@ def _moved(P, rotation_deg, offset_m, rng):
     axis = rng.normal(size=3)
     xi = np.concatenate([math.radians(rotation_deg) * axis / np.linalg.norm(axis), offset_m * rng.normal(size=3)])
     xi[3:] *= offset_m / np.linalg.norm(xi[3:])
-    return corrected_projection(P, PoseCorrection(xi, np.eye(6))), xi
+    return corrected_projection(P, PoseCorrection(xi, np.eye(6), np.zeros((6, 6)), np.zeros(6))), xi
 
 
 def _tool_poses(rng, count):

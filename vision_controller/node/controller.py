@@ -280,7 +280,12 @@ class VisionController:
         pair = self._pending.setdefault((image.throw_id, image.frame), {})
         if image.camera_id in pair:
             return  # that camera's image of this frame came already: the tracker has seen it
-        joints = self.feedback.joints_at(image.throw_id, image.frame) if self.planner.servo is not None else None
+        joints = None
+        if self.planner.servo is not None:
+            # The arm as it was during the exposure: the stamp less the camera's calibrated offset.
+            lens = self.planner.rig.corrections.get(image.camera_id)
+            t_exposure_s = image.t_s if lens is None else lens.exposure_time_s(image.t_s)
+            joints = self.feedback.joints_at(image.throw_id, t_exposure_s)
         pair[image.camera_id] = (image, self.planner.detect(image.camera_id, image.t_s, image.pixels(), joints=joints))
         if len(pair) == len(CAMERA_IDS):
             self._answer(image.throw_id, image.frame, pair)
@@ -384,6 +389,18 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
             finally:
                 gc.unfreeze()  # so that what the set-up made is freed at exit (ruckig's bindings check)
         log_timing(log, controller.times, controller.intake.latency_s)
+        if (servo := controller.planner.servo) is not None:
+            for cam, (images, found, taught) in servo.counts.items():
+                c = servo.correction(cam)
+                log.info(
+                    "servo %s: %d markers found in %d images, %d taught; correction %.2f deg, %.1f mm",
+                    cam,
+                    found,
+                    images,
+                    taught,
+                    c.rotation_deg,
+                    1e3 * c.translation_m,
+                )
         if (latency := controller.feedback.latency).samples:
             log.info("loop latency %.1f ms (%d reports)", 1e3 * latency.value_s, latency.samples)
         if rejected := rejections.counts():

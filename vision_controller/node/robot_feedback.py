@@ -3,6 +3,8 @@ which commands the robot passed over."""
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 
 import protocol
@@ -27,25 +29,25 @@ class RobotFeedback:
         self._followed_frame = -1  # the latest frame whose command the robot's state showed it following
         self._states: list[protocol.RobotState] = []  # this throw's, not yet folded into the latency
         self.seen: tuple[int, int] = (-1, -1)  # (throw id, frame) of the latest robot state
-        self.latest: protocol.RobotState | None = None  # that state
+        self._recent: deque[protocol.RobotState] = deque(maxlen=8)  # the latest states, in order
 
     def add(self, state: protocol.RobotState, throw_id: int | None) -> None:
         """Take a checked robot state; ``throw_id`` is the throw in progress (None: none)."""
         if (state.throw_id, state.frame) > self.seen:
             self.seen = (state.throw_id, state.frame)
-            self.latest = state
+            self._recent.append(state)
         if throw_id is None or state.throw_id >= throw_id:
             self._states.append(state)
 
-    def joints_at(self, throw_id: int, frame: int) -> tuple[np.ndarray, np.ndarray | None] | None:
-        """The arm's joints (rad) and speeds (rad/s, None if not reported) at frame ``frame`` of
-        throw ``throw_id``, if the latest state is that frame's (the world reports a frame's state
-        before its images)."""
-        state = self.latest
-        if state is None or (state.throw_id, state.frame) != (throw_id, frame):
-            return None
-        qd = None if state.qd_deg_s is None else np.deg2rad(state.qd_deg_s)
-        return np.deg2rad(state.q_deg), qd
+    def joints_at(self, throw_id: int, t_s: float) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """The arm's joints (rad) and speeds (rad/s, None if not reported) at time ``t_s`` of throw
+        ``throw_id`` (an image's exposure), interpolated between the latest states of that throw
+        (cubic Hermite with their speeds); None outside what they span."""
+        states = [s for s in self._recent if s.throw_id == throw_id]
+        for before, after in zip(states, states[1:]):
+            if before.t_s <= t_s <= after.t_s:
+                return _hermite(before, after, t_s)
+        return None
 
     def start_throw(self, throw_id: int, forget_latency: bool = False) -> None:
         """Forget the last throw's frames (with ``forget_latency`` its latency measurements too:
@@ -75,3 +77,19 @@ class RobotFeedback:
                         planner.not_carried_out(self.frame_t_s[skipped])
                 self._followed_frame = frame
         self._states = later
+
+
+def _hermite(a: protocol.RobotState, b: protocol.RobotState, t_s: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """Joints (rad) and speeds (rad/s) between states ``a`` and ``b`` at ``t_s``: a cubic through
+    both with their speeds, or a line without them."""
+    h = b.t_s - a.t_s
+    qa, qb = np.deg2rad(a.q_deg), np.deg2rad(b.q_deg)
+    if h <= 0.0:
+        return qb, None if b.qd_deg_s is None else np.deg2rad(b.qd_deg_s)
+    s = (t_s - a.t_s) / h
+    if a.qd_deg_s is None or b.qd_deg_s is None:
+        return qa + s * (qb - qa), (qb - qa) / h
+    va, vb = np.deg2rad(a.qd_deg_s) * h, np.deg2rad(b.qd_deg_s) * h
+    q = (2 * s**3 - 3 * s**2 + 1) * qa + (s**3 - 2 * s**2 + s) * va + (-2 * s**3 + 3 * s**2) * qb + (s**3 - s**2) * vb
+    dq = (6 * s**2 - 6 * s) * qa + (3 * s**2 - 4 * s + 1) * va + (-6 * s**2 + 6 * s) * qb + (3 * s**2 - 2 * s) * vb
+    return q, dq / h

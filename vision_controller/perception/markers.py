@@ -90,10 +90,15 @@ def marker_score(pixels: np.ndarray, color_rgb, dark_dn: float = 30.0, across_we
     target = _direction(color)
     norm2 = float(target @ target)
     p = pixels.astype(np.float32)
-    total = p.sum(axis=2, keepdims=True)
-    offset = (p - total / 3.0) / (total + np.float32(dark_dn))
-    along = offset @ (target / norm2)  # 1 at the colour's own chromaticity
-    across = np.linalg.norm(offset - along[..., None] * target, axis=2) / math.sqrt(norm2)
+    # Per pixel: r + g + b, the projection on the target, and |rgb|^2 (cv2.transform: one pass each).
+    sums = cv2.transform(p, np.array([[1, 1, 1], (target / norm2).tolist()], np.float32))
+    total, along = sums[..., 0], sums[..., 1]
+    square = cv2.transform(p * p, np.ones((1, 3), np.float32))
+    scale = 1.0 / (total + np.float32(dark_dn))
+    along *= scale
+    # |offset from grey|^2 = |rgb|^2 - total^2 / 3, scaled like the projection
+    offset2 = (square - total * total / np.float32(3.0)) * (scale * scale)
+    across = np.sqrt(np.maximum(offset2 / np.float32(norm2) - along * along, 0.0))
     return along - np.float32(across_weight) * across
 
 
@@ -103,6 +108,7 @@ def detect_markers(
     uv_predicted: np.ndarray,
     colors_rgb: np.ndarray,
     radius_px: np.ndarray,
+    margin_px: np.ndarray | None = None,
     config: MarkerConfig = MarkerConfig(),
 ) -> MarkerDetections:
     """Find each of N markers near where it is predicted in ``pixels``.
@@ -120,6 +126,9 @@ def detect_markers(
         Each marker's colour, 0..255.
     radius_px : array-like, shape (N,)
         Each marker's expected image radius, pixels.
+    margin_px : array-like, shape (N,), optional
+        Each window's half side beyond the radius (default: ``config.margin_px``): how far off
+        the prediction may be.
     config : MarkerConfig
 
     Returns
@@ -143,11 +152,14 @@ def detect_markers(
         )
     if not (np.all(np.isfinite(uv_predicted)) and np.all(np.isfinite(radius_px)) and np.all(radius_px > 0)):
         raise ValueError("uv_predicted and radius_px must be finite, radius_px > 0")
+    margin_px = (
+        np.full(n, config.margin_px) if margin_px is None else np.broadcast_to(np.asarray(margin_px, float), (n,))
+    )
     uv = np.full((n, 2), np.nan)
     sigma = np.full(n, np.nan)
     status = []
     for i in range(n):
-        found, s = _detect_one(pixels, uv_predicted[i], colors_rgb[i], float(radius_px[i]), config)
+        found, s = _detect_one(pixels, uv_predicted[i], colors_rgb[i], float(radius_px[i]), float(margin_px[i]), config)
         if s is MarkerStatus.FOUND:
             uv[i], sigma[i] = found
         status.append(s)
@@ -155,9 +167,9 @@ def detect_markers(
 
 
 def _detect_one(
-    pixels: np.ndarray, uv0: np.ndarray, color: np.ndarray, radius_px: float, config: MarkerConfig
+    pixels: np.ndarray, uv0: np.ndarray, color: np.ndarray, radius_px: float, margin_px: float, config: MarkerConfig
 ) -> tuple[tuple[np.ndarray, float] | None, MarkerStatus]:
-    box = search_window(uv0, radius_px + config.margin_px, pixels.shape)
+    box = search_window(uv0, radius_px + margin_px, pixels.shape)
     if box is None:
         return None, MarkerStatus.OUTSIDE
     score = marker_score(pixels[box.r0 : box.r1, box.c0 : box.c1], color, config.dark_dn, config.across_weight)
@@ -166,7 +178,7 @@ def _detect_one(
     if count <= 1:
         return None, MarkerStatus.NOT_FOUND
     weight = np.clip(score, 0.0, 1.0)
-    masses = np.array([weight[labels == k].sum() for k in range(1, count)])
+    masses = np.bincount(labels.ravel(), weights=weight.ravel(), minlength=count)[1:]
     order = np.argsort(masses)[::-1]
     best = 1 + int(order[0])
     if count > 2 and masses[order[1]] >= config.ambiguous_ratio * masses[order[0]]:

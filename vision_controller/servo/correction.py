@@ -4,7 +4,7 @@ its calibrated pose, recursive with forgetting, regularised toward none (``docs/
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -25,17 +25,23 @@ __all__ = [
 class CorrectionConfig:
     """How a camera's correction is learnt.
 
-    Each update first forgets: the information is multiplied by ``forgetting`` and the prior's
-    share ``1 - forgetting`` of it added back, centred on no correction, so what is not seen decays
-    to the prior (a knock's old estimate fades) and an axis the markers never excite stays near
-    identity. An update whose innovation is beyond ``change_gate`` (chi-square per degree of
-    freedom) ``change_after`` times in a row says the camera moved: its information falls to the
-    prior and the new place is learnt afresh.
+    The correction minimises the images' reprojection errors, each image's weight multiplied by
+    ``forgetting`` at every later update (exponential forgetting: a knock's old place fades), plus
+    a prior toward no correction that is never forgotten, so a combination the markers cannot
+    tell apart (at 5 m a small turn of the camera and a sideways shift look alike) stays where the
+    prior puts it. An update whose innovation is beyond ``change_gate`` (chi-square per degree of
+    freedom) ``change_after`` times in a row says the camera moved: what the images said is
+    dropped and its new place is learnt afresh.
     """
 
-    forgetting: float = 0.98  # per update (a frame of one camera): ~50 frames of memory
+    # Per update (an image): ~200 images, a few throws' worth of still poses, remembered; a knock
+    # is caught by the change test, not by forgetting.
+    forgetting: float = 0.995
     prior_rotation_rad: float = math.radians(1.0)
-    prior_translation_m: float = 0.02
+    # About the optical axis the markers, ~20 px across, see a turn poorly (0.1 px at their ends
+    # is 0.5 deg): held closer to none.
+    prior_roll_rad: float = math.radians(0.25)
+    prior_translation_m: float = 0.01
     # Model error on top of the detector's: the markers' mounts and the arm's kinematics (~1 mm at
     # 5 m is ~0.1 px) and the arm's motion between the state and the exposure.
     model_sigma_px: float = 0.25
@@ -47,7 +53,14 @@ class CorrectionConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.forgetting <= 1.0:
             raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting}")
-        for name in ("prior_rotation_rad", "prior_translation_m", "model_sigma_px", "gate_sigmas", "change_gate"):
+        for name in (
+            "prior_rotation_rad",
+            "prior_roll_rad",
+            "prior_translation_m",
+            "model_sigma_px",
+            "gate_sigmas",
+            "change_gate",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
@@ -57,25 +70,34 @@ class CorrectionConfig:
     @property
     def prior_information(self) -> np.ndarray:
         """(6, 6): the prior's information on (rotation vector, translation)."""
-        return np.diag([self.prior_rotation_rad**-2] * 3 + [self.prior_translation_m**-2] * 3)
+        return np.diag(
+            [self.prior_rotation_rad**-2] * 2 + [self.prior_roll_rad**-2] + [self.prior_translation_m**-2] * 3
+        )
 
 
 @dataclass(frozen=True, eq=False)
 class PoseCorrection:
     """One camera's correction: ``xi`` (6,) = (rotation vector, rad; translation, m), in the camera
     frame: the camera's true pose is ``T_camera_world_true = exp(xi) @ T_camera_world``;
-    ``information`` (6, 6) its inverse covariance; ``updates`` how many frames taught it;
-    ``surprises`` how many updates in a row said the camera moved."""
+    ``prior`` (6, 6) the prior's information, ``data_information`` (6, 6) and ``data_vector`` (6,)
+    what the (forgotten) images said, linearised (``xi`` minimises both); ``updates`` how many
+    images taught it; ``surprises`` how many updates in a row said the camera moved."""
 
     xi: np.ndarray
-    information: np.ndarray
+    prior: np.ndarray
+    data_information: np.ndarray
+    data_vector: np.ndarray
     updates: int = 0
     surprises: int = 0
 
     @classmethod
     def none(cls, config: CorrectionConfig = CorrectionConfig()) -> PoseCorrection:
-        """No correction, with the prior's information."""
-        return cls(np.zeros(6), config.prior_information)
+        """No correction: the prior alone."""
+        return cls(np.zeros(6), config.prior_information, np.zeros((6, 6)), np.zeros(6))
+
+    @property
+    def information(self) -> np.ndarray:
+        return self.prior + self.data_information
 
     @property
     def T(self) -> np.ndarray:
@@ -96,6 +118,17 @@ class PoseCorrection:
     @property
     def translation_m(self) -> float:
         return float(np.linalg.norm(self.xi[3:]))
+
+    def doubted(self, share: float = 0.1) -> PoseCorrection:
+        """What the images said kept at ``share`` of its weight: the estimate nearly stays, its
+        uncertainty (and so the search around its prediction) grows."""
+        data_information, data_vector = share * self.data_information, share * self.data_vector
+        xi = np.linalg.solve(self.prior + data_information, data_vector)
+        return replace(self, xi=xi, data_information=data_information, data_vector=data_vector)
+
+    def forgotten(self) -> PoseCorrection:
+        """What the images said dropped (the camera moved): the prior alone, from no correction."""
+        return replace(self, xi=np.zeros(6), data_information=np.zeros((6, 6)), data_vector=np.zeros(6), surprises=0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,10 +208,7 @@ def update_correction(
             f"expected p_world (N, 3), uv (N, 2), sigma_px (N,), got {p_world.shape}, {uv.shape}, {sigma_px.shape}"
         )
     K, T_camera_world = split_projection(P)
-    prior = config.prior_information
     lam = config.forgetting
-    information = lam * correction.information + (1.0 - lam) * prior
-    xi = correction.xi
     sigma = np.sqrt(np.where(np.isfinite(sigma_px), sigma_px, np.inf) ** 2 + config.model_sigma_px**2)
     seen = np.all(np.isfinite(uv), axis=1) & np.isfinite(sigma)
     p_camera = p_world @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
@@ -193,41 +223,38 @@ def update_correction(
         J = np.concatenate([-J_q @ skew(q - xi_at[3:]), J_q], axis=2)
         return r, J
 
-    r, J = residual_and_jacobian(xi)
+    c = replace(
+        correction, data_information=lam * correction.data_information, data_vector=lam * correction.data_vector
+    )
     if not seen.any():
-        return CorrectionUpdate(
-            PoseCorrection(xi, information, correction.updates, correction.surprises), seen, math.nan
-        )
+        return CorrectionUpdate(c, seen, math.nan)
+    r, J = residual_and_jacobian(c.xi)
     # The innovation against what is known, over every marker seen: one camera that moved shows
     # all its markers beyond their spread (an outlier, one).
-    nis = _nis(r[seen], J[seen], np.linalg.inv(information), sigma[seen])
-    surprises = correction.surprises + 1 if np.median(nis) > config.change_gate else 0
+    nis = _nis(r[seen], J[seen], c.covariance, sigma[seen])
+    surprises = c.surprises + 1 if np.median(nis) > config.change_gate else 0
+    c = replace(c, surprises=surprises)
     if surprises >= config.change_after:
-        information, surprises = prior.copy(), 0
+        c = c.forgotten()
+        r, J = residual_and_jacobian(c.xi)
     # Gate on the prediction's own spread: what the correction's uncertainty and the detection allow.
-    cov = np.linalg.inv(information)
-    spread = np.sqrt(np.einsum("nij,jk,nik->ni", J, cov, J) + sigma[:, None] ** 2)
+    spread = np.sqrt(np.einsum("nij,jk,nik->ni", J, c.covariance, J) + sigma[:, None] ** 2)
     with np.errstate(invalid="ignore"):
         used = seen & np.all(np.abs(r) <= np.maximum(config.gate_sigmas * spread, config.gate_floor_px), axis=1)
     if not used.any():
-        return CorrectionUpdate(
-            PoseCorrection(xi, information, correction.updates, surprises), used, float(np.median(nis))
-        )
-    # Gauss-Newton on the forgotten prior (centred where it was) plus this image, relinearised twice.
-    xi0, info0 = xi.copy(), information
-    for _ in range(2):
-        w = 1.0 / sigma[used]
-        Jw = (J[used] * w[:, None, None]).reshape(-1, 6)
-        rw = (r[used] * w[:, None]).ravel()
-        # The prior's pull: back toward identity by its own share, the rest toward the last estimate.
-        H = info0 + Jw.T @ Jw
-        g = Jw.T @ rw - info0 @ (xi - xi0) - (1.0 - lam) * prior @ xi0
-        xi = xi + np.linalg.solve(H, g)
-        r, J = residual_and_jacobian(xi)
+        return CorrectionUpdate(c, used, float(np.median(nis)))
+    # This image linearised where the estimate stands: its information and vector join the data's
+    # (an extended information filter; the estimate moves by little per image).
     w = 1.0 / sigma[used]
     Jw = (J[used] * w[:, None, None]).reshape(-1, 6)
+    rw = (r[used] * w[:, None]).ravel()
+    data_information = c.data_information + Jw.T @ Jw
+    data_vector = c.data_vector + Jw.T @ (rw + Jw @ c.xi)
+    xi = np.linalg.solve(c.prior + data_information, data_vector)
     return CorrectionUpdate(
-        PoseCorrection(xi, info0 + Jw.T @ Jw, correction.updates + 1, surprises), used, float(np.median(nis))
+        replace(c, xi=xi, data_information=data_information, data_vector=data_vector, updates=c.updates + 1),
+        used,
+        float(np.median(nis)),
     )
 
 

@@ -4,7 +4,7 @@ corrected camera, found near there, and that camera's correction learnt (``docs/
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -12,7 +12,7 @@ from vision_controller.arm.kinematics import forward
 from vision_controller.arm.model import ArmModel
 from vision_controller.cameras.extrinsics import CameraModel, project_px
 from vision_controller.cameras.rig import CameraCorrection
-from vision_controller.perception.markers import MarkerConfig, MarkerDetections, detect_markers
+from vision_controller.perception.markers import MarkerConfig, MarkerDetections, MarkerStatus, detect_markers
 from vision_controller.servo.correction import (
     CorrectionConfig,
     PoseCorrection,
@@ -53,9 +53,9 @@ class ServoConfig:
 
     markers: MarkerConfig = MarkerConfig()
     correction: CorrectionConfig = CorrectionConfig()
-    timing_sigma_s: float = 0.005
+    timing_sigma_s: float = 0.1
     window_sigmas: float = 3.0  # the window also holds this many sigmas of the correction's spread
-    max_window_px: float = 40.0
+    max_window_px: float = 25.0
     lost_after: int = 3  # frames a camera sees too few markers where predicted before it widens its search
     min_markers: int = 2  # an image with fewer found teaches nothing (a lone blob may be anything)
 
@@ -92,6 +92,8 @@ class MarkerObserver:
 
     def __post_init__(self) -> None:
         self._cameras = {cam: _CameraState(PoseCorrection.none(self.config.correction)) for cam in self.projections}
+        # By camera: images searched, markers found, images that taught the correction.
+        self.counts = {cam: [0, 0, 0] for cam in self.projections}
 
     def correction(self, camera_id: str) -> PoseCorrection:
         return self._cameras[camera_id].correction
@@ -131,16 +133,22 @@ class MarkerObserver:
             uv_predicted=uv_raw,
             colors_rgb=self.markers.colors_rgb,
             radius_px=radius_px,
-            config=replace(cfg.markers, margin_px=float(np.max(margin))),
+            margin_px=margin,
+            config=cfg.markers,
         )
         self.last[camera_id] = found
+        counts = self.counts[camera_id]
+        counts[0] += 1
+        counts[1] += int(found.found.sum())
         if found.found.sum() < cfg.min_markers:
-            state.lost += 1
-            if state.lost >= cfg.lost_after:  # too long unseen where expected: search as the prior allows
-                state.correction = PoseCorrection(state.correction.xi, cfg.correction.prior_information)
+            in_image = sum(s is not MarkerStatus.OUTSIDE for s in found.status)
+            state.lost = state.lost + 1 if in_image >= cfg.min_markers else 0
+            if state.lost >= cfg.lost_after:  # too long unseen where expected: search wider
+                state.correction = state.correction.doubted()
                 state.lost = 0
             return found
         state.lost = 0
+        counts[2] += 1
         uv = found.uv.copy()
         if lens is not None:
             uv[found.found] = np.array([lens.undistort(c) for c in uv[found.found]])
