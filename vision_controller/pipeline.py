@@ -13,6 +13,7 @@ import numpy as np
 from protocol.conventions import DecisionStatus
 from vision_controller.arm.grasp import close_time
 from vision_controller.arm.ik_selection import solve
+from vision_controller.arm.kinematics import forward
 from vision_controller.arm.model import GRIPPER, grasp_pose_world
 from vision_controller.arm.motion import CommandedMotion
 from vision_controller.cameras.rig import CameraCorrection
@@ -27,6 +28,7 @@ from vision_controller.perception.tracking import BallTracker, Tracked
 from vision_controller.planning.catch_choice import choose, committed
 from vision_controller.planning.decision import Decision
 from vision_controller.planning.interception import CandidateTable, CatchCandidate, candidate_table, still_meets
+from vision_controller.servo.gripper_pose import solve_tool_pose
 from vision_controller.servo.observer import GripperMarkerModel, MarkerObserver
 
 __all__ = ["CatchPlanner", "Detected", "StereoRig", "timed"]
@@ -79,6 +81,7 @@ class CatchPlanner:
     def __init__(self, rig: StereoRig, config: PlannerConfig = PlannerConfig()):
         self.config = config
         self.servo: MarkerObserver | None = None  # servo CLOSED, once the gripper's markers are known
+        self.servo_offsets = 0  # how many last-frame commands the gripper-to-ball offset moved
         self.rig = rig
         self._T_base_world = config.arm.T_base_world
         self.timings: dict[str, float] = {}
@@ -385,6 +388,8 @@ class CatchPlanner:
         if new_target:
             self._q_deg = np.rad2deg(choice.q)
             self._t_arrive_s = choice.t_catch_s - cfg.intercept.margin_s
+        elif self.servo is not None and (self._t_close_s is None or self._t_effect_s < self._t_close_s):
+            self._servo_offset()
         self._t_close_s = close_time(
             choice.t_catch_s,
             self._t_effect_s,
@@ -423,6 +428,43 @@ class CatchPlanner:
                 latency_s=self._latency_s,
             )
         return fields
+
+    def _servo_offset(self) -> None:
+        """The last frames, the arm still at its target: where both cameras see the gripper against
+        where the kinematics put it, in the frame the ball was seen in; a lateral offset between
+        ``offset_min_m`` and ``offset_max_m`` is commanded away (the ball and the gripper measured
+        together, what is common to both cancels)."""
+        cfg, rig, servo = self.config, self._rig, self.servo
+        views = [servo.still_view(cam) for cam in (rig.camera_a, rig.camera_b)]
+        if any(v is None for v in views) or not np.allclose(views[0][2], views[1][2], atol=1e-4):
+            return
+        q = views[0][2]
+        if not np.allclose(q, np.deg2rad(self._q_deg), atol=np.deg2rad(0.05)):
+            return  # not at the commanded target (or it moved already)
+        T_fk = cfg.arm.T_world_base @ forward(cfg.arm.geometry, q)
+        pose = solve_tool_pose(
+            projections=[rig.P_a, rig.P_b],
+            uv=[v[0] for v in views],
+            sigma_px=[v[1] for v in views],
+            positions_tool_m=servo.markers.positions_tool_m,
+            T_world_tool_guess=T_fk,
+        )
+        if pose is None:
+            return
+        z = T_fk[:3, 2]  # the approach axis: an offset along it only moves the ball along the paddles
+        e = pose.T_world_tool[:3, 3] - T_fk[:3, 3]
+        lateral = e - (e @ z) * z
+        P_lateral = np.eye(3) - np.outer(z, z)
+        sigma_m = float(np.sqrt(np.trace(P_lateral @ pose.covariance[3:, 3:] @ P_lateral)))
+        size = float(np.linalg.norm(lateral))
+        if not max(servo.config.offset_min_m, 2.0 * sigma_m) <= size <= servo.config.offset_max_m:
+            return
+        T_target = T_fk.copy()
+        T_target[:3, 3] -= lateral
+        result = solve(cfg.arm, self._T_base_world @ T_target, q)
+        if result.ok:
+            self._q_deg = np.rad2deg(result.q)
+            self.servo_offsets += 1
 
     def _applied_correction(self) -> dict:
         """Camera id -> the correction (6,) the rig in use carries (none: zeros)."""

@@ -390,6 +390,9 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
                 gc.unfreeze()  # so that what the set-up made is freed at exit (ruckig's bindings check)
         log_timing(log, controller.times, controller.intake.latency_s)
         if (servo := controller.planner.servo) is not None:
+            log.info(
+                "servo: %d last-frame commands moved by the gripper's measured offset", controller.planner.servo_offsets
+            )
             for cam, (images, found, taught) in servo.counts.items():
                 c = servo.correction(cam)
                 log.info(

@@ -58,9 +58,14 @@ class ServoConfig:
     max_window_px: float = 25.0
     lost_after: int = 3  # frames a camera sees too few markers where predicted before it widens its search
     min_markers: int = 2  # an image with fewer found teaches nothing (a lone blob may be anything)
+    # The last frames: the arm still (every joint slower than this) is measured against the ball
+    # directly, and a lateral offset of the TCP in between these is commanded away.
+    still_deg_s: float = 0.5
+    offset_min_m: float = 0.003
+    offset_max_m: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in ("timing_sigma_s", "window_sigmas", "max_window_px"):
+        for name in ("timing_sigma_s", "window_sigmas", "max_window_px", "still_deg_s", "offset_min_m", "offset_max_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value}")
@@ -94,6 +99,13 @@ class MarkerObserver:
         self._cameras = {cam: _CameraState(PoseCorrection.none(self.config.correction)) for cam in self.projections}
         # By camera: images searched, markers found, images that taught the correction.
         self.counts = {cam: [0, 0, 0] for cam in self.projections}
+        # By camera, its last image taken with the arm still: (uv undistorted, sigma_px, q_rad).
+        self._still: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def still_view(self, camera_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Camera ``camera_id``'s last image if the arm stood still in it: the markers' undistorted
+        pixels (N, 2) (NaN: not found), their sigma_px (N,), and the joints (rad); None otherwise."""
+        return self._still.get(camera_id)
 
     def correction(self, camera_id: str) -> PoseCorrection:
         return self._cameras[camera_id].correction
@@ -110,6 +122,7 @@ class MarkerObserver:
         marker is in front of the camera."""
         cfg = self.config
         state = self._cameras[camera_id]
+        self._still.pop(camera_id, None)
         T_world_tool = self.arm.T_world_base @ forward(self.arm.geometry, q_rad)
         p_world = marker_points(T_world_tool, self.markers.positions_tool_m)
         P = self.projections[camera_id]
@@ -161,6 +174,8 @@ class MarkerObserver:
             )
             speed_px_s = np.linalg.norm(project_points(K @ T_camera[:3], later) - uv_ideal, axis=1) / dt
             sigma = np.hypot(sigma, speed_px_s * cfg.timing_sigma_s)
+            if np.max(np.abs(qd_rad_s)) < np.deg2rad(cfg.still_deg_s):
+                self._still[camera_id] = (uv, sigma, np.array(q_rad, dtype=float))
         state.correction = update_correction(
             state.correction, P=P, p_world=p_world, uv=uv, sigma_px=sigma, config=cfg.correction
         ).correction
