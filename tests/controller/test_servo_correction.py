@@ -103,8 +103,9 @@ def _run(rng, true_cams, cal_cams, throws, frames_per_throw=12, config=Correctio
             p = marker_points(T, MARKERS_TOOL_M)
             for cam in cal_cams:
                 uv = project_points(true_cams[cam], p) + rng.normal(scale=0.2, size=(4, 2))
+                K, T = split_projection(cal_cams[cam])
                 corrections[cam] = update_correction(
-                    corrections[cam], P=cal_cams[cam], p_world=p, uv=uv, sigma_px=np.full(4, 0.2), config=config
+                    corrections[cam], K=K, T_camera_world=T, p_world=p, uv=uv, sigma_px=np.full(4, 0.2), config=config
                 ).correction
         history.append(dict(corrections))
     return corrections, history
@@ -165,13 +166,23 @@ def test_knock_after_learning_is_relearned():
 def test_correction_refusals():
     with pytest.raises(ValueError, match="forgetting"):
         CorrectionConfig(forgetting=1.5)
-    P = _cameras()["cam2"]
+    K, T = split_projection(_cameras()["cam2"])
     with pytest.raises(ValueError, match="expected p_world"):
         update_correction(
-            PoseCorrection.none(), P=P, p_world=np.zeros((2, 3)), uv=np.zeros((3, 2)), sigma_px=np.ones(3)
+            PoseCorrection.none(),
+            K=K,
+            T_camera_world=T,
+            p_world=np.zeros((2, 3)),
+            uv=np.zeros((3, 2)),
+            sigma_px=np.ones(3),
         )
     # nothing seen: forgets, learns nothing
     up = update_correction(
-        PoseCorrection.none(), P=P, p_world=np.zeros((1, 3)) + [-3, 0, 1], uv=np.full((1, 2), np.nan), sigma_px=[0.2]
+        PoseCorrection.none(),
+        K=K,
+        T_camera_world=T,
+        p_world=np.zeros((1, 3)) + [-3, 0, 1],
+        uv=np.full((1, 2), np.nan),
+        sigma_px=[0.2],
     )
     assert not up.used.any() and math.isnan(up.nis) and np.all(up.correction.xi == 0)

@@ -190,8 +190,10 @@ def _detect_one(
     # The blob and its 1 px rim, where the marker covers pixels partly: their scores over the
     # surroundings' (a tinted room scores a little) are the coverage.
     blob = cv2.dilate((labels == best).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    ground = float(np.median(score[~blob])) if (~blob).any() else 0.0
-    ground = min(max(ground, 0.0), 0.5 * config.min_score)
+    # (the mean of the rest, each clipped below the threshold: a cheap robust level)
+    rest = ~blob
+    ground = float(np.clip(score[rest], 0.0, config.min_score).mean()) if rest.any() else 0.0
+    ground = min(ground, 0.5 * config.min_score)
     w_blob = np.where(blob, np.clip((score - ground) / (1.0 - ground), 0.0, 1.0), 0.0)
     mass = float(w_blob.sum())
     fill = mass / (math.pi * radius_px**2)

@@ -167,7 +167,8 @@ def corrected_projection(P: np.ndarray, correction: PoseCorrection) -> np.ndarra
 def update_correction(
     correction: PoseCorrection,
     *,
-    P: np.ndarray,
+    K: np.ndarray,
+    T_camera_world: np.ndarray,
     p_world: np.ndarray,
     uv: np.ndarray,
     sigma_px: np.ndarray,
@@ -179,8 +180,10 @@ def update_correction(
     ----------
     correction : PoseCorrection
         What was learnt so far.
-    P : array-like, shape (3, 4)
-        The camera as calibrated (to undistorted pixels), uncorrected.
+    K : array-like, shape (3, 3)
+        The camera's intrinsics (to undistorted pixels).
+    T_camera_world : array-like, shape (4, 4)
+        The camera's pose as calibrated, uncorrected (``split_projection`` of its ``P``).
     p_world : array-like, shape (N, 3)
         The markers where the kinematics put them.
     uv : array-like, shape (N, 2)
@@ -207,7 +210,7 @@ def update_correction(
         raise ValueError(
             f"expected p_world (N, 3), uv (N, 2), sigma_px (N,), got {p_world.shape}, {uv.shape}, {sigma_px.shape}"
         )
-    K, T_camera_world = split_projection(P)
+    K, T_camera_world = np.asarray(K, dtype=float), np.asarray(T_camera_world, dtype=float)
     lam = config.forgetting
     sigma = np.sqrt(np.where(np.isfinite(sigma_px), sigma_px, np.inf) ** 2 + config.model_sigma_px**2)
     seen = np.all(np.isfinite(uv), axis=1) & np.isfinite(sigma)
@@ -231,14 +234,16 @@ def update_correction(
     r, J = residual_and_jacobian(c.xi)
     # The innovation against what is known, over every marker seen: one camera that moved shows
     # all its markers beyond their spread (an outlier, one).
-    nis = _nis(r[seen], J[seen], c.covariance, sigma[seen])
+    cov = c.covariance
+    nis = _nis(r[seen], J[seen], cov, sigma[seen])
     surprises = c.surprises + 1 if np.median(nis) > config.change_gate else 0
     c = replace(c, surprises=surprises)
     if surprises >= config.change_after:
         c = c.forgotten()
         r, J = residual_and_jacobian(c.xi)
+        cov = c.covariance
     # Gate on the prediction's own spread: what the correction's uncertainty and the detection allow.
-    spread = np.sqrt(np.einsum("nij,jk,nik->ni", J, c.covariance, J) + sigma[:, None] ** 2)
+    spread = np.sqrt(np.einsum("nij,jk,nik->ni", J, cov, J) + sigma[:, None] ** 2)
     with np.errstate(invalid="ignore"):
         used = seen & np.all(np.abs(r) <= np.maximum(config.gate_sigmas * spread, config.gate_floor_px), axis=1)
     if not used.any():

@@ -11,6 +11,7 @@ import numpy as np
 from vision_controller.arm.kinematics import forward
 from vision_controller.arm.model import ArmModel
 from vision_controller.cameras.extrinsics import CameraModel, project_px
+from vision_controller.cameras.intrinsics import undistort_px
 from vision_controller.cameras.rig import CameraCorrection
 from vision_controller.perception.markers import MarkerConfig, MarkerDetections, MarkerStatus, detect_markers
 from vision_controller.servo.correction import (
@@ -54,6 +55,8 @@ class ServoConfig:
     markers: MarkerConfig = MarkerConfig()
     correction: CorrectionConfig = CorrectionConfig()
     timing_sigma_s: float = 0.1
+    # Faster than this (any joint) the arm's timing error outweighs a marker image: not searched.
+    moving_deg_s: float = 5.0
     window_sigmas: float = 3.0  # the window also holds this many sigmas of the correction's spread
     max_window_px: float = 25.0
     lost_after: int = 3  # frames a camera sees too few markers where predicted before it widens its search
@@ -65,7 +68,15 @@ class ServoConfig:
     offset_max_m: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in ("timing_sigma_s", "window_sigmas", "max_window_px", "still_deg_s", "offset_min_m", "offset_max_m"):
+        for name in (
+            "timing_sigma_s",
+            "moving_deg_s",
+            "window_sigmas",
+            "max_window_px",
+            "still_deg_s",
+            "offset_min_m",
+            "offset_max_m",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value}")
@@ -97,6 +108,7 @@ class MarkerObserver:
 
     def __post_init__(self) -> None:
         self._cameras = {cam: _CameraState(PoseCorrection.none(self.config.correction)) for cam in self.projections}
+        self._split = {cam: split_projection(P) for cam, P in self.projections.items()}  # K, T_camera_world
         # By camera: images searched, markers found, images that taught the correction.
         self.counts = {cam: [0, 0, 0] for cam in self.projections}
         # By camera, its last image taken with the arm still: (uv undistorted, sigma_px, q_rad).
@@ -118,15 +130,16 @@ class MarkerObserver:
         self, camera_id: str, pixels: np.ndarray, *, q_rad: np.ndarray, qd_rad_s: np.ndarray | None
     ) -> MarkerDetections | None:
         """Search camera ``camera_id``'s image ``pixels`` for the markers of the arm at joints
-        ``q_rad`` (moving at ``qd_rad_s``, if known) and learn from what it finds; None when no
-        marker is in front of the camera."""
+        ``q_rad`` (moving at ``qd_rad_s``, if known) and learn from what it finds; None when the
+        arm moves too fast to teach anything, or a marker is behind the camera."""
         cfg = self.config
         state = self._cameras[camera_id]
         self._still.pop(camera_id, None)
+        if qd_rad_s is not None and np.max(np.abs(qd_rad_s)) > np.deg2rad(cfg.moving_deg_s):
+            return None
         T_world_tool = self.arm.T_world_base @ forward(self.arm.geometry, q_rad)
         p_world = marker_points(T_world_tool, self.markers.positions_tool_m)
-        P = self.projections[camera_id]
-        K, T_camera_world = split_projection(P)
+        K, T_camera_world = self._split[camera_id]
         T_camera = state.correction.T @ T_camera_world
         depth = p_world @ T_camera[2, :3] + T_camera[2, 3]
         if np.any(depth <= 0.0):
@@ -138,7 +151,7 @@ class MarkerObserver:
         )
         # The window holds what the correction's uncertainty allows (a knock not yet learnt: wide).
         J = _pose_jacobian(K, p_world, T_camera)
-        spread = np.sqrt(np.max(np.linalg.eigvalsh(J @ state.correction.covariance @ np.swapaxes(J, 1, 2)), axis=1))
+        spread = np.sqrt(np.einsum("nij,jk,nik->n", J, state.correction.covariance, J))  # >= the largest axis
         margin = np.minimum(cfg.markers.margin_px + cfg.window_sigmas * spread, cfg.max_window_px)
         radius_px = K[0, 0] * self.markers.radius_m / depth
         found = detect_markers(
@@ -164,9 +177,9 @@ class MarkerObserver:
         counts[2] += 1
         uv = found.uv.copy()
         if lens is not None:
-            uv[found.found] = np.array([lens.undistort(c) for c in uv[found.found]])
+            uv[found.found] = undistort_px(uv[found.found], lens.K, lens.dist)
         sigma = found.sigma_px.copy()
-        if qd_rad_s is not None and cfg.timing_sigma_s > 0.0:
+        if qd_rad_s is not None and cfg.timing_sigma_s > 0.0 and np.any(qd_rad_s):
             # The arm's motion over the timing's uncertainty: moving frames count less than still ones.
             dt = 0.01
             later = marker_points(
@@ -177,7 +190,13 @@ class MarkerObserver:
             if np.max(np.abs(qd_rad_s)) < np.deg2rad(cfg.still_deg_s):
                 self._still[camera_id] = (uv, sigma, np.array(q_rad, dtype=float))
         state.correction = update_correction(
-            state.correction, P=P, p_world=p_world, uv=uv, sigma_px=sigma, config=cfg.correction
+            state.correction,
+            K=K,
+            T_camera_world=T_camera_world,
+            p_world=p_world,
+            uv=uv,
+            sigma_px=sigma,
+            config=cfg.correction,
         ).correction
         return found
 
