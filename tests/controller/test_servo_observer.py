@@ -1,0 +1,102 @@
+"""The servo loop's eyes on synthetic frames: markers drawn where a knocked camera sees the arm are
+found near the calibrated camera's prediction, and the knock is learnt; the robot's joints at an
+exposure between two reports; closed needs the intercept planner."""
+
+import numpy as np
+import pytest
+
+import protocol
+from protocol.conventions import Profile, projection
+from vision_controller.arm.kinematics import forward
+from vision_controller.arm.model import ArmModel
+from vision_controller.config import REAL_CELL_READY_Q_DEG, PlannerConfig, Servo, pipeline_for
+from vision_controller.node.robot_feedback import RobotFeedback
+from vision_controller.servo.correction import PoseCorrection, corrected_projection
+from vision_controller.servo.gripper_pose import marker_points, project_points
+from vision_controller.servo.observer import GripperMarkerModel, MarkerObserver
+from world_server.cell.layout import CAMERA_IDS, CAMERA_K, T_WORLD_CAMERA
+
+MARKERS = GripperMarkerModel(
+    colors_rgb=np.array([[255, 0, 48], [0, 64, 255], [255, 0, 255], [120, 0, 255]]),
+    positions_tool_m=np.array([[-0.085, 0, -0.055], [0.085, 0, -0.055], [0, 0.12, -0.055], [0, -0.12, -0.055]]),
+    radius_m=0.025,
+)
+
+
+def _draw(rng, P, fx, p_world, radius_m):
+    """A grey noisy frame with each marker a disc (supersampled 4x) where ``P`` sees it."""
+    image = np.full((240, 320, 3), 120.0) + 3.0 * rng.standard_normal((240, 320, 3))
+    uv = project_points(P, p_world)
+    depth = p_world @ P[2, :3] + P[2, 3]
+    sub = (np.arange(4) + 0.5) / 4 - 0.5
+    for (u, v), z, c in zip(uv, depth, MARKERS.colors_rgb):
+        r = fx * radius_m / z  # P's third row is a unit vector: z is the depth
+        u0, v0 = int(u) - 6, int(v) - 6
+        uu = (u0 + np.arange(13)[:, None] + sub).ravel()
+        vv = (v0 + np.arange(13)[:, None] + sub).ravel()
+        inside = (uu[None, :] - u) ** 2 + (vv[:, None] - v) ** 2 <= r**2
+        cover = inside.reshape(13, 4, 13, 4).mean(axis=(1, 3))[..., None]
+        region = image[v0 : v0 + 13, u0 : u0 + 13]
+        region[:] = region * (1 - cover) + cover * c
+    return np.clip(np.round(image), 0, 255).astype(np.uint8)
+
+
+def test_a_knocked_camera_is_learnt_from_rendered_markers():
+    rng = np.random.default_rng(2024)
+    arm = ArmModel()
+    P = {cam: projection(CAMERA_K[cam], T_WORLD_CAMERA[cam]) for cam in CAMERA_IDS}
+    knock = PoseCorrection(
+        np.array([0.004, -0.006, 0.001, 0.005, -0.004, 0.003]), np.eye(6), np.zeros((6, 6)), np.zeros(6)
+    )
+    true = {"cam2": P["cam2"], "cam3": corrected_projection(P["cam3"], knock)}
+    observer = MarkerObserver(MARKERS, arm, P)
+    ready = np.deg2rad(REAL_CELL_READY_Q_DEG)
+    for _ in range(40):  # still poses around the ready pose
+        q = ready + rng.normal(scale=np.deg2rad(4.0), size=6)
+        p = marker_points(arm.T_world_base @ forward(arm.geometry, q), MARKERS.positions_tool_m)
+        for cam in CAMERA_IDS:
+            observer.observe(
+                cam, _draw(rng, true[cam], CAMERA_K[cam][0, 0], p, MARKERS.radius_m), q_rad=q, qd_rad_s=np.zeros(6)
+            )
+    assert observer.counts["cam3"][2] > 30  # most images taught
+    # the corrected camera predicts the knocked one's image of the catch region within a few tenths of a pixel
+    pts = rng.uniform([-3.3, -0.4, 0.5], [-2.7, 0.3, 1.1], size=(100, 3))
+    shift = project_points(observer.corrected("cam3"), pts) - project_points(true["cam3"], pts)
+    before = project_points(P["cam3"], pts) - project_points(true["cam3"], pts)
+    assert np.abs(before).max() > 3.0
+    assert np.sqrt(np.mean(shift**2)) < 0.3
+    assert observer.correction("cam2").rotation_deg < 0.1
+    # a fast arm is not searched
+    assert observer.observe("cam2", np.zeros((240, 320, 3), np.uint8), q_rad=ready, qd_rad_s=np.full(6, 1.0)) is None
+
+
+def _state(frame, q_deg, qd_deg_s):
+    return protocol.RobotState(
+        throw_id=3,
+        frame=frame,
+        t_s=frame / 30.0,
+        q_deg=np.asarray(q_deg, float),
+        T_world_tool=np.eye(4),
+        qd_deg_s=np.asarray(qd_deg_s, float),
+    )
+
+
+def test_joints_at_an_exposure_between_reports():
+    feedback = RobotFeedback(0.06)
+    # a joint moving at constant acceleration: the cubic through both reports with their speeds is exact
+    a = 90.0
+    for frame in range(4):
+        t = frame / 30.0
+        feedback.add(_state(frame, np.full(6, 0.5 * a * t**2), np.full(6, a * t)), 3)
+    t = 1.4 / 30.0
+    q, qd = feedback.joints_at(3, t)
+    assert np.allclose(np.rad2deg(q), 0.5 * a * t**2, atol=1e-9)
+    assert np.allclose(np.rad2deg(qd), a * t, atol=1e-9)
+    assert feedback.joints_at(3, 5.0) is None  # beyond the reports
+    assert feedback.joints_at(4, t) is None  # another throw's
+
+
+def test_closed_needs_the_intercept_planner():
+    with pytest.raises(ValueError, match="servo closed needs planner intercept"):
+        PlannerConfig(servo=Servo.CLOSED)
+    assert pipeline_for(Profile.REAL).servo is Servo.OPEN
