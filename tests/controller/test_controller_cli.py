@@ -35,6 +35,7 @@ from vision_controller.node.controller_info import controller_info
         (["--estimator", "drag", "--planner", "intercept", "--latency-ms", "-5"], "latency must be in [0, 1000] ms"),
         (["--latency-ms", "nan"], "latency must be in [0, 1000] ms, got nan ms"),
         (["--latency-ms", "1500"], "latency must be in [0, 1000] ms, got 1500 ms"),
+        (["--profile", "thesis", "--servo", "closed"], "servo closed needs planner intercept"),
     ],
 )
 def test_bad_catcher_options_are_one_line_errors(argv, message, capsys):

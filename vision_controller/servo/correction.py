@@ -34,17 +34,20 @@ class CorrectionConfig:
     dropped and its new place is learnt afresh.
     """
 
-    # Per update (an image): ~200 images, a few throws' worth of still poses, remembered; a knock
-    # is caught by the change test, not by forgetting.
-    forgetting: float = 0.995
+    # Per update (an image): ~50 images remembered. The markers' own errors (their mounts, the
+    # detector's bias on a 3 px ball) repeat from image to image at the same pose, so more images
+    # would only make a bias look certain; a knock is caught by the change test, not by forgetting.
+    forgetting: float = 0.98
     prior_rotation_rad: float = math.radians(1.0)
     # About the optical axis the markers, ~20 px across, see a turn poorly (0.1 px at their ends
-    # is 0.5 deg): held closer to none.
-    prior_roll_rad: float = math.radians(0.25)
-    prior_translation_m: float = 0.01
+    # is 0.5 deg): held close to none.
+    prior_roll_rad: float = math.radians(0.1)
+    # At 5 m a shift of the camera looks like a turn of it: the turn explains it (a knock mostly
+    # turns a camera about its mount), and the shift stays near none.
+    prior_translation_m: float = 0.003
     # Model error on top of the detector's: the markers' mounts and the arm's kinematics (~1 mm at
-    # 5 m is ~0.1 px) and the arm's motion between the state and the exposure.
-    model_sigma_px: float = 0.25
+    # 5 m is ~0.1 px) and the detector's bias (~0.2 px on some markers).
+    model_sigma_px: float = 0.5
     gate_sigmas: float = 5.0  # a marker this far off its prediction is not used
     gate_floor_px: float = 3.0
     change_gate: float = 9.0
