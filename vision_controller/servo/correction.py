@@ -122,13 +122,6 @@ class PoseCorrection:
     def translation_m(self) -> float:
         return float(np.linalg.norm(self.xi[3:]))
 
-    def doubted(self, share: float = 0.1) -> PoseCorrection:
-        """What the images said kept at ``share`` of its weight: the estimate nearly stays, its
-        uncertainty (and so the search around its prediction) grows."""
-        data_information, data_vector = share * self.data_information, share * self.data_vector
-        xi = np.linalg.solve(self.prior + data_information, data_vector)
-        return replace(self, xi=xi, data_information=data_information, data_vector=data_vector)
-
     def forgotten(self) -> PoseCorrection:
         """What the images said dropped (the camera moved): the prior alone, from no correction."""
         return replace(self, xi=np.zeros(6), data_information=np.zeros((6, 6)), data_vector=np.zeros(6), surprises=0)

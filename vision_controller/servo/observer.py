@@ -169,8 +169,10 @@ class MarkerObserver:
         if found.found.sum() < cfg.min_markers:
             in_image = sum(s is not MarkerStatus.OUTSIDE for s in found.status)
             state.lost = state.lost + 1 if in_image >= cfg.min_markers else 0
-            if state.lost >= cfg.lost_after:  # too long unseen where expected: search wider
-                state.correction = state.correction.doubted()
+            if state.lost >= cfg.lost_after:
+                # Too long unseen where expected: the camera moved beyond the search (a knock the
+                # change test cannot see); learn afresh, searching as wide as the prior allows.
+                state.correction = state.correction.forgotten()
                 state.lost = 0
             return found
         state.lost = 0
