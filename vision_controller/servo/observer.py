@@ -89,6 +89,7 @@ class ServoConfig:
 class _CameraState:
     correction: PoseCorrection
     lost: int = 0
+    taught_q: np.ndarray | None = None  # the joints of the last image that taught it
 
 
 @dataclass
@@ -137,6 +138,9 @@ class MarkerObserver:
         self._still.pop(camera_id, None)
         if qd_rad_s is not None and np.max(np.abs(qd_rad_s)) > np.deg2rad(cfg.moving_deg_s):
             return None
+        settled = state.correction.surprises == 0 and state.lost == 0
+        if settled and state.taught_q is not None and np.allclose(q_rad, state.taught_q, rtol=0.0, atol=1e-5):
+            return None  # the pose it just learnt from, unsurprised: the same image again teaches nothing new
         T_world_tool = self.arm.T_world_base @ forward(self.arm.geometry, q_rad)
         p_world = marker_points(T_world_tool, self.markers.positions_tool_m)
         K, T_camera_world = self._split[camera_id]
@@ -191,6 +195,7 @@ class MarkerObserver:
             sigma = np.hypot(sigma, speed_px_s * cfg.timing_sigma_s)
             if np.max(np.abs(qd_rad_s)) < np.deg2rad(cfg.still_deg_s):
                 self._still[camera_id] = (uv, sigma, np.array(q_rad, dtype=float))
+        state.taught_q = np.array(q_rad, dtype=float)
         state.correction = update_correction(
             state.correction,
             K=K,
