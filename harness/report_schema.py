@@ -49,6 +49,15 @@ class Prediction(_Object):
     t_P_error_s: float | None
 
 
+class ServoCorrection(_Object):
+    """One camera's correction: ``xi`` rotation vector (rad) then translation (m) in its calibrated
+    frame, and their sizes."""
+
+    xi: list[float]
+    rotation_deg: float
+    translation_m: float
+
+
 class Throw(_Object):
     throw_id: int
     params: Params
@@ -79,6 +88,8 @@ class Throw(_Object):
     # A disturbance on: the throw's true camera poses (by camera, 4x4 rows) and base offset.
     true_T_world_camera: dict[str, list[list[float]]] | None = None
     true_base_offset_m: XYZ | None = None
+    # A closed servo loop: by camera, the correction of its calibrated pose the throw's rays used.
+    servo_correction: dict[str, ServoCorrection] | None = None
 
 
 class Stats95(_Object):

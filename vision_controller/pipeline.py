@@ -13,11 +13,12 @@ import numpy as np
 from protocol.conventions import DecisionStatus
 from vision_controller.arm.grasp import close_time
 from vision_controller.arm.ik_selection import solve
+from vision_controller.arm.kinematics import forward
 from vision_controller.arm.model import GRIPPER, grasp_pose_world
 from vision_controller.arm.motion import CommandedMotion
 from vision_controller.cameras.rig import CameraCorrection
 from vision_controller.cameras.triangulation import StereoPair
-from vision_controller.config import Detector, Estimator, Planner, PlannerConfig
+from vision_controller.config import Detector, Estimator, Planner, PlannerConfig, Servo
 from vision_controller.estimation.drag_fit import DragEstimate, DragPrior, identify_with_drag
 from vision_controller.estimation.flight import crossing_times
 from vision_controller.estimation.prediction import Crossing, predict_crossing
@@ -27,6 +28,8 @@ from vision_controller.perception.tracking import BallTracker, Tracked
 from vision_controller.planning.catch_choice import choose, committed
 from vision_controller.planning.decision import Decision
 from vision_controller.planning.interception import CandidateTable, CatchCandidate, candidate_table, still_meets
+from vision_controller.servo.gripper_pose import solve_tool_pose
+from vision_controller.servo.observer import GripperMarkerModel, MarkerObserver
 
 __all__ = ["CatchPlanner", "Detected", "StereoRig", "timed"]
 
@@ -76,8 +79,10 @@ class CatchPlanner:
     """Per-throw state: the samples so far and the last command."""
 
     def __init__(self, rig: StereoRig, config: PlannerConfig = PlannerConfig()):
-        self.rig = rig
         self.config = config
+        self.servo: MarkerObserver | None = None  # servo CLOSED, once the gripper's markers are known
+        self.servo_offsets = 0  # how many last-frame commands the gripper-to-ball offset moved
+        self.rig = rig
         self._T_base_world = config.arm.T_base_world
         self.timings: dict[str, float] = {}
         # The drag prior outlives throws: each finished throw teaches it the cell's k.
@@ -119,6 +124,39 @@ class CatchPlanner:
     def samples(self) -> int:
         return len(self._t)
 
+    @property
+    def rig(self) -> StereoRig:
+        """The rig the ball is seen through: the calibrated one, with servo CLOSED each camera as
+        corrected when this throw's first observation came."""
+        return self._rig
+
+    @rig.setter
+    def rig(self, rig: StereoRig) -> None:
+        self._rig = self._calibrated_rig = rig
+        if self.servo is not None:  # other cameras: what was learnt of the old ones does not hold
+            self.set_markers(self.servo.markers)
+
+    def set_markers(self, markers: GripperMarkerModel) -> None:
+        """The gripper's markers by their drawing: with servo CLOSED they are looked for from now on."""
+        if self.config.servo is not Servo.CLOSED:
+            return
+        rig = self._calibrated_rig
+        self.servo = MarkerObserver(
+            markers,
+            self.config.arm,
+            {rig.camera_a: rig.P_a, rig.camera_b: rig.P_b},
+            dict(rig.corrections),
+            self.config.servo_loop,
+        )
+
+    def _servo_rig(self) -> StereoRig:
+        """The calibrated rig with each camera as corrected so far (their corrections noted)."""
+        rig = self._calibrated_rig
+        cams = (rig.camera_a, rig.camera_b)
+        self._rig_xi = {cam: self.servo.correction(cam).xi.copy() for cam in cams}
+        a, b = (self.servo.corrected(cam) for cam in cams)
+        return StereoRig(rig.camera_a, rig.camera_b, a, b, rig.corrections)
+
     def step(self, t_s: float, pixels: dict[str, np.ndarray | None], *, latency_s: float | None = None) -> Decision:
         """Take one frame pair (camera id -> (h, w, 3) uint8 RGB or None if lost) captured at ``t_s``.
 
@@ -132,12 +170,25 @@ class CatchPlanner:
                 found[cam] = self.detect(cam, t_s, image)
         return self.step_found(t_s, found, latency_s=latency_s)
 
-    def detect(self, camera_id: str, t_s: float, pixels: np.ndarray) -> Detected:
+    def detect(
+        self,
+        camera_id: str,
+        t_s: float,
+        pixels: np.ndarray,
+        *,
+        joints: tuple[np.ndarray, np.ndarray | None] | None = None,
+    ) -> Detected:
         """One camera's image of the frame pair captured at ``t_s``, searched as it comes (a
-        camera's images in the order of their frames): ``step_found`` takes the pair's."""
+        camera's images in the order of their frames): ``step_found`` takes the pair's.
+
+        ``joints``: the arm's joints (rad) and their speeds (rad/s, or None) when the image was
+        taken, as the robot reported them; with servo CLOSED the gripper's markers are looked for.
+        """
         timings: dict[str, float] = {}
         with timed(timings, "segmentation"):
             tracked = self._tracker.detect(camera_id, t_s, pixels)
+            if self.servo is not None and joints is not None:
+                self.servo.observe(camera_id, pixels, q_rad=joints[0], qd_rad_s=joints[1])
         uv = None if tracked.detection is None else tracked.detection.uv
         correction = self.rig.corrections.get(camera_id)
         if correction is None:
@@ -184,7 +235,11 @@ class CatchPlanner:
     ) -> Decision:
         """``uv``: the centroids in the images (the decision's); ``seen``: camera id -> (exposure
         time, centroid undistorted) for the math, by default ``(t_s, uv)``."""
-        cfg, rig = self.config, self.rig
+        cfg = self.config
+        if self.servo is not None and not self._observations:
+            # Before the ball's first ray the rig may follow the corrections; after, the throw keeps it.
+            self._rig = self._servo_rig()
+        rig = self.rig
         if seen is None:
             seen = {cam: (t_s, c) for cam, c in uv.items()}
         for cam, P in ((rig.camera_a, rig.P_a), (rig.camera_b, rig.P_b)):
@@ -333,6 +388,8 @@ class CatchPlanner:
         if new_target:
             self._q_deg = np.rad2deg(choice.q)
             self._t_arrive_s = choice.t_catch_s - cfg.intercept.margin_s
+        elif self.servo is not None and (self._t_close_s is None or self._t_effect_s < self._t_close_s):
+            self._servo_offset()
         self._t_close_s = close_time(
             choice.t_catch_s,
             self._t_effect_s,
@@ -356,10 +413,13 @@ class CatchPlanner:
         )
 
     def _intercept_fields(self) -> dict:
-        """The Decision fields of the drag estimator and the intercept planner, as last decided."""
+        """The Decision fields of the drag estimator, the intercept planner and the servo loop, as
+        last decided."""
         if self.config.estimator is not Estimator.DRAG:
             return {}
         fields = {"drag_k_per_m": None if self._drag is None else self._drag.k_per_m}
+        if self.servo is not None:
+            fields["servo_correction"] = self._applied_correction()
         if self.config.planner is Planner.INTERCEPT:
             fields.update(
                 t_arrive_s=self._t_arrive_s,
@@ -368,6 +428,50 @@ class CatchPlanner:
                 latency_s=self._latency_s,
             )
         return fields
+
+    def _servo_offset(self) -> None:
+        """The last frames, the arm still at its target: where both cameras see the gripper against
+        where the kinematics put it, in the frame the ball was seen in; a lateral offset between
+        ``offset_min_m`` and ``offset_max_m`` is commanded away (the ball and the gripper measured
+        together, what is common to both cancels)."""
+        cfg, rig, servo = self.config, self._rig, self.servo
+        views = [servo.still_view(cam) for cam in (rig.camera_a, rig.camera_b)]
+        if any(v is None for v in views) or not np.allclose(views[0][2], views[1][2], atol=1e-4):
+            return
+        q = views[0][2]
+        if not np.allclose(q, np.deg2rad(self._q_deg), atol=np.deg2rad(0.05)):
+            return  # not at the commanded target (or it moved already)
+        T_fk = cfg.arm.T_world_base @ forward(cfg.arm.geometry, q)
+        pose = solve_tool_pose(
+            projections=[rig.P_a, rig.P_b],
+            uv=[v[0] for v in views],
+            sigma_px=[v[1] for v in views],
+            positions_tool_m=servo.markers.positions_tool_m,
+            T_world_tool_guess=T_fk,
+        )
+        if pose is None:
+            return
+        z = T_fk[:3, 2]  # the approach axis: an offset along it only moves the ball along the paddles
+        e = pose.T_world_tool[:3, 3] - T_fk[:3, 3]
+        lateral = e - (e @ z) * z
+        P_lateral = np.eye(3) - np.outer(z, z)
+        sigma_m = float(np.sqrt(np.trace(P_lateral @ pose.covariance[3:, 3:] @ P_lateral)))
+        size = float(np.linalg.norm(lateral))
+        if not max(servo.config.offset_min_m, 2.0 * sigma_m) <= size <= servo.config.offset_max_m:
+            return
+        T_target = T_fk.copy()
+        T_target[:3, 3] -= lateral
+        result = solve(cfg.arm, self._T_base_world @ T_target, q)
+        if result.ok:
+            self._q_deg = np.rad2deg(result.q)
+            self.servo_offsets += 1
+
+    def _applied_correction(self) -> dict:
+        """Camera id -> the correction (6,) the rig in use carries (none: zeros)."""
+        rig = self._rig
+        if rig is self._calibrated_rig:
+            return {cam: np.zeros(6) for cam in (rig.camera_a, rig.camera_b)}
+        return dict(self._rig_xi)
 
     def _keep(
         self,

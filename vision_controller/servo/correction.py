@@ -1,0 +1,265 @@
+"""Where each camera really is, learnt online from the gripper's markers: a small rigid correction of
+its calibrated pose, recursive with forgetting, regularised toward none (``docs/servo.md``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from vision_controller.servo.gripper_pose import project_points, projection_jacobian, rotation, skew
+
+__all__ = [
+    "CorrectionConfig",
+    "CorrectionUpdate",
+    "PoseCorrection",
+    "corrected_projection",
+    "split_projection",
+    "update_correction",
+]
+
+
+@dataclass(frozen=True)
+class CorrectionConfig:
+    """How a camera's correction is learnt.
+
+    The correction minimises the images' reprojection errors, each image's weight multiplied by
+    ``forgetting`` at every later update (exponential forgetting: a knock's old place fades), plus
+    a prior toward no correction that is never forgotten, so a combination the markers cannot
+    tell apart (at 5 m a small turn of the camera and a sideways shift look alike) stays where the
+    prior puts it. An update whose innovation is beyond ``change_gate`` (chi-square per degree of
+    freedom) ``change_after`` times in a row says the camera moved: what the images said is
+    dropped and its new place is learnt afresh.
+    """
+
+    # Per update (an image): ~50 images remembered. The markers' own errors (their mounts, the
+    # detector's bias on a 3 px ball) repeat from image to image at the same pose, so more images
+    # would only make a bias look certain; a knock is caught by the change test, not by forgetting.
+    forgetting: float = 0.98
+    prior_rotation_rad: float = math.radians(1.0)
+    # About the optical axis the markers, ~20 px across, see a turn poorly (0.1 px at their ends
+    # is 0.5 deg): held close to none.
+    prior_roll_rad: float = math.radians(0.1)
+    # At 5 m a shift of the camera looks like a turn of it: the turn explains it (a knock mostly
+    # turns a camera about its mount), and the shift stays near none.
+    prior_translation_m: float = 0.003
+    # Model error on top of the detector's: the markers' mounts and the arm's kinematics (~1 mm at
+    # 5 m is ~0.1 px) and the detector's bias (~0.2 px on some markers).
+    model_sigma_px: float = 0.5
+    gate_sigmas: float = 5.0  # a marker this far off its prediction is not used
+    gate_floor_px: float = 3.0
+    change_gate: float = 9.0
+    change_after: int = 3
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.forgetting <= 1.0:
+            raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting}")
+        for name in (
+            "prior_rotation_rad",
+            "prior_roll_rad",
+            "prior_translation_m",
+            "model_sigma_px",
+            "gate_sigmas",
+            "change_gate",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0, got {value}")
+        if not (isinstance(self.change_after, int) and self.change_after >= 1):
+            raise ValueError(f"change_after must be an integer >= 1, got {self.change_after!r}")
+
+    @property
+    def prior_information(self) -> np.ndarray:
+        """(6, 6): the prior's information on (rotation vector, translation)."""
+        return np.diag(
+            [self.prior_rotation_rad**-2] * 2 + [self.prior_roll_rad**-2] + [self.prior_translation_m**-2] * 3
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class PoseCorrection:
+    """One camera's correction: ``xi`` (6,) = (rotation vector, rad; translation, m), in the camera
+    frame: the camera's true pose is ``T_camera_world_true = exp(xi) @ T_camera_world``;
+    ``prior`` (6, 6) the prior's information, ``data_information`` (6, 6) and ``data_vector`` (6,)
+    what the (forgotten) images said, linearised (``xi`` minimises both); ``updates`` how many
+    images taught it; ``surprises`` how many updates in a row said the camera moved."""
+
+    xi: np.ndarray
+    prior: np.ndarray
+    data_information: np.ndarray
+    data_vector: np.ndarray
+    updates: int = 0
+    surprises: int = 0
+
+    @classmethod
+    def none(cls, config: CorrectionConfig = CorrectionConfig()) -> PoseCorrection:
+        """No correction: the prior alone."""
+        return cls(np.zeros(6), config.prior_information, np.zeros((6, 6)), np.zeros(6))
+
+    @property
+    def information(self) -> np.ndarray:
+        return self.prior + self.data_information
+
+    @property
+    def T(self) -> np.ndarray:
+        """(4, 4) ``exp(xi)``: maps the calibrated camera's frame to the true camera's."""
+        T = np.eye(4)
+        T[:3, :3] = rotation(self.xi[:3])
+        T[:3, 3] = self.xi[3:]
+        return T
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return np.linalg.inv(self.information)
+
+    @property
+    def rotation_deg(self) -> float:
+        return math.degrees(float(np.linalg.norm(self.xi[:3])))
+
+    @property
+    def translation_m(self) -> float:
+        return float(np.linalg.norm(self.xi[3:]))
+
+    def forgotten(self) -> PoseCorrection:
+        """What the images said dropped (the camera moved): the prior alone, from no correction."""
+        return replace(self, xi=np.zeros(6), data_information=np.zeros((6, 6)), data_vector=np.zeros(6), surprises=0)
+
+
+@dataclass(frozen=True, eq=False)
+class CorrectionUpdate:
+    """An update's result: the new ``correction``, which markers it ``used`` (N,) bool, and its
+    innovation's chi-square per degree of freedom ``nis``, the median over the markers seen (NaN: none)."""
+
+    correction: PoseCorrection
+    used: np.ndarray
+    nis: float
+
+
+def split_projection(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``K`` (3, 3) and ``T_camera_world`` (4, 4) of a finite camera ``P`` (3, 4) = K [R | t]."""
+    P = np.asarray(P, dtype=float)
+    if P.shape != (3, 4) or not np.all(np.isfinite(P)):
+        raise ValueError(f"expected a finite (3, 4) projection, got shape {P.shape}")
+    K, R, c = cv2.decomposeProjectionMatrix(P)[:3]
+    signs = np.diag(np.sign(np.diag(K)))  # RQ leaves the signs free: make K's diagonal positive
+    K, R = K @ signs, signs @ R
+    if np.linalg.det(R) < 0:  # P given up to a negative scale
+        R = -R
+        K = -K
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = -R @ (c[:3, 0] / c[3, 0])
+    return K / K[2, 2], T
+
+
+def corrected_projection(P: np.ndarray, correction: PoseCorrection) -> np.ndarray:
+    """(3, 4): the camera ``P`` moved by ``correction``, ``K exp(xi) [R | t]``."""
+    K, T_camera_world = split_projection(P)
+    return K @ (correction.T @ T_camera_world)[:3]
+
+
+def update_correction(
+    correction: PoseCorrection,
+    *,
+    K: np.ndarray,
+    T_camera_world: np.ndarray,
+    p_world: np.ndarray,
+    uv: np.ndarray,
+    sigma_px: np.ndarray,
+    config: CorrectionConfig = CorrectionConfig(),
+) -> CorrectionUpdate:
+    """Learn one camera's correction from one image of the markers.
+
+    Parameters
+    ----------
+    correction : PoseCorrection
+        What was learnt so far.
+    K : array-like, shape (3, 3)
+        The camera's intrinsics (to undistorted pixels).
+    T_camera_world : array-like, shape (4, 4)
+        The camera's pose as calibrated, uncorrected (``split_projection`` of its ``P``).
+    p_world : array-like, shape (N, 3)
+        The markers where the kinematics put them.
+    uv : array-like, shape (N, 2)
+        Where the camera saw them (undistorted pixels), NaN rows where it did not.
+    sigma_px : array-like, shape (N,)
+        Each detection's 1-sigma error, pixels (the model's error is added).
+    config : CorrectionConfig
+
+    Returns
+    -------
+    CorrectionUpdate
+        Unchanged (but forgetting) when no marker passed the gate.
+
+    Raises
+    ------
+    ValueError
+        If the shapes disagree.
+    """
+    p_world = np.asarray(p_world, dtype=float)
+    uv = np.asarray(uv, dtype=float)
+    sigma_px = np.asarray(sigma_px, dtype=float)
+    n = len(p_world)
+    if p_world.shape != (n, 3) or uv.shape != (n, 2) or sigma_px.shape != (n,):
+        raise ValueError(
+            f"expected p_world (N, 3), uv (N, 2), sigma_px (N,), got {p_world.shape}, {uv.shape}, {sigma_px.shape}"
+        )
+    K, T_camera_world = np.asarray(K, dtype=float), np.asarray(T_camera_world, dtype=float)
+    lam = config.forgetting
+    sigma = np.sqrt(np.where(np.isfinite(sigma_px), sigma_px, np.inf) ** 2 + config.model_sigma_px**2)
+    seen = np.all(np.isfinite(uv), axis=1) & np.isfinite(sigma)
+    p_camera = p_world @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
+    P0 = np.hstack([K, np.zeros((3, 1))])  # projects camera-frame points
+
+    def residual_and_jacobian(xi_at):
+        R = rotation(xi_at[:3])
+        q = p_camera @ R.T + xi_at[3:]
+        r = uv - project_points(P0, q)
+        J_q = projection_jacobian(P0, q)
+        # d q / d(rotation, translation): a small extra rotation turns q - t about the camera.
+        J = np.concatenate([-J_q @ skew(q - xi_at[3:]), J_q], axis=2)
+        return r, J
+
+    c = replace(
+        correction, data_information=lam * correction.data_information, data_vector=lam * correction.data_vector
+    )
+    if not seen.any():
+        return CorrectionUpdate(c, seen, math.nan)
+    r, J = residual_and_jacobian(c.xi)
+    # The innovation against what is known, over every marker seen: one camera that moved shows
+    # all its markers beyond their spread (an outlier, one).
+    cov = c.covariance
+    nis = _nis(r[seen], J[seen], cov, sigma[seen])
+    surprises = c.surprises + 1 if np.median(nis) > config.change_gate else 0
+    c = replace(c, surprises=surprises)
+    if surprises >= config.change_after:
+        c = c.forgotten()
+        r, J = residual_and_jacobian(c.xi)
+        cov = c.covariance
+    # Gate on the prediction's own spread: what the correction's uncertainty and the detection allow.
+    spread = np.sqrt(np.einsum("nij,jk,nik->ni", J, cov, J) + sigma[:, None] ** 2)
+    with np.errstate(invalid="ignore"):
+        used = seen & np.all(np.abs(r) <= np.maximum(config.gate_sigmas * spread, config.gate_floor_px), axis=1)
+    if not used.any():
+        return CorrectionUpdate(c, used, float(np.median(nis)))
+    # This image linearised where the estimate stands: its information and vector join the data's
+    # (an extended information filter; the estimate moves by little per image).
+    w = 1.0 / sigma[used]
+    Jw = (J[used] * w[:, None, None]).reshape(-1, 6)
+    rw = (r[used] * w[:, None]).ravel()
+    data_information = c.data_information + Jw.T @ Jw
+    data_vector = c.data_vector + Jw.T @ (rw + Jw @ c.xi)
+    xi = np.linalg.solve(c.prior + data_information, data_vector)
+    return CorrectionUpdate(
+        replace(c, xi=xi, data_information=data_information, data_vector=data_vector, updates=c.updates + 1),
+        used,
+        float(np.median(nis)),
+    )
+
+
+def _nis(r: np.ndarray, J: np.ndarray, cov: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """(N,): each residual's (N, 2) chi-square per degree of freedom against its predicted spread."""
+    S = np.einsum("nij,jk,nlk->nil", J, cov, J) + np.eye(2) * (sigma**2)[:, None, None]
+    return np.einsum("ni,ni->n", r, np.linalg.solve(S, r[..., None])[..., 0]) / 2.0

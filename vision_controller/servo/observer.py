@@ -1,0 +1,216 @@
+"""The servo loop's eyes: per camera image, the gripper's markers predicted from the joints and the
+corrected camera, found near there, and that camera's correction learnt (``docs/servo.md``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vision_controller.arm.kinematics import forward
+from vision_controller.arm.model import ArmModel
+from vision_controller.cameras.extrinsics import CameraModel, project_px
+from vision_controller.cameras.intrinsics import undistort_px
+from vision_controller.cameras.rig import CameraCorrection
+from vision_controller.perception.markers import MarkerConfig, MarkerDetections, MarkerStatus, detect_markers
+from vision_controller.servo.correction import (
+    CorrectionConfig,
+    PoseCorrection,
+    corrected_projection,
+    split_projection,
+    update_correction,
+)
+from vision_controller.servo.gripper_pose import marker_points, project_points, projection_jacobian, skew
+
+__all__ = ["GripperMarkerModel", "MarkerObserver", "ServoConfig"]
+
+
+@dataclass(frozen=True, eq=False)
+class GripperMarkerModel:
+    """The gripper's markers by their drawing: ``colors_rgb`` (N, 3) 0..255, ``positions_tool_m``
+    (N, 3) centres in the arm model's tool frame, ``radius_m`` every marker's radius."""
+
+    colors_rgb: np.ndarray
+    positions_tool_m: np.ndarray
+    radius_m: float
+
+    def __post_init__(self) -> None:
+        colors = np.asarray(self.colors_rgb, dtype=float)
+        positions = np.asarray(self.positions_tool_m, dtype=float)
+        n = len(positions)
+        if n < 3 or colors.shape != (n, 3) or positions.shape != (n, 3):
+            raise ValueError(f"expected >= 3 markers, colors_rgb and positions_tool_m (N, 3), got {colors.shape}")
+        if not (math.isfinite(self.radius_m) and self.radius_m > 0.0):
+            raise ValueError(f"radius_m must be finite and > 0, got {self.radius_m}")
+        object.__setattr__(self, "colors_rgb", colors)
+        object.__setattr__(self, "positions_tool_m", positions)
+
+
+@dataclass(frozen=True)
+class ServoConfig:
+    """The servo loop's settings: the markers' detector, the corrections' learning, and how much
+    the arm's motion between its reported joints and the exposure may cost (``timing_sigma_s``)."""
+
+    markers: MarkerConfig = MarkerConfig()
+    correction: CorrectionConfig = CorrectionConfig()
+    timing_sigma_s: float = 0.1
+    # Faster than this (any joint) the arm's timing error outweighs a marker image: not searched.
+    moving_deg_s: float = 5.0
+    window_sigmas: float = 3.0  # the window also holds this many sigmas of the correction's spread
+    max_window_px: float = 25.0
+    lost_after: int = 3  # frames a camera sees too few markers where predicted before it widens its search
+    min_markers: int = 2  # an image with fewer found teaches nothing (a lone blob may be anything)
+    # The last frames: the arm still (every joint slower than this) is measured against the ball
+    # directly, and a lateral offset of the TCP in between these is commanded away.
+    still_deg_s: float = 0.5
+    offset_min_m: float = 0.003
+    offset_max_m: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in (
+            "timing_sigma_s",
+            "moving_deg_s",
+            "window_sigmas",
+            "max_window_px",
+            "still_deg_s",
+            "offset_min_m",
+            "offset_max_m",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        for name in ("lost_after", "min_markers"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
+
+
+@dataclass
+class _CameraState:
+    correction: PoseCorrection
+    lost: int = 0
+    taught_q: np.ndarray | None = None  # the joints of the last image that taught it
+
+
+@dataclass
+class MarkerObserver:
+    """Each camera's correction, learnt from every image of it that came with the arm's joints.
+
+    ``projections``: each camera's calibrated ``P`` (3, 4) to undistorted pixels; ``lenses``: the
+    calibration's correction of its detections (none: the image is the pinhole's).
+    """
+
+    markers: GripperMarkerModel
+    arm: ArmModel
+    projections: dict[str, np.ndarray]
+    lenses: dict[str, CameraCorrection] = field(default_factory=dict)
+    config: ServoConfig = ServoConfig()
+    last: dict[str, MarkerDetections] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._cameras = {cam: _CameraState(PoseCorrection.none(self.config.correction)) for cam in self.projections}
+        self._split = {cam: split_projection(P) for cam, P in self.projections.items()}  # K, T_camera_world
+        # By camera: images searched, markers found, images that taught the correction.
+        self.counts = {cam: [0, 0, 0] for cam in self.projections}
+        # By camera, its last image taken with the arm still: (uv undistorted, sigma_px, q_rad).
+        self._still: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def still_view(self, camera_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Camera ``camera_id``'s last image if the arm stood still in it: the markers' undistorted
+        pixels (N, 2) (NaN: not found), their sigma_px (N,), and the joints (rad); None otherwise."""
+        return self._still.get(camera_id)
+
+    def correction(self, camera_id: str) -> PoseCorrection:
+        return self._cameras[camera_id].correction
+
+    def corrected(self, camera_id: str) -> np.ndarray:
+        """(3, 4): camera ``camera_id``'s ``P`` as corrected so far."""
+        return corrected_projection(self.projections[camera_id], self.correction(camera_id))
+
+    def observe(
+        self, camera_id: str, pixels: np.ndarray, *, q_rad: np.ndarray, qd_rad_s: np.ndarray | None
+    ) -> MarkerDetections | None:
+        """Search camera ``camera_id``'s image ``pixels`` for the markers of the arm at joints
+        ``q_rad`` (moving at ``qd_rad_s``, if known) and learn from what it finds; None when the
+        arm moves too fast to teach anything, or a marker is behind the camera."""
+        cfg = self.config
+        state = self._cameras[camera_id]
+        self._still.pop(camera_id, None)
+        if qd_rad_s is not None and np.max(np.abs(qd_rad_s)) > np.deg2rad(cfg.moving_deg_s):
+            return None
+        settled = state.correction.surprises == 0 and state.lost == 0
+        if settled and state.taught_q is not None and np.allclose(q_rad, state.taught_q, rtol=0.0, atol=1e-5):
+            return None  # the pose it just learnt from, unsurprised: the same image again teaches nothing new
+        T_world_tool = self.arm.T_world_base @ forward(self.arm.geometry, q_rad)
+        p_world = marker_points(T_world_tool, self.markers.positions_tool_m)
+        K, T_camera_world = self._split[camera_id]
+        T_camera = state.correction.T @ T_camera_world
+        depth = p_world @ T_camera[2, :3] + T_camera[2, 3]
+        if np.any(depth <= 0.0):
+            return None
+        uv_ideal = project_points(K @ T_camera[:3], p_world)
+        lens = self.lenses.get(camera_id)
+        uv_raw = (
+            uv_ideal if lens is None else project_px(CameraModel(lens.K, lens.dist, np.linalg.inv(T_camera)), p_world)
+        )
+        # The window holds what the correction's uncertainty allows (a knock not yet learnt: wide).
+        J = _pose_jacobian(K, p_world, T_camera)
+        spread = np.sqrt(np.einsum("nij,jk,nik->n", J, state.correction.covariance, J))  # >= the largest axis
+        margin = np.minimum(cfg.markers.margin_px + cfg.window_sigmas * spread, cfg.max_window_px)
+        radius_px = K[0, 0] * self.markers.radius_m / depth
+        found = detect_markers(
+            pixels,
+            uv_predicted=uv_raw,
+            colors_rgb=self.markers.colors_rgb,
+            radius_px=radius_px,
+            margin_px=margin,
+            config=cfg.markers,
+        )
+        self.last[camera_id] = found
+        counts = self.counts[camera_id]
+        counts[0] += 1
+        counts[1] += int(found.found.sum())
+        if found.found.sum() < cfg.min_markers:
+            in_image = sum(s is not MarkerStatus.OUTSIDE for s in found.status)
+            state.lost = state.lost + 1 if in_image >= cfg.min_markers else 0
+            if state.lost >= cfg.lost_after:
+                # Too long unseen where expected: the camera moved beyond the search (a knock the
+                # change test cannot see); learn afresh, searching as wide as the prior allows.
+                state.correction = state.correction.forgotten()
+                state.lost = 0
+            return found
+        state.lost = 0
+        counts[2] += 1
+        uv = found.uv.copy()
+        if lens is not None:
+            uv[found.found] = undistort_px(uv[found.found], lens.K, lens.dist)
+        sigma = found.sigma_px.copy()
+        if qd_rad_s is not None and cfg.timing_sigma_s > 0.0 and np.any(qd_rad_s):
+            # The arm's motion over the timing's uncertainty: moving frames count less than still ones.
+            dt = 0.01
+            later = marker_points(
+                self.arm.T_world_base @ forward(self.arm.geometry, q_rad + dt * qd_rad_s), self.markers.positions_tool_m
+            )
+            speed_px_s = np.linalg.norm(project_points(K @ T_camera[:3], later) - uv_ideal, axis=1) / dt
+            sigma = np.hypot(sigma, speed_px_s * cfg.timing_sigma_s)
+            if np.max(np.abs(qd_rad_s)) < np.deg2rad(cfg.still_deg_s):
+                self._still[camera_id] = (uv, sigma, np.array(q_rad, dtype=float))
+        state.taught_q = np.array(q_rad, dtype=float)
+        state.correction = update_correction(
+            state.correction,
+            K=K,
+            T_camera_world=T_camera_world,
+            p_world=p_world,
+            uv=uv,
+            sigma_px=sigma,
+            config=cfg.correction,
+        ).correction
+        return found
+
+
+def _pose_jacobian(K: np.ndarray, p_world: np.ndarray, T_camera_world: np.ndarray) -> np.ndarray:
+    """(N, 2, 6): d(pixel)/d(correction) at the markers, as ``update_correction`` linearises it."""
+    q = p_world @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
+    K0 = np.hstack([K, np.zeros((3, 1))])
+    J_q = projection_jacobian(K0, q)
+    return np.concatenate([-J_q @ skew(q), J_q], axis=2)
