@@ -4,7 +4,9 @@ How it drives the arm, flies the ball and steps contacts: docs/lab.md ("The lab'
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import pybullet
@@ -207,6 +209,34 @@ class Lab:
     def gripper_closed(self) -> float:
         """The finger stroke, 0 open .. 1 closed."""
         return float(np.clip(self.finger_stroke_m() / robot.FINGER_STROKE_M, 0.0, 1.0))
+
+    def finger_positions_m(self) -> np.ndarray:
+        """Each finger joint's position, shape (n,), m from open; empty without the gripper."""
+        states = pybullet.getJointStates(self.robot, self._fingers, physicsClientId=self._client) if self._fingers else []
+        return np.array([s[0] for s in states])
+
+    def show_joints(self, positions: np.ndarray) -> None:
+        """Put the arm's joints and then the fingers' at ``positions`` (6 + n,), at rest: a pose to
+        draw (``kept_joints`` puts the simulated state back)."""
+        positions = np.asarray(positions, dtype=float)
+        self.set_joints(positions[:6])
+        if self._fingers:
+            n = len(self._fingers)
+            rows = positions[6 : 6 + n].reshape(-1, 1).tolist()
+            pybullet.resetJointStatesMultiDof(self.robot, self._fingers, rows, [[0.0]] * n, physicsClientId=self._client)
+
+    @contextlib.contextmanager
+    def kept_joints(self) -> Iterator[None]:
+        """Within the block the joints may be posed for drawing; on leaving it every joint's
+        position and velocity is what it was (bit for bit), so the physics goes on undisturbed."""
+        self._write_joints()
+        c, joints = self._client, self._joints + self._fingers
+        states = pybullet.getJointStates(self.robot, joints, physicsClientId=c)
+        try:
+            yield
+        finally:
+            q, qd = [[s[0]] for s in states], [[s[1]] for s in states]
+            pybullet.resetJointStatesMultiDof(self.robot, joints, q, qd, physicsClientId=c)
 
     def markers_world(self) -> np.ndarray | None:
         """The gripper markers' true centres now, shape (N, 3), world frame, m; None without markers."""

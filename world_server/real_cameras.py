@@ -4,6 +4,7 @@ host at a free-running shutter's time; with each frame's ground truth (docs/came
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -170,15 +171,25 @@ class RealCameras:
             self._render_cameras[cam] = PinholeCamera(cam, wide.K, T, wide.width, wide.height)
             self._renderer.forget(cam)
 
-    def throw_started(self, throw_id: int, throw: Throw, drag_k_per_m: float | None) -> None:
-        """A throw was released: its ball path, light, cable swing and release instant."""
-        self.follow(BallPath(throw, drag_k_per_m), throw_id=throw_id)
+    def throw_started(
+        self,
+        throw_id: int,
+        throw: Throw,
+        drag_k_per_m: float | None,
+        *,
+        pose_arm: Callable[[float], None] | None = None,
+    ) -> None:
+        """A throw was released: its ball path, light, cable swing and release instant; with
+        ``pose_arm`` the arm drawn at each exposure (``follow``)."""
+        self.follow(BallPath(throw, drag_k_per_m), throw_id=throw_id, pose_arm=pose_arm)
 
     def follow(self, path, *, throw_id: int, pose_arm: Callable[[float], None] | None = None) -> None:
         """From now on the ball moves along ``path`` (``path.at(t_s)``: its centre, world frame, ``t_s``
         s since the start of throw or session ``throw_id``), with that throw's light, cable swing and
         start instant. With ``pose_arm``, the arm is posed where it was at each instant rendered
-        (``pose_arm(t_s)``; it is left at the last one), so a moving arm is seen at its exposure."""
+        (``pose_arm(t_s)``: at the exposure's middle, and at each sub-frame's inside the ball's
+        patch), so a moving arm is seen at its exposure; after each frame its joints are put back
+        where the physics had them (``Lab.kept_joints``)."""
         self.apply_knocks(throw_id)
         self._throw_id = throw_id
         self._path, self._pose_arm = path, pose_arm
@@ -230,11 +241,13 @@ class RealCameras:
         lab.T_world_tool()  # writes the arm's posed joints into Bullet; the ball is placed by the patches
         pose = pybullet.getBasePositionAndOrientation(lab.ball, physicsClientId=c)
         velocity = pybullet.getBaseVelocity(lab.ball, physicsClientId=c)
-        try:
-            image = self._ideal_render(camera_id, t_mid)
-        finally:
-            pybullet.resetBasePositionAndOrientation(lab.ball, pose[0], pose[1], physicsClientId=c)
-            pybullet.resetBaseVelocity(lab.ball, velocity[0], velocity[1], physicsClientId=c)
+        with lab.kept_joints() if self._pose_arm is not None else contextlib.nullcontext():
+            try:
+                image = self._ideal_render(camera_id, t_mid)
+            finally:
+                pybullet.resetBasePositionAndOrientation(lab.ball, pose[0], pose[1], physicsClientId=c)
+                pybullet.resetBaseVelocity(lab.ball, velocity[0], velocity[1], physicsClientId=c)
+            markers_uv = self._markers_uv(camera_id, t_mid)
         started = _clocks()
         remap = self._remap[camera_id]
         if remap is not None:
@@ -247,7 +260,7 @@ class RealCameras:
         self._add("sensor", started)
         self.frames += 1
         uv, in_view = self.truth(camera_id, t_mid)
-        return CameraFrame(image, stamp, t_mid, uv, in_view, self._markers_uv(camera_id, t_mid))
+        return CameraFrame(image, stamp, t_mid, uv, in_view, markers_uv)
 
     def _markers_uv(self, camera_id: str, t_mid: float) -> np.ndarray | None:
         """The markers' true images at the exposure's middle (the arm where it is drawn then)."""

@@ -1,21 +1,26 @@
 """The gripper markers' truth against the pictures: ``CameraTruth.markers_uv`` on the centroids of
 the markers' colour blobs in rendered real-camera frames, at home and in catch poses with a caught
-ball; and the thesis's lab, which has no markers, renders and reports as before."""
+ball, and with the arm moving at each camera's exposure; and the thesis's lab, which has no markers, renders and reports as before."""
 
 from __future__ import annotations
 
 import hashlib
 
 import numpy as np
+import pybullet
 
 from vision_controller.arm.grasp import approach_poses_world
 from vision_controller.arm.ik_selection import solve
 from vision_controller.arm.model import ArmModel
 from world_server.cell.profile import CellConfig, Profile
+from world_server.cell.throws import generate_throws
+from world_server.imaging.distortion import distort_pixels
 from world_server.imaging.camera_model import CameraMode, CameraModelConfig
 from world_server.lab import Lab
 from world_server.real_cameras import RealCameras
+from world_server.robot.command_schedule import Command
 from world_server.robot.markers import MARKERS
+from world_server.task.episode import Episode
 
 CELL = CellConfig.for_profile(Profile.REAL)
 # Catch points of real-cell catches (seed 1's contacts), the ball coming in at 5.5 m/s, 20 deg down.
@@ -88,3 +93,53 @@ def test_the_thesis_lab_has_no_markers_and_renders_and_poses_as_before():
             digest.update(lab.T_world_tool().tobytes())
             digest.update(lab.ball_world().tobytes())
     assert digest.hexdigest() == "cae16564094ada181f8480be7411ea48f40d27803c60fbc06ffdaa005847e40d"
+
+
+def test_a_moving_arm_is_drawn_at_each_cameras_exposure_and_a_still_one_as_before():
+    throw = generate_throws(1, seed=4)[0]
+    with Lab(CELL) as lab:
+        episode = Episode(lab, CELL, 0, throw, seed=3)
+        rig = RealCameras(lab, CameraModelConfig(mode=CameraMode.REAL, sensor=False), seed=5)
+
+        def pose_arm(t_s):
+            lab.show_joints(episode.drawn_joints_at(t_s))
+
+        rig.throw_started(0, throw, episode.drag_k_per_m, pose_arm=pose_arm)
+        steps = CELL.steps_per_frame
+        for _ in range(steps):  # frame 1: the arm still at home (its first command not yet in effect)
+            episode.step()
+        for cam in ("cam2", "cam3"):
+            drawn = rig.render(cam, 1, episode.t_s)
+            rig.follow(rig._path, throw_id=0)  # the same throw, the arm drawn at the tick
+            assert np.array_equal(rig.render(cam, 1, episode.t_s).pixels, drawn.pixels)
+            rig.follow(rig._path, throw_id=0, pose_arm=pose_arm)
+        episode.submit(Command(0, 1, _catch_q([-2.9, -0.6, 0.5])))  # far from home: the arm at speed
+        offsets, errors, nearer = [], [], []
+        for frame in range(2, 13):
+            for _ in range(steps):
+                episode.step()
+            if frame < 7:
+                continue  # the arm at 1-2 m/s from here on
+            at_tick = lab.markers_world()  # (writes the posed joints)
+            joints = pybullet.getJointStates(lab.robot, range(pybullet.getNumJoints(lab.robot)))
+            for cam in ("cam2", "cam3"):
+                shot = rig.render(cam, frame, episode.t_s)
+                camera, dist = rig.true_cameras[cam], rig.dist_coeffs[cam]
+                with lab.kept_joints():
+                    lab.show_joints(episode.drawn_joints_at(shot.t_exposure_s))
+                    uv_exposure = distort_pixels(camera.project(lab.markers_world()), camera.K, dist)
+                np.testing.assert_allclose(shot.markers_uv, uv_exposure, atol=1e-9)
+                uv_tick = distort_pixels(camera.project(at_tick), camera.K, dist)
+                offsets.extend(np.linalg.norm(uv_tick - uv_exposure, axis=1))
+                for k, uv in enumerate(uv_exposure):
+                    found = _centroid(shot.pixels, k, uv)
+                    if found is not None:
+                        errors.append(np.linalg.norm(found[0] - uv))
+                        nearer.append(np.linalg.norm(found[0] - uv_tick[k]) - errors[-1])
+            after = pybullet.getJointStates(lab.robot, range(pybullet.getNumJoints(lab.robot)))
+            assert after == joints  # the physics' joints put back bit for bit
+    errors = np.array(errors)
+    assert np.median(offsets) > 3.0, offsets  # drawn at the tick, the blobs would be pixels off
+    assert min(nearer) > 2.0, nearer  # every blob is at its exposure's projection, none at its tick's
+    # (a blob the arm starts to hide, violet's in cam3 at the last frames, drifts by ~1 px)
+    assert len(errors) >= 40 and np.median(errors) <= 0.3 and np.quantile(errors, 0.9) <= 0.5, errors

@@ -252,7 +252,13 @@ class WorldPublisher:
         complete = True
         rig = self._cameras
         if rig is not None and self._camera_throw != throw_id:
-            rig.throw_started(throw_id, episode.throw, episode.drag_k_per_m)
+            # The arm drawn where it was at each camera's exposure, from the joints of each step.
+            rig.throw_started(
+                throw_id,
+                episode.throw,
+                episode.drag_k_per_m,
+                pose_arm=lambda t: lab.show_joints(episode.drawn_joints_at(t)),
+            )
             self._camera_throw = throw_id
         for cam in CAMERA_IDS:
             dropped, shift_px = noise.draw()

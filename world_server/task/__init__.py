@@ -31,6 +31,9 @@ from .judge import (
     find_crossing,
 )
 
+# a state recorded per physics step, at any recent instant
+from .step_history import StepHistory
+
 __all__ = [
     "ArmDrive",
     "BOARD_VIEWS",
@@ -53,4 +56,5 @@ __all__ = [
     "find_crossing",
     "Episode",
     "ThrowResult",
+    "StepHistory",
 ]

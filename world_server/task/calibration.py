@@ -3,7 +3,6 @@ ball physics), and reports its joints as a robot controller does (docs/world.md,
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +13,7 @@ from world_server.cell.profile import CellConfig
 from world_server.lab import Lab
 from world_server.robot.command_schedule import Command, CommandSchedule
 from world_server.task.arm_drive import ArmDrive
+from world_server.task.step_history import StepHistory
 
 __all__ = [
     "BOARD_VIEWS",
@@ -69,7 +69,7 @@ class JointReport:
 
 class HeldBall:
     """The held ball's centre and the arm's joints over the last ``_HISTORY_S``, recorded once per
-    physics step, at any instant in between (linearly interpolated): a path for the cameras.
+    physics step, at any instant in between (``StepHistory``): a path for the cameras.
 
     Parameters
     ----------
@@ -79,41 +79,21 @@ class HeldBall:
 
     def __init__(self, dt_s: float) -> None:
         self.dt_s = dt_s
-        self._first = 0  # index of the oldest record kept
-        length = int(np.ceil(_HISTORY_S / dt_s)) + 1
-        self._p: deque[np.ndarray] = deque(maxlen=length)
-        self._q: deque[np.ndarray] = deque(maxlen=length)
+        self._p = StepHistory(dt_s, _HISTORY_S)
+        self._q = StepHistory(dt_s, _HISTORY_S)
 
     def record(self, p_world: np.ndarray, q_rad: np.ndarray) -> None:
         """The next step's ball centre (world, m) and joints (rad)."""
-        if len(self._p) == self._p.maxlen:
-            self._first += 1
-        self._p.append(np.asarray(p_world, dtype=float))
-        self._q.append(np.asarray(q_rad, dtype=float))
-
-    def _at(self, values: deque, t_s: float) -> np.ndarray:
-        if not values:
-            raise ValueError("nothing recorded yet")
-        last = self._first + len(values) - 1
-        x = float(t_s) / self.dt_s
-        if x < self._first:
-            if self._first > 0:
-                raise ValueError(f"t = {t_s:.6f} s is older than the {_HISTORY_S:g} s kept")
-            x = 0.0  # before the session: held where it started
-        if x > last + 1e-6:
-            raise ValueError(f"t = {t_s:.6f} s is after the last step recorded ({last * self.dt_s:.6f} s)")
-        i = min(int(x), last)
-        f = min(x - i, 1.0) if i < last else 0.0
-        j = i - self._first
-        return values[j].copy() if f == 0.0 else (1.0 - f) * values[j] + f * values[j + 1]
+        self._p.record(p_world)
+        self._q.record(q_rad)
 
     def at(self, t_s: float) -> np.ndarray:
         """The ball centre (3,), world frame, at ``t_s`` s since the session's start."""
-        return self._at(self._p, t_s)
+        return self._p.at(t_s)
 
     def q_at(self, t_s: float) -> np.ndarray:
         """The arm's joints (6,), rad, at ``t_s``."""
-        return self._at(self._q, t_s)
+        return self._q.at(t_s)
 
 
 class CalibrationSession:

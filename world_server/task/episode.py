@@ -17,11 +17,14 @@ from world_server.physics.drag import draw_drag_k
 from world_server.robot.command_schedule import Command, CommandSchedule
 from world_server.task.arm_drive import ArmDrive
 from world_server.task.judge import GraspJudge, GraspVerdict, PlaneCrossing, find_crossing
+from world_server.task.step_history import StepHistory
 
 __all__ = ["REST_S", "Episode", "ThrowResult"]
 
 REST_S = 0.05  # a grasp scene at rest this long is left as it is until something is commanded
 _STILL_RAD_S = 1e-9  # an arm joint slower than this stands still
+# The drawn joints kept: beyond the oldest exposure a camera delivers (~80 ms before its tick).
+_DRAWN_HISTORY_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -95,6 +98,9 @@ class Episode:
         if cell.gripper:
             lab.open_gripper()
         lab.release(throw, self.drag_k_per_m)
+        # The arm's and fingers' joints per step, for cameras that expose before the tick.
+        self.drawn = StepHistory(lab.dt_s, _DRAWN_HISTORY_S)
+        self._record_drawn()
         self._ball = lab.ball_world()
         self._tcp = lab.T_world_tool()[:3, 3]
         self._ghost = lab.ghost_world()
@@ -142,6 +148,14 @@ class Episode:
 
     # -- simulation ----------------------------------------------------------------------------
 
+    def drawn_joints_at(self, t_s: float) -> np.ndarray:
+        """The arm's joints and then the fingers' (``Lab.show_joints``) at ``t_s`` since release (the
+        release pose before it); an instant after the latest step is that step's (``StepHistory``)."""
+        return self.drawn.at(min(t_s, self.drawn.last_t_s))
+
+    def _record_drawn(self) -> None:
+        self.drawn.record(np.concatenate([self.q_rad, self.lab.finger_positions_m()]))
+
     def end(self, reason: str) -> ThrowResult:
         """End the throw now, undecided (e.g. the controller left)."""
         self.result = ThrowResult(self.throw_id, reason, self.frames, None)
@@ -162,6 +176,7 @@ class Episode:
         if still and (self._closing or self._close_at_s is None) and self._rest_steps >= round(REST_S / lab.dt_s):
             lab.step_at_rest()  # the arm's creep below _STILL_RAD_S is not simulated either
             self.step_index += 1
+            self._record_drawn()
             t_next = self.t_s + lab.dt_s
             self._judge_physical(t_next, self._ball, self._T_world_tool)
             self.t_s = t_next
@@ -176,6 +191,7 @@ class Episode:
         qd = self.qd_rad_s
         self.q_rad, self.qd_rad_s = q_next, qd_next
         self.step_index += 1
+        self._record_drawn()
         if lab.last_step_clear:  # nothing can have touched the ball: only the plane crossing to watch
             self._judge_clear(self.t_s + lab.dt_s, q, qd)
             return self.result
