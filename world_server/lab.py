@@ -212,7 +212,9 @@ class Lab:
 
     def finger_positions_m(self) -> np.ndarray:
         """Each finger joint's position, shape (n,), m from open; empty without the gripper."""
-        states = pybullet.getJointStates(self.robot, self._fingers, physicsClientId=self._client) if self._fingers else []
+        states = (
+            pybullet.getJointStates(self.robot, self._fingers, physicsClientId=self._client) if self._fingers else []
+        )
         return np.array([s[0] for s in states])
 
     def show_joints(self, positions: np.ndarray) -> None:
@@ -223,7 +225,9 @@ class Lab:
         if self._fingers:
             n = len(self._fingers)
             rows = positions[6 : 6 + n].reshape(-1, 1).tolist()
-            pybullet.resetJointStatesMultiDof(self.robot, self._fingers, rows, [[0.0]] * n, physicsClientId=self._client)
+            pybullet.resetJointStatesMultiDof(
+                self.robot, self._fingers, rows, [[0.0]] * n, physicsClientId=self._client
+            )
 
     @contextlib.contextmanager
     def kept_joints(self) -> Iterator[None]:
