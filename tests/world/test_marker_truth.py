@@ -1,6 +1,7 @@
 """The gripper markers' truth against the pictures: ``CameraTruth.markers_uv`` on the centroids of
 the markers' colour blobs in rendered real-camera frames, at home and in catch poses with a caught
-ball, and with the arm moving at each camera's exposure; and the thesis's lab, which has no markers, renders and reports as before."""
+ball, and with the arm moving at each camera's exposure; and the thesis's lab, which has no
+markers, renders and reports as before."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ from vision_controller.arm.ik_selection import solve
 from vision_controller.arm.model import ArmModel
 from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import generate_throws
-from world_server.imaging.distortion import distort_pixels
 from world_server.imaging.camera_model import CameraMode, CameraModelConfig
+from world_server.imaging.distortion import distort_pixels
 from world_server.lab import Lab
 from world_server.real_cameras import RealCameras
 from world_server.robot.command_schedule import Command

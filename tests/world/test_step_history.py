@@ -43,7 +43,7 @@ def test_what_it_does_not_hold_is_refused():
         StepHistory(0.0, 1.0)
     history = StepHistory(0.01, 0.1)
     with pytest.raises(ValueError, match="nothing recorded"):
-        history.last_t_s
+        _ = history.last_t_s
     for i in range(30):
         history.record([float(i)])
     with pytest.raises(ValueError, match="older than the 0.1 s kept"):
