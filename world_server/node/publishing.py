@@ -193,9 +193,10 @@ class WorldPublisher:
         """The still background's reuse, by whichever cameras render."""
         return self.lab.render_cache_stats() if self._cameras is None else self._cameras.cache_stats()
 
-    def camera_stage_ms(self) -> dict[str, float] | None:
-        """Real cameras: each imaging stage's mean time per camera frame, ms; None with ideal ones."""
-        return None if self._cameras is None else self._cameras.stage_ms_per_frame()
+    def camera_stage_ms(self, cpu: bool = False) -> dict[str, float] | None:
+        """Real cameras: each imaging stage's mean time per camera frame, ms (wall, or ``cpu`` this
+        process's CPU time); None with ideal ones."""
+        return None if self._cameras is None else self._cameras.stage_ms_per_frame(cpu)
 
     def publish_start(self, throw_id: int, **params) -> None:
         """The throw's start event, with its release parameters ``params``."""

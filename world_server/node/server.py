@@ -355,6 +355,7 @@ class WorldServer:
         stats = self.stats.as_dict(throws, wall_s, realtime, self._publisher.render_cache_stats())
         if (camera_ms := self._publisher.camera_stage_ms()) is not None:
             stats["camera_stage_ms_per_frame"] = camera_ms
+            stats["camera_stage_cpu_ms_per_frame"] = self._publisher.camera_stage_ms(cpu=True)
         return stats
 
     def close(self) -> None:
