@@ -15,6 +15,7 @@ from vision_controller.arm.ik_selection import solve
 from vision_controller.arm.model import ArmModel
 from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import generate_throws
+from world_server.imaging.ball_path import BallPath
 from world_server.imaging.camera_model import CameraMode, CameraModelConfig
 from world_server.imaging.distortion import distort_pixels
 from world_server.lab import Lab
@@ -105,15 +106,16 @@ def test_a_moving_arm_is_drawn_at_each_cameras_exposure_and_a_still_one_as_befor
         def pose_arm(t_s):
             lab.show_joints(episode.drawn_joints_at(t_s))
 
-        rig.throw_started(0, throw, episode.drag_k_per_m, pose_arm=pose_arm)
+        path = BallPath(throw, episode.drag_k_per_m)
+        rig.follow(path, throw_id=0, pose_arm=pose_arm)
         steps = CELL.steps_per_frame
         for _ in range(steps):  # frame 1: the arm still at home (its first command not yet in effect)
             episode.step()
         for cam in ("cam2", "cam3"):
             drawn = rig.render(cam, 1, episode.t_s)
-            rig.follow(rig._path, throw_id=0)  # the same throw, the arm drawn at the tick
+            rig.follow(path, throw_id=0)  # the same throw, the arm drawn at the tick
             assert np.array_equal(rig.render(cam, 1, episode.t_s).pixels, drawn.pixels)
-            rig.follow(rig._path, throw_id=0, pose_arm=pose_arm)
+            rig.follow(path, throw_id=0, pose_arm=pose_arm)
         episode.submit(Command(0, 1, _catch_q([-2.9, -0.6, 0.5])))  # far from home: the arm at speed
         offsets, errors, nearer = [], [], []
         for frame in range(2, 13):
