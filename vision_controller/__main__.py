@@ -98,6 +98,15 @@ def add_pipeline_arguments(parser: argparse.ArgumentParser, profile: Profile = P
         help="intercept: the loop latency (capture to command in effect) assumed until the robot's "
         f"reports measure it (default: {_profiles(lambda c: f'{1e3 * c.latency_s:g}')})",
     )
+    parser.add_argument(
+        "--release-hold-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="how long before the release the thrower holds the ball still at its release point: "
+        "images exposed then observe the release point; 0 leaves them out "
+        f"(default: {_profiles(lambda c: f'{1e3 * c.release_hold_s:g}')})",
+    )
     _add_choice(
         parser,
         "--catch-at",
@@ -158,6 +167,7 @@ def pipeline_from_args(args: argparse.Namespace) -> PlannerConfig:
         "estimator": None if args.estimator is None else Estimator(args.estimator),
         "planner": None if args.planner is None else Planner(args.planner),
         "latency_s": None if args.latency_ms is None else 1e-3 * args.latency_ms,
+        "release_hold_s": None if args.release_hold_ms is None else 1e-3 * args.release_hold_ms,
         "learning": None if args.learning is None else Learning(args.learning),
         "ready_q_deg": args.ready_pose,
     }

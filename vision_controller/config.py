@@ -21,6 +21,7 @@ from vision_controller.planning.interception import InterceptConfig
 __all__ = [
     "READY_Q_DEG",
     "REAL_CELL_LATENCY_S",
+    "REAL_CELL_RELEASE_HOLD_S",
     "REAL_CELL_READY_Q_DEG",
     "CatchAt",
     "Detector",
@@ -40,6 +41,9 @@ READY_Q_DEG.setflags(write=False)
 # its arm waits for a throw, deg, and its nominal loop latency, s.
 REAL_CELL_READY_Q_DEG = (7.4, 35.4, 30.6, -15.6, -89.2, 6.9)
 REAL_CELL_LATENCY_S = 0.060
+# How long before the release the real cell's thrower is known to hold the ball still at its
+# release point, s (docs/catcher.md, "The cameras' delay").
+REAL_CELL_RELEASE_HOLD_S = 0.1
 
 
 class Detector(enum.Enum):
@@ -110,6 +114,10 @@ class PlannerConfig:
     drag_spread_per_m: float = 0.0015
     intercept: InterceptConfig = InterceptConfig()
     latency_s: float = 0.0  # the loop latency assumed until the robot's reports measure it
+    # The cell's thrower holds the ball still at its release point until it lets go: an image
+    # exposed up to this long before the release observes the release point (at t = 0). 0: the
+    # images before the release are left out (a hand that moves the ball before letting go).
+    release_hold_s: float = 0.0
     # The fingers are shut this long after the ball reaches the palm. The real cell's gripper, at
     # rest, holds a ball whose fingers shut 0 to 100 ms after it lands on the palm; an arm still
     # moving lets the ball roll off the palm sooner, so early in that range.
@@ -133,6 +141,8 @@ class PlannerConfig:
             )
         if not (np.isfinite(self.latency_s) and 0.0 <= self.latency_s <= 1.0):
             raise ValueError(f"latency must be in [0, 1000] ms, got {1e3 * self.latency_s:g} ms")
+        if not (np.isfinite(self.release_hold_s) and 0.0 <= self.release_hold_s <= 1.0):
+            raise ValueError(f"release hold must be in [0, 1000] ms, got {1e3 * self.release_hold_s:g} ms")
         if self.drag_first_observations < self.drag.min_observations:
             raise ValueError(
                 f"drag_first_observations must be >= drag.min_observations ({self.drag.min_observations}),"
@@ -161,7 +171,8 @@ def catching_at(catch_at: CatchAt, intercept: InterceptConfig = InterceptConfig(
 
 def pipeline_for(profile: Profile) -> PlannerConfig:
     """The profile's pipeline: the thesis's (regression, plane, no latency, its ready pose), or the
-    real cell's catcher (drag fit, intercept anywhere in the region, its latency and ready pose)."""
+    real cell's catcher (drag fit, intercept anywhere in the region, its latency, ready pose and
+    thrower's hold)."""
     if profile is Profile.THESIS:
         return PlannerConfig()
     if profile is Profile.REAL:
@@ -170,5 +181,6 @@ def pipeline_for(profile: Profile) -> PlannerConfig:
             estimator=Estimator.DRAG,
             planner=Planner.INTERCEPT,
             latency_s=REAL_CELL_LATENCY_S,
+            release_hold_s=REAL_CELL_RELEASE_HOLD_S,
         )
     raise ValueError(f"profile must be a Profile, got {profile!r}")

@@ -188,10 +188,16 @@ class CatchPlanner:
         if seen is None:
             seen = {cam: (t_s, c) for cam, c in uv.items()}
         for cam, P in ((rig.camera_a, rig.P_a), (rig.camera_b, rig.P_b)):
-            # An image exposed before the release (t = 0) saw the ball still in the hand, not in flight.
-            if cam in seen and seen[cam][0] >= 0.0:
-                t_cam, uv_cam = seen[cam]
+            if cam not in seen:
+                continue
+            t_cam, uv_cam = seen[cam]
+            if t_cam >= 0.0:
                 self._observations.append((float(t_cam), P, uv_cam))
+            elif t_cam >= -cfg.release_hold_s:
+                # Exposed before the release (t = 0): the ball still in the hand, which holds it
+                # at the release point: the flight's start, seen before the cameras' delay lets
+                # the controller see the flight itself.
+                self._observations.append((0.0, P, uv_cam))
         p_world = None
         if rig.camera_a in seen and rig.camera_b in seen:
             with timed(timings, "triangulation"):

@@ -119,6 +119,24 @@ def test_one_camera_frames_keep_it_predicting():
         _assert_a_plan(decision, flight, within_m=0.01)
 
 
+def test_a_ball_held_before_the_release_is_the_flight_s_start_within_the_hold():
+    # Cameras whose images come a frame late see the ball in the hand first: with the thrower's
+    # hold, those images are the release point at t = 0, so one frame pair of the flight plans.
+    throw = generate_throws(1, seed=37)[0]
+    flight = _flight(throw, 0.014)
+    held = {cam: project(Pc, throw.p0) for cam, Pc in P.items()}
+    in_flight = {cam: project(Pc, flight(0.5 / 30.0)[:3]) for cam, Pc in P.items()}
+    for hold_s, before_s, plans in ((0.1, 0.5 / 30.0, True), (0.0, 0.5 / 30.0, False), (0.01, 0.5 / 30.0, False)):
+        planner = CatchPlanner(RIG, dataclasses.replace(CATCHER, release_hold_s=hold_s))
+        first = planner.plan(-before_s, held, latency_s=0.06)
+        assert first.status is DecisionStatus.COLLECTING_SAMPLES
+        decision = planner.plan(0.5 / 30.0, in_flight, latency_s=0.06)
+        if plans:
+            _assert_a_plan(decision, flight, within_m=0.05)
+        else:
+            assert decision.status is DecisionStatus.COLLECTING_SAMPLES
+
+
 def test_drag_with_the_plane_planner_catches_at_the_thesis_plane():
     throw = generate_throws(1, seed=35)[0]
     flight = _flight(throw, 0.014)
@@ -153,6 +171,7 @@ def test_on_rendered_frames_it_runs_every_stage():
         ({"planner": "intercept"}, "planner must be one of Planner"),
         ({"estimator": Estimator.DRAG, "latency_s": -0.01}, r"latency must be in \[0, 1000\] ms"),
         ({"estimator": Estimator.DRAG, "drag_first_observations": 3}, "drag_first_observations must be >="),
+        ({"release_hold_s": -0.001}, r"release hold must be in \[0, 1000\] ms"),
     ],
 )
 def test_bad_settings_are_rejected(kwargs, match):
