@@ -259,7 +259,10 @@ class CatchPlanner:
         cfg = self.config
         if not uv:
             return self._keep(DecisionStatus.SAMPLE_LOST, uv, p_world)
-        if len(self._observations) < cfg.drag_first_observations:
+        # The release point alone (the thrower's hold) says nothing of the velocity: two
+        # observations of the flight at least, or the fit is singular.
+        in_flight = sum(1 for t_obs, _, _ in self._observations if t_obs > 0.0)
+        if len(self._observations) < cfg.drag_first_observations or in_flight < 2:
             return self._keep(DecisionStatus.COLLECTING_SAMPLES, uv, p_world)
         with timed(timings, "identification"):
             t, P, uvs = zip(*self._observations)

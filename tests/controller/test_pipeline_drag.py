@@ -128,8 +128,9 @@ def test_a_ball_held_before_the_release_is_the_flight_s_start_within_the_hold():
     in_flight = {cam: project(Pc, flight(0.5 / 30.0)[:3]) for cam, Pc in P.items()}
     for hold_s, before_s, plans in ((0.1, 0.5 / 30.0, True), (0.0, 0.5 / 30.0, False), (0.01, 0.5 / 30.0, False)):
         planner = CatchPlanner(RIG, dataclasses.replace(CATCHER, release_hold_s=hold_s))
-        first = planner.plan(-before_s, held, latency_s=0.06)
-        assert first.status is DecisionStatus.COLLECTING_SAMPLES
+        for _ in range(2):  # the release point alone: still collecting, not a singular fit
+            first = planner.plan(-before_s, held, latency_s=0.06)
+            assert first.status is DecisionStatus.COLLECTING_SAMPLES
         decision = planner.plan(0.5 / 30.0, in_flight, latency_s=0.06)
         if plans:
             _assert_a_plan(decision, flight, within_m=0.05)
