@@ -292,6 +292,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             log_dir=args.log_dir,
             world_args=tuple(args.world_args),
             controller_args=tuple(args.controller_args),
+            timeout_s=args.timeout,
         )
         print(f"calibrating cell {settings.cell_seed} (run seed {settings.seed}) on loopback", file=sys.stderr)
         run = run_calibration(settings, transport.stop_on_signals())
@@ -460,6 +461,13 @@ def _parser() -> argparse.ArgumentParser:
     cal.add_argument("--frames-per-stop", type=int, metavar="N", help="frames averaged a stop (the controller's)")
     cal.add_argument("--board-views", type=int, metavar="N", help="board views used per camera (default: all)")
     cal.add_argument("--log-dir", type=Path, help="where the processes' logs go (default: a temporary folder)")
+    cal.add_argument(
+        "--timeout",
+        type=float,
+        default=options.default(CalibrateSettings, "timeout_s"),
+        metavar="S",
+        help="give up after S seconds of wall time (default: %(default)g)",
+    )
     cal.add_argument("--world-arg", dest="world_args", action="append", default=[], metavar="ARG")
     cal.add_argument("--controller-arg", dest="controller_args", action="append", default=[], metavar="ARG")
     cal.set_defaults(func=_cmd_calibrate)

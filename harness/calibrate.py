@@ -48,7 +48,9 @@ class CalibrateSettings:
     views_dir: Path | None = None
     world_id: str = "lab"
     log_dir: Path | None = None
-    timeout_s: float = 600.0  # the whole calibration, wall clock
+    # The whole calibration, wall clock: a guard against a hung process, not a speed limit (a
+    # calibration takes ~1.5 min on an idle 2-core machine and over 20 min at load 30).
+    timeout_s: float = 1800.0
     world_args: tuple[str, ...] = ()
     controller_args: tuple[str, ...] = ()
 
