@@ -19,6 +19,7 @@ import zenoh
 
 import protocol
 from protocol import keys, transport
+from vision_controller.cameras.calibration_file import read_calibration
 
 from .calibration import check_calibration_file, controller_calibration
 from .processes import RunFailed, loopback_endpoint, start_module, stop, tail
@@ -82,6 +83,8 @@ def _run(
     # The calibration first, so a --controller-arg given to the run still wins.
     calibration = controller_calibration(settings.calibration, world_options, log_dir)
     controller_options = [*calibration, *settings.process_args(CONTROLLER)]
+    if calibration:  # ["--calibration", path]: kept, to judge the rays' cameras against the truth
+        data.calibration = read_calibration(calibration[1])
     # The world and the controller start together (their start-up is most of a short run's time);
     # the world waits for the controller and for this harness's observer token before its first
     # throw, and the peers that connect to it before it listens retry every few ms.

@@ -15,6 +15,7 @@ from .catch import catch_prediction_error_m, catch_time_error_s, contact_world
 from .perception import detection_summary
 from .report_schema import SCHEMA_VERSION, validate_report
 from .rundata import RunData, ThrowRecord
+from .servo_judge import nominal_calibration, rig_error
 
 __all__ = [
     "SAMPLE_OF_FIG17",
@@ -81,7 +82,7 @@ def _predictions(record: ThrowRecord) -> list[dict]:
     return rows
 
 
-def _throw(record: ThrowRecord) -> dict:
+def _throw(record: ThrowRecord, judge) -> dict:
     start, end = record.start, record.end
     statuses: dict[str, int] = {}  # by DecisionStatus value, in the order they first occurred
     for trace in record.traces:
@@ -122,7 +123,7 @@ def _throw(record: ThrowRecord) -> dict:
         "contact_speed_m_s": None if end is None else _num(end.contact_speed_m_s),
         **_real_catch(record),
         **_disturbed_truth(record),
-        **_servo(record),
+        **_servo(record, judge),
     }
 
 
@@ -138,12 +139,15 @@ def _disturbed_truth(record: ThrowRecord) -> dict:
     }
 
 
-def _servo(record: ThrowRecord) -> dict:
+def _servo(record: ThrowRecord, judge) -> dict:
     """The correction of each camera a closed servo loop used in the throw (the last trace's that
-    carries one); nothing for a controller without one, so its report stays as it was."""
+    carries one), and ``judge(record, corrections)``'s error of the rays' cameras against the truth
+    (``rig_error``; with no correction, the calibration's own); nothing that is not known, so a
+    report without them stays as it was."""
     for trace in reversed(record.traces):
         if trace.correction_cam2 is not None or trace.correction_cam3 is not None:
             corrections = {cam: getattr(trace, f"correction_{cam}") for cam in ("cam2", "cam3")}
+            corrections = {cam: xi for cam, xi in corrections.items() if xi is not None}
             return {
                 "servo_correction": {
                     cam: {
@@ -152,10 +156,44 @@ def _servo(record: ThrowRecord) -> dict:
                         "translation_m": float(np.linalg.norm(xi[3:])),
                     }
                     for cam, xi in corrections.items()
-                    if xi is not None
-                }
+                },
+                **judge(record, corrections),
             }
-    return {}
+    return judge(record, None)
+
+
+def _rig_judge(data: RunData):
+    """``judge(record, xi)``: ``{"rig_error": ...}``, the throw's rays' cameras (the controller's
+    calibration, corrected by ``xi``) against the throw's true cameras (its own with a disturbance
+    on, else the cell's as built); ``{}`` where the truth or the calibration is not known (ideal
+    cameras; a calibration file a recording does not carry). Equal inputs are judged once."""
+    if data.calibration is not None:
+        calibration = data.calibration
+    elif data.settings.get("calibration") == "nominal" and data.cameras:
+        try:
+            calibration = nominal_calibration(data.cameras)
+        except ValueError:
+            return lambda record, xi: {}
+    else:
+        return lambda record, xi: {}
+    judged: dict = {}
+
+    def judge(record: ThrowRecord, xi: dict | None) -> dict:
+        truths = record.true_cameras or data.true_cameras
+        if not truths:
+            return {}
+        key = (
+            tuple((cam, t.T_world_camera.tobytes(), t.T_world_base.tobytes()) for cam, t in sorted(truths.items())),
+            None if xi is None else tuple((cam, np.asarray(v).tobytes()) for cam, v in sorted(xi.items())),
+        )
+        if key not in judged:
+            try:
+                judged[key] = {"rig_error": rig_error(calibration, truths, xi)}
+            except ValueError:  # ideal cameras' truth (no time offset), a camera missing
+                judged[key] = {}
+        return judged[key]
+
+    return judge
 
 
 def _real_catch(record: ThrowRecord) -> dict:
@@ -221,7 +259,14 @@ def _summary(data: RunData, throws: list[dict]) -> dict:
         "realtime": _realtime(data.world_stats),
         **_verdicts(finished),
         **_detection(data),
+        **_rig_errors(finished),
     }
+
+
+def _rig_errors(finished: list[dict]) -> dict:
+    """Where the throws have a ``rig_error``: its catch-region RMS over them; nothing otherwise."""
+    errors = [t["rig_error"]["catch_region_rms_error_m"] for t in finished if "rig_error" in t]
+    return {"rig_error_rms_m": _stats(errors, {"p95": 95})} if errors else {}
 
 
 def _detection(data: RunData) -> dict:
@@ -289,7 +334,8 @@ def _plain(value, where: str):
 
 def build_report(data: RunData) -> dict:
     """The report of a run: ``schema_version``, ``settings``, ``throws`` (by throw id) and ``summary``."""
-    throws = [_throw(record) for _, record in sorted(data.throws.items())]
+    judge = _rig_judge(data)
+    throws = [_throw(record, judge) for _, record in sorted(data.throws.items())]
     report = {
         "schema_version": SCHEMA_VERSION,
         "settings": _plain(data.settings, "settings"),

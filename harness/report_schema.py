@@ -58,6 +58,17 @@ class ServoCorrection(_Object):
     translation_m: float
 
 
+class CameraPoseError(_Object):
+    position_error_m: Distance
+    rotation_error_deg: Distance
+
+
+class RigError(_Object):
+    cameras: dict[str, CameraPoseError]
+    catch_region_rms_error_m: Distance
+    catch_region_max_error_m: Distance
+
+
 class Throw(_Object):
     throw_id: int
     params: Params
@@ -90,6 +101,8 @@ class Throw(_Object):
     true_base_offset_m: XYZ | None = None
     # A closed servo loop: by camera, the correction of its calibrated pose the throw's rays used.
     servo_correction: dict[str, ServoCorrection] | None = None
+    # Real cameras: the rays' cameras (calibration, servo correction) against the throw's true ones.
+    rig_error: RigError | None = None
 
 
 class Stats95(_Object):
@@ -175,6 +188,7 @@ class Summary(_Object):
     catch_prediction_error_m: Stats95 | None = None  # real cell, over the throws with that figure
     catch_time_error_abs_s: Stats95 | None = None  # real cell: |catch_time_error_s|
     detection: Detection | None = None  # real cameras: the controller's detections against the camera truth
+    rig_error_rms_m: Stats95 | None = None  # real cameras: the throws' rig_error.catch_region_rms_error_m
 
 
 class Report(_Object):

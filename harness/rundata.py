@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import protocol
+from vision_controller.cameras.calibration_file import CellCalibration
 
 __all__ = ["KEEP_IMAGE_FRAME", "RunData", "ThrowRecord"]
 
@@ -70,6 +71,8 @@ class RunData:
     rejected: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
     settings: dict = field(default_factory=dict)  # how the run was made (throws, seed, clock, noise)
+    # The calibration file the controller caught with (None: the world's nominal camera info, or unknown).
+    calibration: CellCalibration | None = None
     first_throw: int | None = None  # the throw of the first throw event filed: its images are kept
     # The world's own account of its time (world_server.node.server.WorldServer.run_stats), when it
     # wrote one: per-stage seconds, frame-to-command latencies, realtime overruns.

@@ -96,6 +96,7 @@ def merge(settings: RunSettings, parts: Sequence[RunData], wall_s: float) -> Run
         merged.throws.update(part.throws)
         for name, count in part.rejected.items():
             merged.rejected[name] = merged.rejected.get(name, 0) + count
+    merged.calibration = next((part.calibration for part in parts if part.calibration is not None), None)
     firsts = [part.first_throw for part in parts if part.first_throw is not None]
     merged.first_throw = min(firsts) if firsts else None
     merged.throws = dict(sorted(merged.throws.items()))
