@@ -21,7 +21,18 @@ from world_server.imaging.camera_model import CameraMode
 from . import options
 from .calibrate import CalibrateSettings
 from .calibration import MEASURED, NOMINAL, TRUTH, kinematic_error, measured_calibration, world_cameras
-from .compare import CATCHER, THESIS_PIPELINE, VARIED, CompareSettings, Condition, Pipeline, compare, conditions
+from .compare import (
+    CATCHER,
+    NO_DISTURBANCE,
+    THESIS_PIPELINE,
+    VARIED,
+    CompareSettings,
+    Condition,
+    Pipeline,
+    compare,
+    conditions,
+    disturbance_settings,
+)
 from .net.pki import DEFAULT_DAYS, DEFAULT_HOSTS
 from .settings import (
     WORLD,
@@ -142,6 +153,16 @@ def _names(kind: type[enum.Enum]) -> Callable[[str], list]:
     return parse
 
 
+def _disturbances(text: str) -> list[str]:
+    parts = [part.strip() for part in text.split(",") if part.strip()]
+    try:
+        for part in parts:
+            disturbance_settings(part)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return parts
+
+
 def _pipelines(text: str) -> list[Pipeline]:
     try:
         return [Pipeline.parse(part) for part in text.split(",") if part.strip()]
@@ -171,6 +192,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             cameras=args.camera_modes,
             calibrations=args.calibrations,
             detectors=args.detectors,
+            disturbances=args.disturbances,
         )
         run = options.run_settings(args, cameras=CompareSettings.run_cameras(cells))
         settings = CompareSettings(run, cells, tuple(args.pipelines), report=args.report)
@@ -394,12 +416,20 @@ def _parser() -> argparse.ArgumentParser:
         metavar="D,..",
         help="how the controller finds the ball: color, the largest green blob; scene, among what moves (color)",
     )
+    grid.add_argument(
+        "--disturbances",
+        type=_disturbances,
+        default=[NO_DISTURBANCE],
+        metavar="D,..",
+        help="what happens to the real cell after calibration (docs/world.md): none, "
+        "knock-camera=CAM:THROW:MM:DEG, base-shift=MM, kinematic-error (none)",
+    )
     cmp.add_argument(
         "--pipelines",
         type=_pipelines,
         default=[THESIS_PIPELINE, CATCHER],
         metavar="E+P,..",
-        help="estimator+planner pairs to compare (thesis+plane,drag+intercept)",
+        help="estimator+planner[+servo] to compare, servo open|closed (thesis+plane,drag+intercept)",
     )
     cmp.add_argument("--report", type=Path, metavar="FILE.json", help="write every cell's figures here")
     cmp.set_defaults(func=_cmd_compare)

@@ -14,10 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from protocol.conventions import CAMERA_RATE_HZ
-from vision_controller.config import Detector, Estimator, Planner, PlannerConfig
+from vision_controller.config import Detector, Estimator, Planner, PlannerConfig, Servo
+from world_server.cell.disturbances import parse_knock
 from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
-from world_server.imaging.camera_model import CameraMode
+from world_server.imaging.camera_model import CameraMode, Switch
 
 from .calibration import MEASURED, NOMINAL
 from .camera_settings import CAMERA_PARTS
@@ -34,9 +35,11 @@ __all__ = [
     "CompareResult",
     "CompareSettings",
     "Condition",
+    "NO_DISTURBANCE",
     "Pipeline",
     "compare",
     "conditions",
+    "disturbance_settings",
     "error_by_time_to_catch",
 ]
 
@@ -51,34 +54,69 @@ VARIED = (
     "cameras",
     "calibration",
     "detector",
+    "servo",
+    "knock_camera",
+    "base_shift_mm",
+    "kinematic_error",
 )
+NO_DISTURBANCE = "none"
 # Bins of the time left, at a prediction's frame, until the ball crosses the catch plane (s).
 TIME_TO_CATCH_EDGES_S = (0.0, 0.1, 0.2, 0.3, 0.4, math.inf)
 
 
 @dataclass(frozen=True)
 class Pipeline:
-    """An estimator and a planner, written ``estimator+planner`` (``drag+intercept``)."""
+    """An estimator and a planner, written ``estimator+planner`` (``drag+intercept``), and optionally
+    the servo loop, ``estimator+planner+servo`` (``drag+intercept+closed``; without it the
+    controller's default, open)."""
 
     estimator: Estimator
     planner: Planner
+    servo: Servo | None = None
 
     @property
     def name(self) -> str:
-        return f"{self.estimator.value}+{self.planner.value}"
+        servo = "" if self.servo is None else f"+{self.servo.value}"
+        return f"{self.estimator.value}+{self.planner.value}{servo}"
 
     @classmethod
     def parse(cls, text: str) -> Pipeline:
-        """ValueError unless ``text`` is ``ESTIMATOR+PLANNER`` with known names."""
-        estimator, plus, planner = text.strip().partition("+")
+        """ValueError unless ``text`` is ``ESTIMATOR+PLANNER[+SERVO]`` with known names."""
+        parts = text.strip().split("+")
         try:
-            if not plus:
+            if len(parts) not in (2, 3):
                 raise ValueError
-            return cls(Estimator(estimator), Planner(planner))
+            servo = Servo(parts[2]) if len(parts) == 3 else None
+            return cls(Estimator(parts[0]), Planner(parts[1]), servo)
         except ValueError:
             estimators = "|".join(e.value for e in Estimator)
             planners = "|".join(p.value for p in Planner)
-            raise ValueError(f"pipeline {text!r}: expected {estimators} + {planners}, e.g. drag+intercept") from None
+            servos = "|".join(v.value for v in Servo)
+            raise ValueError(
+                f"pipeline {text!r}: expected {estimators} + {planners} [+ {servos}], e.g. drag+intercept+closed"
+            ) from None
+
+
+def disturbance_settings(text: str) -> dict:
+    """The run settings of a disturbance written as ``catchlab compare --disturbances`` takes it:
+    ``none``, ``knock-camera=CAM:THROW:MM:DEG``, ``base-shift=MM`` or ``kinematic-error``; ValueError
+    saying what is wrong (the world checks the values' ranges)."""
+    name, _, value = str(text).strip().partition("=")
+    if name == NO_DISTURBANCE and not value:
+        return {}
+    if name == "knock-camera":
+        parse_knock(value)
+        return {"knock_camera": value}
+    if name == "base-shift":
+        try:
+            return {"base_shift_mm": float(value)}
+        except ValueError:
+            raise ValueError(f"disturbance {text!r}: base-shift=MM takes a number of mm") from None
+    if name == "kinematic-error" and not value:
+        return {"kinematic_error": Switch.ON}
+    raise ValueError(
+        f"disturbance {text!r}: expected none, knock-camera=CAM:THROW:MM:DEG, base-shift=MM or kinematic-error"
+    )
 
 
 THESIS_PIPELINE = Pipeline(Estimator.THESIS, Planner.PLANE)
@@ -94,6 +132,10 @@ class Condition:
     cameras: CameraMode = CameraMode.IDEAL
     calibration: str = MEASURED  # harness.calibration: measured, nominal, truth or a file's path
     detector: Detector = Detector.COLOR
+    disturbance: str = NO_DISTURBANCE  # as disturbance_settings takes it
+
+    def __post_init__(self) -> None:
+        disturbance_settings(self.disturbance)
 
     @property
     def label(self) -> str:
@@ -108,6 +150,8 @@ class Condition:
             parts.append(f"{self.centroid_noise_px:g} px")
         if self.drop_frames:
             parts.append(f"{100 * self.drop_frames:g} % lost")
+        if self.disturbance != NO_DISTURBANCE:
+            parts.append(self.disturbance)
         return ", ".join(parts)
 
 
@@ -120,16 +164,17 @@ def conditions(
     cameras: Sequence[CameraMode] = (CameraMode.IDEAL,),
     calibrations: Sequence[str] = (MEASURED,),
     detectors: Sequence[Detector] = (Detector.COLOR,),
+    disturbances: Sequence[str] = (NO_DISTURBANCE,),
 ) -> tuple[Condition, ...]:
     """Every combination, cameras by cameras, calibration by calibration, detector by detector,
-    profile by profile, window by window, then noise, then frame loss; ideal cameras only with the
-    first of measured or nominal given (their camera info is the truth, which both then take) and
-    never with the truth."""
+    profile by profile, window by window, then noise, then frame loss, then disturbance; ideal
+    cameras only with the first of measured or nominal given (their camera info is the truth,
+    which both then take) and never with the truth."""
     exact = [k for k in calibrations if k in (MEASURED, NOMINAL)][:1]
-    grid = itertools.product(cameras, calibrations, detectors, profiles, windows, noise_px, drops)
+    grid = itertools.product(cameras, calibrations, detectors, profiles, windows, noise_px, drops, disturbances)
     return tuple(
-        Condition(p, w, float(n), float(d), c, k, detector)
-        for c, k, detector, p, w, n, d in grid
+        Condition(p, w, float(n), float(d), c, k, detector, disturbance)
+        for c, k, detector, p, w, n, d, disturbance in grid
         if c is not CameraMode.IDEAL or k in exact
     )
 
@@ -180,6 +225,11 @@ class CompareSettings:
             drop_frames=condition.drop_frames,
             estimator=pipeline.estimator,
             planner=pipeline.planner,
+            servo=pipeline.servo,
+            **(
+                dict.fromkeys(("knock_camera", "base_shift_mm", "kinematic_error"))
+                | disturbance_settings(condition.disturbance)
+            ),
             report=None,
             plots=None,
         )
@@ -202,6 +252,8 @@ class Cell:
             "calibration": c.calibration,
             "detector": c.detector.value,
         }
+        if c.disturbance != NO_DISTURBANCE:
+            condition["disturbance"] = c.disturbance
         return {"condition": condition, "pipeline": self.pipeline.name, **self.figures}
 
 
@@ -247,6 +299,9 @@ def cell_figures(report: dict) -> dict:
         "final_prediction_error_m": summary["final_prediction_error_m"],
         "prediction_error_by_time_to_catch": error_by_time_to_catch(report["throws"]),
         "detection": summary.get("detection"),
+        # Real cameras: the rays' cameras against the truth (docs/report.md, rig_error).
+        "rig_error_rms_m": summary.get("rig_error_rms_m"),
+        "catch_prediction_error_m": summary.get("catch_prediction_error_m"),
     }
 
 

@@ -193,9 +193,12 @@ def compare_tables(result) -> str:
     """``catchlab compare``'s two Markdown tables: the catches per condition and pipeline, and the
     prediction error against the time left until the catch plane (``harness.compare``)."""
     pipelines = result.settings.pipelines
+    # Real cameras whose truth the report judged: the rays' cameras' error over the catch region too.
+    judged = any(c.figures.get("rig_error_rms_m") for c in result.cells)
     head = ["condition"]
     for p in pipelines:
         head += [f"{p.name}: caught", "geometric", "miss median / p95 [mm]", "misses"]
+        head += ["rig error median [mm]"] if judged else []
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for condition in result.settings.conditions:
         row = [condition.label]
@@ -203,6 +206,7 @@ def compare_tables(result) -> str:
             f = result.cell(condition, p).figures
             miss = _stats(f, "miss_m", ("median", "p95"))
             row += [_percent(f["catch_rate"]), _percent(f["catch_rate_geometric"]), miss, _misses(f["miss_reasons"])]
+            row += [_stats(f, "rig_error_rms_m", ("median",))] if judged else []
         lines.append("| " + " | ".join(row) + " |")
     bins = next(iter(result.cells)).figures["prediction_error_by_time_to_catch"]
     edges = [f"{b['from_s']:g}-{b['to_s']:g} s" if b["to_s"] is not None else f">= {b['from_s']:g} s" for b in bins]

@@ -16,12 +16,13 @@ from harness.compare import (
     Pipeline,
     compare,
     conditions,
+    disturbance_settings,
     error_by_time_to_catch,
 )
 from harness.console import compare_tables
 from harness.evaluation import evaluate
-from harness.settings import CONTROLLER, RunSettings
-from vision_controller.config import Detector, Estimator, Planner
+from harness.settings import CONTROLLER, WORLD, RunSettings
+from vision_controller.config import Detector, Estimator, Planner, Servo
 from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode
@@ -66,6 +67,39 @@ def test_the_detector_is_a_condition_each_cell_runs_with():
     controller = runs[1].process_args(CONTROLLER)
     assert controller[controller.index("--detector") + 1] == "scene"
     assert all(r.report_settings()["detector"] == c.detector.value for r, c in zip(runs, grid))
+
+
+def test_the_servo_is_a_pipeline_part_and_a_disturbance_a_condition():
+    closed = Pipeline.parse("drag+intercept+closed")
+    assert closed == Pipeline(Estimator.DRAG, Planner.INTERCEPT, Servo.CLOSED)
+    assert closed.name == "drag+intercept+closed" and CATCHER.name == "drag+intercept"
+    assert disturbance_settings("none") == {}
+    assert disturbance_settings("knock-camera=cam3:10:10:0.5") == {"knock_camera": "cam3:10:10:0.5"}
+    assert disturbance_settings("base-shift=5") == {"base_shift_mm": 5.0}
+    for bad, match in (("knock-camera=cam3:10", "CAM:THROW:MM:DEG"), ("base-shift=x", "number"), ("shake", "none")):
+        with pytest.raises(ValueError, match=match):
+            disturbance_settings(bad)
+    grid = conditions(
+        profiles=[Profile.REAL],
+        windows=[Window.STANDARD],
+        noise_px=[0],
+        drops=[0],
+        cameras=[CameraMode.REAL],
+        calibrations=["truth"],
+        disturbances=["none", "knock-camera=cam3:10:10:0.5", "kinematic-error"],
+    )
+    assert [c.label for c in grid][1:] == [
+        "real, standard, real cameras, truth calibration, knock-camera=cam3:10:10:0.5",
+        "real, standard, real cameras, truth calibration, kinematic-error",
+    ]
+    settings = CompareSettings(RunSettings(cameras=CameraMode.REAL), grid, (CATCHER, closed))
+    world = settings.cell_run(grid[1], closed).process_args(WORLD)
+    assert world[world.index("--knock-camera") + 1] == "cam3:10:10:0.5"
+    assert "--knock-camera" not in settings.cell_run(grid[0], closed).process_args(WORLD)
+    assert "--servo" not in settings.cell_run(grid[0], CATCHER).process_args(CONTROLLER)
+    controller = settings.cell_run(grid[2], closed).process_args(CONTROLLER)
+    assert controller[controller.index("--servo") + 1] == "closed"
+    assert "--kinematic-error" in settings.cell_run(grid[2], closed).process_args(WORLD)
 
 
 def test_a_pipeline_the_planner_refuses_is_refused_before_any_run():
