@@ -149,10 +149,10 @@ class WorldPublisher:
         if rig is None and not (disturbed and throw_id is not None):
             return
         if rig is not None:
-            cameras, T_world_base = rig.true_cameras, rig.T_world_base.copy()
+            cameras, T_world_base = rig.true_cameras, rig.T_world_base
         else:
             cameras, T_world_base = self.lab.cameras, T_WORLD_BASE.copy()
-        T_world_base[:3, 3] += self.lab.base_shift_m  # the base where it truly stands (the cameras' as built)
+            T_world_base[:3, 3] += self.lab.base_shift_m
         per_throw = dict(throw_id=throw_id, base_offset_m=self.lab.base_shift_m) if disturbed else {}
         for cam, c in cameras.items():
             true = protocol.TrueCalibration(
