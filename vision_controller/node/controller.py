@@ -3,6 +3,7 @@ answered by ``CatchPlanner``, joint commands out (``docs/catcher.md``, the proce
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import logging
 import queue
@@ -64,6 +65,9 @@ class VisionController:
         self.config = config
         self.stop = stop
         pipeline = config.pipeline
+        if calibration is None:  # the nominal cameras: the servo's corrections start from a weak prior
+            loop = pipeline.servo_loop
+            pipeline = dataclasses.replace(pipeline, servo_loop=dataclasses.replace(loop, correction=loop.uncalibrated))
         self.planner = CatchPlanner(rig, pipeline)
         if markers is not None:
             self.planner.set_markers(GripperMarkerModel(markers.colors_rgb, markers.positions_tool_m, markers.radius_m))

@@ -45,6 +45,9 @@ class CorrectionConfig:
     # At 5 m a shift of the camera looks like a turn of it: the turn explains it (a knock mostly
     # turns a camera about its mount), and the shift stays near none.
     prior_translation_m: float = 0.003
+    # Along the camera's optical axis (None: ``prior_translation_m``). Uncalibrated, a focal length
+    # a percent off looks over the catch region like the camera ~5 cm nearer or farther.
+    prior_depth_m: float | None = None
     # Model error on top of the detector's: the markers' mounts and the arm's kinematics (~1 mm at
     # 5 m is ~0.1 px) and the detector's bias (~0.2 px on some markers).
     model_sigma_px: float = 0.5
@@ -60,11 +63,14 @@ class CorrectionConfig:
             "prior_rotation_rad",
             "prior_roll_rad",
             "prior_translation_m",
+            "prior_depth_m",
             "model_sigma_px",
             "gate_sigmas",
             "change_gate",
         ):
             value = getattr(self, name)
+            if name == "prior_depth_m" and value is None:
+                continue
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
         if not (isinstance(self.change_after, int) and self.change_after >= 1):
@@ -73,8 +79,12 @@ class CorrectionConfig:
     @property
     def prior_information(self) -> np.ndarray:
         """(6, 6): the prior's information on (rotation vector, translation)."""
+        depth_m = self.prior_translation_m if self.prior_depth_m is None else self.prior_depth_m
         return np.diag(
-            [self.prior_rotation_rad**-2] * 2 + [self.prior_roll_rad**-2] + [self.prior_translation_m**-2] * 3
+            [self.prior_rotation_rad**-2] * 2
+            + [self.prior_roll_rad**-2]
+            + [self.prior_translation_m**-2] * 2
+            + [depth_m**-2]
         )
 
 

@@ -54,6 +54,11 @@ class ServoConfig:
 
     markers: MarkerConfig = MarkerConfig()
     correction: CorrectionConfig = CorrectionConfig()
+    # With the nominal calibration (no file: the drawing's poses, the datasheet's lens) the cameras
+    # are off by their mounting (~0.5 deg, ~1 cm) and their focal lengths (~1.5 %): a weak prior.
+    uncalibrated: CorrectionConfig = CorrectionConfig(
+        prior_roll_rad=math.radians(0.5), prior_translation_m=0.01, prior_depth_m=0.1
+    )
     timing_sigma_s: float = 0.1
     # Faster than this (any joint) the arm's timing error outweighs a marker image: not searched.
     moving_deg_s: float = 5.0
