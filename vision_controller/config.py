@@ -87,9 +87,11 @@ class Servo(enum.Enum):
 class Learning(enum.Enum):
     """What the controller carries from one throw to the next (the drag-aware catcher learns)."""
 
-    ACROSS_THROWS = "across-throws"  # the drag prior finished throws taught, the measured loop latency
-    # Nothing: every throw starts from the priors alone, so its result does not depend on the
-    # throws before it (and a run split into shards gives the single run's results).
+    # The drag prior finished throws taught, the measured loop latency, the servo's camera corrections.
+    ACROSS_THROWS = "across-throws"
+    # Nothing: every throw starts from the priors alone (the servo learns each throw's cameras from
+    # that throw's own images), so its result does not depend on the throws before it (and a run
+    # split into shards gives the single run's results).
     PER_THROW = "per-throw"
 
 

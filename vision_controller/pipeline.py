@@ -18,7 +18,7 @@ from vision_controller.arm.model import GRIPPER, grasp_pose_world
 from vision_controller.arm.motion import CommandedMotion
 from vision_controller.cameras.rig import CameraCorrection
 from vision_controller.cameras.triangulation import StereoPair
-from vision_controller.config import Detector, Estimator, Planner, PlannerConfig, Servo
+from vision_controller.config import Detector, Estimator, Learning, Planner, PlannerConfig, Servo
 from vision_controller.estimation.drag_fit import DragEstimate, DragPrior, identify_with_drag
 from vision_controller.estimation.flight import crossing_times
 from vision_controller.estimation.prediction import Crossing, predict_crossing
@@ -97,7 +97,10 @@ class CatchPlanner:
         self.reset()
 
     def reset(self) -> None:
-        """Start a throw afresh; what the last one's estimate said about the drag stays learnt."""
+        """Start a throw afresh; what the last one's estimate said about the drag, and what the
+        markers said about the cameras, stay learnt (unless the learning is per throw)."""
+        if self.servo is not None and self.config.learning is Learning.PER_THROW:
+            self.set_markers(self.servo.markers)  # each throw's cameras learnt from its own images only
         if self._drag is not None and self.config.learn_drag:
             self.drag_prior.add(self._drag, self._drag_config)
         self._drag_config = self.drag_prior.config() if self.config.learn_drag else self.config.drag

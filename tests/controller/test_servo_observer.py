@@ -1,6 +1,8 @@
 """The servo loop's eyes on synthetic frames: markers drawn where a knocked camera sees the arm are
 found near the calibrated camera's prediction, and the knock is learnt; the robot's joints at an
-exposure between two reports; closed needs the intercept planner."""
+exposure between two reports; closed needs the intercept planner; per-throw learning forgets the cameras."""
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -9,8 +11,9 @@ import protocol
 from protocol.conventions import Profile, projection
 from vision_controller.arm.kinematics import forward
 from vision_controller.arm.model import ArmModel
-from vision_controller.config import REAL_CELL_READY_Q_DEG, PlannerConfig, Servo, pipeline_for
+from vision_controller.config import REAL_CELL_READY_Q_DEG, Learning, PlannerConfig, Servo, pipeline_for
 from vision_controller.node.robot_feedback import RobotFeedback
+from vision_controller.pipeline import CatchPlanner, StereoRig
 from vision_controller.servo.correction import PoseCorrection, corrected_projection
 from vision_controller.servo.gripper_pose import marker_points, project_points
 from vision_controller.servo.observer import GripperMarkerModel, MarkerObserver
@@ -100,3 +103,17 @@ def test_closed_needs_the_intercept_planner():
     with pytest.raises(ValueError, match="servo closed needs planner intercept"):
         PlannerConfig(servo=Servo.CLOSED)
     assert pipeline_for(Profile.REAL).servo is Servo.OPEN
+
+
+def test_what_the_cameras_taught_outlives_a_throw_unless_the_learning_is_per_throw():
+    P = {cam: projection(CAMERA_K[cam], T_WORLD_CAMERA[cam]) for cam in CAMERA_IDS}
+    closed = dataclasses.replace(pipeline_for(Profile.REAL), servo=Servo.CLOSED)
+    for learning, kept in ((Learning.ACROSS_THROWS, True), (Learning.PER_THROW, False)):
+        planner = CatchPlanner(
+            StereoRig("cam2", "cam3", P["cam2"], P["cam3"]), dataclasses.replace(closed, learning=learning)
+        )
+        planner.set_markers(MARKERS)
+        observer = planner.servo
+        planner.reset()
+        assert (planner.servo is observer) is kept
+        assert planner.servo.markers is MARKERS
