@@ -80,6 +80,7 @@ def bound(case: Case, data: RunData, seed: int, replay: bool = True) -> Bound:
     cell = CellConfig.for_profile(case.profile)
     out = Bound()
     with Lab(cell) as lab:
+        lab.warm_up()  # as the world does before its first throw (untimed there too: it waits for its peers)
         for record in data.finished:
             commands = {}
             if replay:

@@ -35,6 +35,7 @@ __all__ = [
     "true_calibration",
     "true_calibrations",
     "truth",
+    "warm_up",
 ]
 
 PREFIX = "catch"
@@ -170,6 +171,12 @@ def parse_board_view(key: object) -> tuple[str, str, int]:
     if not parts[5].isdigit() or len(parts[5]) > 9:
         raise ValueError(f"board view key: view {bounded_repr(parts[5])} is not an int >= 0")
     return check_chunk(parts[1], "world id"), check_chunk(parts[4], "camera id"), int(parts[5])
+
+
+def warm_up(world: str) -> str:
+    """``catch/<world>/warmup``: bytes a realtime world puts before its first throw, to touch
+    Zenoh's buffers on its links before a frame waits for them; no message, and nobody decodes them."""
+    return f"{_world(world)}/warmup"
 
 
 def everything(world: str) -> str:

@@ -469,6 +469,14 @@ class Lab:
         """Frames whose ball-free part was a kept render (hits) or rendered afresh (misses)."""
         return self._frames.cache_stats()
 
+    def warm_up(self) -> None:
+        """Before the first throw: every camera's ball-free render with the arm where it stands kept,
+        as a throw's first frame keeps it, and the renderer's first calls made
+        (``FrameRenderer.warm_up``); no pixel of any frame changes."""
+        self._write_joints()
+        for camera in self.cameras.values():
+            self._frames.warm_up(camera)
+
     # -- lifetime --------------------------------------------------------------------------------
 
     def close(self) -> None:

@@ -63,6 +63,7 @@ class Recorder:
     ):
         self.path = Path(path)
         self.world_id = keys.check_chunk(world_id, "world id")
+        self._warm_up = zenoh.KeyExpr(keys.warm_up(self.world_id))
         self.messages = 0
         self.skipped = 0
         self.failed: BaseException | None = None
@@ -103,7 +104,7 @@ class Recorder:
 
     # Zenoh's threads: no work beyond queueing, so the network never waits for the disk.
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
+        if sample.kind == zenoh.SampleKind.PUT and sample.key_expr != self._warm_up:  # no message: not kept
             self._queue.put((time.time_ns(), str(sample.key_expr), sample.payload.to_bytes(), False))
 
     def _watch(self, role: str, ask: str):

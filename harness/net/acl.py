@@ -63,6 +63,7 @@ def _publish_rules(role: str, world_ids: Sequence[str]) -> list[tuple[str, list[
                 keys.truth(w),
                 keys.camera_truths(w),
                 keys.true_calibrations(w),
+                keys.warm_up(w),
             )
         ]
         return [

@@ -39,6 +39,7 @@ class LiveView:
 
     def __init__(self, session: zenoh.Session, world_id: str, output: ViewOutput):
         self.world_id = keys.check_chunk(world_id, "world id")
+        self._warm_up = zenoh.KeyExpr(keys.warm_up(self.world_id))
         self.throws_ended = 0
         self.undecodable = 0
         self.failed: BaseException | None = None
@@ -70,7 +71,7 @@ class LiveView:
 
     # Zenoh's threads: no work beyond queueing.
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
+        if sample.kind == zenoh.SampleKind.PUT and sample.key_expr != self._warm_up:  # no message to show
             self._queue.put(sample.payload.to_bytes())
 
     def _on_world(self, sample: zenoh.Sample) -> None:

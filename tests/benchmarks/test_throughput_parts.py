@@ -30,9 +30,13 @@ def _drive(cell: CellConfig, throws: int, seed: int, on_frame) -> Lab:
     """Seeded throws through the episode, the arm sent to a new seeded target every few frames
     and held there (so it stands still for a while, then moves); ``on_frame(lab, frame)`` at
     each camera frame."""
+    return _drive_lab(Lab(cell), cell, throws, seed, on_frame)
+
+
+def _drive_lab(lab: Lab, cell: CellConfig, throws: int, seed: int, on_frame) -> Lab:
+    """``_drive`` in a lab of one's own."""
     rng = np.random.default_rng(seed)
     lo, hi = robot.JOINT_LIMITS_RAD[:, 0] + 1e-3, robot.JOINT_LIMITS_RAD[:, 1] - 1e-3
-    lab = Lab(cell)
     for throw_id, throw in enumerate(generate_throws(throws, seed, WINDOWS[cell.window])):
         episode, frame, outcome, target = Episode(lab, cell, throw_id, throw, seed), 0, None, robot.READY_Q_RAD
         while outcome is None:
@@ -180,6 +184,33 @@ def test_a_command_is_due_by_the_tick_of_the_frame_holding_its_effect_step(laten
 def test_deadline_of_nonsense_is_refused():
     with pytest.raises(ValueError, match="steps_per_frame >= 1"):
         deadline_tick(0, 0, 0)
+
+
+@pytest.mark.parametrize("profile", list(Profile))
+def test_a_warmed_up_lab_renders_every_frame_as_before_and_finds_the_first_one_kept(profile):
+    """The warm-up keeps the start pose's ball-free render a throw's first frame would make: the
+    first throw's first frame is then a kept render, as every later throw's is, and no pixel of
+    any frame changes (the real cell's moved-arm windows are built on the same kept renders)."""
+    cell = CellConfig.for_profile(profile)
+    runs = {}
+    for warm in (False, True):
+        frames = []
+
+        def on_frame(lab: Lab, frame: int, frames=frames) -> None:
+            frames.append([lab.render(cam) for cam in lab.cameras])
+
+        lab = Lab(cell)
+        if warm:
+            lab.warm_up()
+            assert lab.render_cache_stats() == {"hits": 0, "misses": 0}  # the warm-up is no frame
+        _drive_lab(lab, cell, 2, 21, on_frame)
+        runs[warm] = (frames, lab.render_cache_stats())
+        lab.close()
+    (cold, cold_stats), (warm_frames, warm_stats) = runs[False], runs[True]
+    assert len(cold) == len(warm_frames) > 20
+    assert all(np.array_equal(a, b) for pair_a, pair_b in zip(cold, warm_frames) for a, b in zip(pair_a, pair_b))
+    cameras = len(make_cameras())
+    assert warm_stats == {"hits": cold_stats["hits"] + cameras, "misses": cold_stats["misses"] - cameras}
 
 
 def test_the_ledger_counts_what_is_late_and_only_that():

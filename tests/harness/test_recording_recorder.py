@@ -115,6 +115,21 @@ def test_recorder_skips_payloads_that_are_not_protocol_messages(tmp_path):
     assert all(r.publish_time_ns == 125_000_000 for r in messages)
 
 
+def test_recorder_passes_over_the_warm_up_bytes_without_counting_them(tmp_path):
+    ep = endpoint(free_port())
+    path = tmp_path / "warm.mcap"
+    good = protocol.GroundTruth(throw_id=0, frame=0, t_s=0.0, ball_world=np.zeros(3), tcp_world=np.ones(3))
+    with zenoh.open(zenoh_config(listen=[ep])) as sender, zenoh.open(zenoh_config(connect=[ep])) as session:
+        with mcap.Recorder(path, session, "solo") as recorder:
+            warm, truth = sender.declare_publisher(keys.warm_up("solo")), sender.declare_publisher(keys.truth("solo"))
+            assert wait_until(lambda: warm.matching_status.matching and truth.matching_status.matching, 10)
+            warm.put(bytes(230_500))  # what a realtime world puts before its first throw
+            truth.put(protocol.encode(good))  # after it on the same link: recorded once it is
+            assert wait_until(lambda: recorder.messages == 1, 10)
+            assert recorder.skipped == 0
+    assert [(r.topic, r.message) for r in mcap.read_messages(path)] == [(keys.truth("solo"), good)]
+
+
 def test_record_settings_reject_a_non_positive_duration(tmp_path):
     with pytest.raises(ValueError, match=re.escape("duration_s must be positive, got 0")):
         RecordSettings(tmp_path / "x.mcap", "lab", duration_s=0)

@@ -14,6 +14,7 @@ def test_keys_are_exact():
     assert keys.robot_state("lab1") == "catch/lab1/robot/state"
     assert keys.throw_event("lab1") == "catch/lab1/throw/event"
     assert keys.truth("lab1") == "catch/lab1/truth"
+    assert keys.warm_up("lab1") == "catch/lab1/warmup"
     assert keys.everything("lab1") == "catch/lab1/**"
     assert keys.liveliness("lab1", keys.ROLE_WORLD) == "catch/lab1/alive/world"
     assert keys.liveliness("lab1", keys.ROLE_CONTROLLER) == "catch/lab1/alive/controller"
@@ -38,11 +39,12 @@ def test_everything_but_images_covers_every_data_key_but_the_images():
     data_keys["camera_truth"] = keys.camera_truth("lab1", "cam2")
     data_keys["true_calibration"] = keys.true_calibration("lab1", "cam2")
     data_keys["board_view"] = keys.board_view("lab1", "cam2", 0)
-    assert len(data_keys) == 18
-    pixels = ("camera_image", "camera_images", "board_view", "board_views")
+    assert len(data_keys) == 19
+    # The pixels, and the realtime world's warm-up bytes (no message: nothing to follow).
+    unheard = ("camera_image", "camera_images", "board_view", "board_views", "warm_up")
     for name, key in data_keys.items():
         heard = any(f.intersects(zenoh.KeyExpr(key)) for f in followed)
-        assert heard == (name not in pixels), name
+        assert heard == (name not in unheard), name
 
 
 @pytest.mark.parametrize(
@@ -173,6 +175,7 @@ def test_every_key_is_a_valid_zenoh_key_expression():
         keys.robot_state("lab1"),
         keys.throw_event("lab1"),
         keys.truth("lab1"),
+        keys.warm_up("lab1"),
         keys.everything("lab1"),
         keys.liveliness("lab1", keys.ROLE_CONTROLLER),
     ]
@@ -180,4 +183,6 @@ def test_every_key_is_a_valid_zenoh_key_expression():
         assert str(zenoh.KeyExpr(key)) == key
     assert zenoh.KeyExpr(keys.camera_images("w")).intersects(zenoh.KeyExpr(keys.camera_image("w", "cam2")))
     assert zenoh.KeyExpr(keys.everything("w")).includes(zenoh.KeyExpr(keys.throw_event("w")))
+    # The controller's one subscription takes the warm-up bytes, so they cross its link.
+    assert zenoh.KeyExpr(keys.everything("w")).includes(zenoh.KeyExpr(keys.warm_up("w")))
     assert not zenoh.KeyExpr(keys.everything("w")).intersects(zenoh.KeyExpr(keys.truth("w2")))

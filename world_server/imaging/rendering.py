@@ -131,6 +131,15 @@ class FrameRenderer:
         self._starting: set[str] = set()  # cameras whose next frame is a throw's first
         self._cache_hits = self._cache_misses = 0
 
+    def warm_up(self, camera: PinholeCamera) -> None:
+        """Keep ``camera``'s ball-free render with the arm where it stands, as a frame there would
+        (not counted as one), and render a ball's patch into a copy of it: the renderer's first
+        calls allocate and page in its buffers, and the first throw's first frame would otherwise
+        render its start pose in full while every later throw finds it kept."""
+        image = self._background(camera, count=False)
+        u, v = camera.width // 2, camera.height // 2
+        camera.render_supersampled(pybullet, self._client, image, (u - 8, v - 8, u + 8, v + 8), BALL_SUPERSAMPLING)
+
     def throw_started(self) -> None:
         """The next frame of every camera is a throw's first: its arm pose is kept from now on."""
         self._starting = set(self._backgrounds)
@@ -151,10 +160,10 @@ class FrameRenderer:
         """A copy of the ball-free render of ``camera`` with the arm where it is, kept per arm pose."""
         return self._background(camera)
 
-    def _background(self, camera: PinholeCamera) -> np.ndarray:
+    def _background(self, camera: PinholeCamera, count: bool = True) -> np.ndarray:
         """A copy of the scene without the ball as ``camera`` sees it with the arm (and fingers)
         exactly where they are, rendered once per pose: whole, or with ``arm_windows`` only in the arm's
-        window over the most recently used kept render."""
+        window over the most recently used kept render; ``count``ed in ``cache_stats``."""
         c = self._client
         states = pybullet.getJointStates(self._arm, self._all_joints, physicsClientId=c)
         pose = np.array([s[0] for s in states]).tobytes()
@@ -164,10 +173,10 @@ class FrameRenderer:
             self._start_pose[cam] = pose
         entry = kept.get(pose)
         if entry is not None:
-            self._cache_hits += 1
+            self._cache_hits += count
             kept.move_to_end(pose)
             return entry[0].copy()
-        self._cache_misses += 1
+        self._cache_misses += count
         box = arm_box(camera, self._link_corners()) if self._arm_windows else None
         window = None
         if box is not None and kept:

@@ -14,7 +14,7 @@ import protocol
 from protocol import keys, transport
 from protocol.conventions import Clock, pack_send_time
 from protocol.guard import Rejections
-from world_server.cell.layout import CAMERA_IDS, T_WORLD_BASE
+from world_server.cell.layout import CAMERA_IDS, CAMERA_RATE_HZ, T_WORLD_BASE
 from world_server.cell.profile import CellConfig
 from world_server.imaging.noise import FrameNoise
 from world_server.lab import Lab
@@ -30,6 +30,10 @@ from world_server.task.episode import Episode, ThrowResult
 __all__ = ["WorldPublisher", "gripper_markers"]
 
 log = logging.getLogger("world_server")
+
+# Frames' worth of puts a realtime world warms its links with (docs/speed.md): one round left the
+# first image put after it as costly as ever, three rounds a frame period apart none of it.
+_WARM_UP_FRAMES = 3
 
 
 def gripper_markers(world_id: str) -> protocol.GripperMarkers:
@@ -110,6 +114,8 @@ class WorldPublisher:
             # Realtime drops even events rather than block: a blocked put behind a dead link would
             # freeze the clock (and the robot watchdog) until the link's lease runs out.
             self._pub_event = publisher(keys.throw_event(w))
+            self._pub_warm_up = publisher(keys.warm_up(w))
+            self._warm_up_bytes = 0  # the largest message's size, once ``warm_up`` has encoded one
             if self._cameras is not None:
                 self._pub_camera_truth = {cam: publisher(keys.camera_truth(w, cam)) for cam in CAMERA_IDS}
             handles.enter_context(transport.serve_camera_infos(session, w, self._infos))
@@ -197,6 +203,35 @@ class WorldPublisher:
         """Real cameras: each imaging stage's mean time per camera frame, ms (wall, or ``cpu`` this
         process's CPU time); None with ideal ones."""
         return None if self._cameras is None else self._cameras.stage_ms_per_frame(cpu)
+
+    def warm_up(self) -> None:
+        """Before the first throw: the renderer's first calls and the first frame's kept render
+        (``Lab.warm_up``), the robot controller's model arm made, and an image message made and
+        encoded, so that their one-off costs (~60 ms of CPU time, ~10,000 page faults in the real
+        cell) fall on no frame (docs/speed.md, "Which frames are late, and why")."""
+        self.lab.warm_up()
+        if self._controller_reports:  # the robot controller's model arm: a PyBullet client of its own
+            self.lab.reported_T_world_tool(self.config.cell.home_q_rad)
+        sizes = []
+        for cam, info in self._infos.items():
+            pixels = np.zeros((info.height, info.width, 3), dtype=np.uint8)
+            image = protocol.Image.from_pixels(
+                pixels, world_id=info.world_id, camera_id=cam, throw_id=0, frame=0, t_s=0.0
+            )
+            sizes.append(len(protocol.encode(image)))
+        self._warm_up_bytes = max(sizes)
+
+    def warm_up_links(self) -> None:
+        """Realtime, once the peers are linked: ``_WARM_UP_FRAMES`` frames' worth of image-sized
+        puts on the warm-up key, a frame period apart, which the peers' subscriptions to every key
+        of the world take and nobody decodes. The first large puts after a pause touch fresh pages
+        of Zenoh's buffers on both ends (~2,800 page faults and ~9 ms in the world's first image
+        put); put here, they hold back no frame."""
+        payload = bytes(self._warm_up_bytes)
+        for _ in range(_WARM_UP_FRAMES):
+            for _cam in CAMERA_IDS:
+                self._pub_warm_up.put(payload)
+            time.sleep(1.0 / CAMERA_RATE_HZ)
 
     def publish_start(self, throw_id: int, **params) -> None:
         """The throw's start event, with its release parameters ``params``."""

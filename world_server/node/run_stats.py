@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+from world_server.node.tick_log import TickLog
 from world_server.node.timing import RealtimeLedger, StageTimes
 
 __all__ = ["RunStats"]
@@ -23,17 +24,21 @@ class RunStats:
     # Overruns dated by the machine-wide monotonic clock, which the soak benchmark's samples share.
     realtime: RealtimeLedger = field(default_factory=lambda: RealtimeLedger(clock=time.monotonic))
     # Frame-to-command latency: when each frame of the running throw had its last image put
-    # (monotonic s), the frames whose first command was timed, and those times (s).
+    # (monotonic s), the frames whose first command was timed with that time (s), and all those times.
     published: dict = field(default_factory=dict)
-    answered: set = field(default_factory=set)
+    answered: dict = field(default_factory=dict)
     frame_to_command_s: list = field(default_factory=list)
     first_start: float | None = None  # perf_counter at the first throw's start
     last_end: float | None = None  # and at the last throw's end
+    ticks: TickLog = field(init=False)  # realtime: every tick's and every taken command's account
+
+    def __post_init__(self) -> None:
+        self.ticks = TickLog(self.stages)
 
     def as_dict(self, throws: int, wall_s: float, realtime: bool, render_cache: dict[str, int]) -> dict:
         """The run's timing as plain JSON values: per-stage seconds, every frame-to-command
-        latency (s), the realtime ledger and its dated overruns (both None unless ``realtime``)
-        and the render cache's use."""
+        latency (s), the realtime ledger, its dated overruns and the tick log (all None unless
+        ``realtime``) and the render cache's use."""
         return {
             "throws": throws,
             "wall_s": wall_s,
@@ -45,5 +50,6 @@ class RunStats:
             "frame_to_command_s": list(self.frame_to_command_s),
             "realtime": self.realtime.as_dict() if realtime else None,
             "overruns": self.realtime.overruns_as_dict() if realtime else None,
+            "tick_log": self.ticks.as_dict() if realtime else None,
             "render_cache": render_cache,
         }

@@ -122,8 +122,8 @@ class WorldServer:
             return
         key, published = (cmd.throw_id, cmd.frame), self.stats.published
         if key in published and key not in self.stats.answered:
-            self.stats.answered.add(key)
-            self.stats.frame_to_command_s.append(time.monotonic() - published[key])
+            self.stats.answered[key] = latency_s = time.monotonic() - published[key]
+            self.stats.frame_to_command_s.append(latency_s)
         self._answers.put(Command(cmd.throw_id, cmd.frame, np.deg2rad(cmd.q_deg), cmd.t_arrive_s, cmd.t_close_s))
 
     # -- the run ---------------------------------------------------------------------------------
@@ -155,6 +155,9 @@ class WorldServer:
 
     def run(self, throws: list[Throw]) -> list[ThrowResult] | None:
         """Serve the throws; None when a controller (or the awaited observer) did not appear in time."""
+        started = time.perf_counter()
+        self._publisher.warm_up()  # while the peers start
+        log.info("warmed up in %.0f ms", 1e3 * (time.perf_counter() - started))
         if not self.wait_for_observer():
             return None if not self.stop.is_set() else []
         results = []
@@ -164,6 +167,8 @@ class WorldServer:
             if not self.wait_for_controller():
                 return None if not self.stop.is_set() else results
             if self.stats.first_start is None:
+                if self.config.clock is Clock.REALTIME:
+                    self._publisher.warm_up_links()  # the peers are linked now
                 self.stats.first_start = time.perf_counter()
             result = self._run_throw(throw_id, throw)
             self.stats.last_end = time.perf_counter()
@@ -177,12 +182,13 @@ class WorldServer:
         episode = Episode(lab, cfg.cell, throw_id, throw, cfg.seed, cfg.max_flight_s)
         self._drain_answers()
         stages = self.stats.stages
-        self.stats.published, self.stats.answered = {}, set()  # new objects: the callback may hold the old
+        self.stats.published, self.stats.answered = {}, {}  # new objects: the callback may hold the old
         params = dict(x0=throw.x0, y0=throw.y0, z0=throw.z0, v0=throw.v0, theta=throw.theta, phi=throw.phi)
         with stages.timed("publish"):
             self._publisher.publish_start(throw_id, **params)
         log.info("throw %d started: %s", throw_id, throw.as_degrees_dict())
 
+        realtime = cfg.clock is Clock.REALTIME
         wall_start = time.monotonic()
         noise = FrameNoise(cfg.noise, throw_id)
         frame, outcome = 0, None
@@ -196,12 +202,15 @@ class WorldServer:
                 outcome = episode.end("controller_lost")
                 break
             stages.ticks += 1
+            if realtime:
+                lag_s = time.monotonic() - (wall_start + frame / CAMERA_RATE_HZ)
+                self.stats.ticks.begin(throw_id, frame, frame if episode.streaming else -1, lag_s)
             if episode.streaming:
                 stages.frames += 1
                 episode.frames += 1
                 self._current = (throw_id, frame)
-                if cfg.clock is Clock.REALTIME:
-                    self.stats.realtime.frame_started(time.monotonic() - (wall_start + frame / CAMERA_RATE_HZ))
+                if realtime:
+                    self.stats.realtime.frame_started(lag_s)
                 complete = self._publisher.publish_tick(throw_id, frame, episode, noise)
                 # With a camera frame lost the controller answers only once the next frame shows
                 # the pair will stay incomplete: waiting would time out, and taking whatever answer
@@ -209,7 +218,7 @@ class WorldServer:
                 # last command; the late answer is passed over.
                 if cfg.clock is Clock.LOCKSTEP and complete:
                     episode.schedule.expect(frame)
-            if cfg.clock is Clock.REALTIME:
+            if realtime:
                 self._take_latest(episode, frame)
                 # No frames go out during the grip test after the first contact: no commands are due.
                 silent = episode.streaming and time.monotonic() - self._last_command_wall > cfg.command_watchdog_s
@@ -232,7 +241,8 @@ class WorldServer:
                 if outcome is not None:
                     break
             frame += 1
-            if cfg.clock is Clock.REALTIME:
+            if realtime:
+                self.stats.ticks.end()
                 with stages.timed("wait"):
                     self.stop.wait(max(0.0, wall_start + frame / CAMERA_RATE_HZ - time.monotonic()))
 
@@ -259,7 +269,7 @@ class WorldServer:
             state_every=round(cfg.cell.rate_hz / ROBOT_STATE_HZ),
         )
         self._drain_answers()
-        self.stats.published, self.stats.answered = {}, set()
+        self.stats.published, self.stats.answered = {}, {}
         self.stats.first_start = time.perf_counter()
         with stages.timed("publish"):
             self._publisher.publish_session_start(session)
@@ -280,7 +290,9 @@ class WorldServer:
             session.frames += 1
             self._current = (session.throw_id, frame)
             if cfg.clock is Clock.REALTIME:
-                self.stats.realtime.frame_started(time.monotonic() - (wall_start + frame / CAMERA_RATE_HZ))
+                lag_s = time.monotonic() - (wall_start + frame / CAMERA_RATE_HZ)
+                self.stats.ticks.begin(session.throw_id, frame, frame, lag_s)
+                self.stats.realtime.frame_started(lag_s)
             self._publisher.publish_session_tick(frame, session)
             if cfg.clock is Clock.LOCKSTEP:
                 session.schedule.expect(frame)
@@ -294,6 +306,7 @@ class WorldServer:
                     session.step()
             frame += 1
             if cfg.clock is Clock.REALTIME:
+                self.stats.ticks.end()
                 with stages.timed("wait"):
                     self.stop.wait(max(0.0, wall_start + frame / CAMERA_RATE_HZ - time.monotonic()))
         self.stats.last_end = time.perf_counter()
@@ -343,6 +356,8 @@ class WorldServer:
                 self._last_command_wall = time.monotonic()
                 deadline = deadline_tick(answer.frame, schedule.effect_step(answer.frame), schedule.steps_per_frame)
                 self.stats.realtime.command_taken(tick, deadline)
+                latency_s = self.stats.answered.get((answer.throw_id, answer.frame))
+                self.stats.ticks.command_taken(answer.throw_id, answer.frame, tick, deadline, latency_s)
                 episode.submit(answer)
 
     def _drain_answers(self) -> list[Command]:
