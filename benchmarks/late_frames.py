@@ -74,13 +74,13 @@ def _burst(ticks: Sequence[Mapping], start: int, stop: int, order: Mapping[int, 
 
 
 def late_commands(commands: Sequence[Mapping], frame_pair_ms: Mapping[tuple[int, int], float]) -> list[dict]:
-    """The commands taken after their deadline tick, each with the controller's ``frame_pair_ms``
+    """The commands taken after their deadline step, each with the controller's ``frame_pair_ms``
     on its frame pair (None if no trace of it came) and ``throw_index`` as in ``bursts``."""
     order = {t: i for i, t in enumerate(dict.fromkeys(c["throw_id"] for c in commands))}
     return [
         {**c, "throw_index": order[c["throw_id"]], "frame_pair_ms": frame_pair_ms.get((c["throw_id"], c["frame"]))}
         for c in commands
-        if c["tick"] > c["deadline"]
+        if c["step"] > c["deadline_step"]
     ]
 
 
@@ -149,8 +149,9 @@ def report(result: Mapping) -> str:
         latency = "-" if c["latency_s"] is None else f"{1e3 * c['latency_s']:.1f} ms"
         pair = "-" if c["frame_pair_ms"] is None else f"{c['frame_pair_ms']:.1f} ms"
         lines.append(
-            f"  late command: throw {c['throw_id']} (#{c['throw_index']}) frame {c['frame']}, taken at tick"
-            f" {c['tick']} (deadline {c['deadline']}); frame to command {latency}, controller frame pair {pair}"
+            f"  late command: throw {c['throw_id']} (#{c['throw_index']}) frame {c['frame']}, taken in tick"
+            f" {c['tick']} before step {c['step']} (deadline step {c['deadline_step']}); frame to command"
+            f" {latency}, controller frame pair {pair}"
         )
     return "\n".join(lines)
 

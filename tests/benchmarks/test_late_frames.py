@@ -81,14 +81,14 @@ def test_a_burst_does_not_run_on_into_the_next_throw():
 def test_late_commands_carry_the_controller_time_on_their_frame_pair():
     late_frames = _module()
     commands = [
-        {"throw_id": 4, "frame": 1, "tick": 2, "deadline": 2, "latency_s": 0.010},
-        {"throw_id": 4, "frame": 1, "tick": 3, "deadline": 2, "latency_s": 0.013},
-        {"throw_id": 5, "frame": 9, "tick": 11, "deadline": 10, "latency_s": None},
+        {"throw_id": 4, "frame": 1, "tick": 2, "step": 90, "deadline_step": 90, "latency_s": 0.010},
+        {"throw_id": 4, "frame": 1, "tick": 2, "step": 91, "deadline_step": 90, "latency_s": 0.013},
+        {"throw_id": 5, "frame": 9, "tick": 11, "step": 352, "deadline_step": 346, "latency_s": None},
     ]
     late = late_frames.late_commands(commands, {(4, 1): 6.6})
-    assert [(c["throw_id"], c["throw_index"], c["tick"], c["frame_pair_ms"]) for c in late] == [
-        (4, 0, 3, 6.6),
-        (5, 1, 11, None),
+    assert [(c["throw_id"], c["throw_index"], c["step"], c["frame_pair_ms"]) for c in late] == [
+        (4, 0, 91, 6.6),
+        (5, 1, 352, None),
     ]
 
 
@@ -117,11 +117,13 @@ def test_the_printout_names_each_late_frame_and_command():
         "summary": late_frames.summary(log),
         "bursts": late_frames.bursts(log),
         "late_commands": late_frames.late_commands(
-            [{"throw_id": 7, "frame": 1, "tick": 3, "deadline": 2, "latency_s": 0.0135}], {(7, 1): 6.6}
+            [{"throw_id": 7, "frame": 1, "tick": 3, "step": 96, "deadline_step": 90, "latency_s": 0.0135}],
+            {(7, 1): 6.6},
         ),
     }
     text = late_frames.report(result)
     assert "SCHED_FIFO 50" in text and "frames late: 3 of 8; commands late: 1 of 8" in text
     assert "throw 7 (#0 of the process) from tick 1: 2 ticks late (2 frames), worst 56.8 ms" in text
     assert "work  90.0" in text
-    assert "late command: throw 7 (#0) frame 1, taken at tick 3 (deadline 2); frame to command 13.5 ms" in text
+    assert "late command: throw 7 (#0) frame 1, taken in tick 3 before step 96 (deadline step 90);" in text
+    assert "frame to command 13.5 ms, controller frame pair 6.6 ms" in text

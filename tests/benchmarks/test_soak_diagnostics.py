@@ -276,7 +276,8 @@ def test_the_ledger_dates_its_overruns_by_the_clock_it_is_given_and_counts_as_be
     ledger = RealtimeLedger(clock=lambda: next(readings))
     for lag_s in (0.0, LATE_FRAME_S, 0.02, 0.004, 0.09):
         ledger.frame_started(lag_s)
-    assert [ledger.command_taken(tick, 4) for tick in (4, 6)] == [False, True]
+    # In steps, 32 a frame: on time at its deadline step, late by 2 ticks (a started one whole).
+    assert [ledger.command_taken(step, 128, 32) for step in (128, 161)] == [False, True]
     assert ledger.as_dict() == {
         "frames": 5,
         "frames_late": 2,

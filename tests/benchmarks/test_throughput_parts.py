@@ -20,7 +20,7 @@ from world_server.cell.layout import BALL_RADIUS_M
 from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import WINDOWS, generate_throws
 from world_server.lab import Lab, make_cameras
-from world_server.node.timing import LATE_FRAME_S, RealtimeLedger, StageTimes, deadline_tick
+from world_server.node.timing import LATE_FRAME_S, RealtimeLedger, StageTimes, deadline_step
 from world_server.robot import urdf as robot
 from world_server.robot.command_schedule import Command, latency_steps
 from world_server.task.episode import Episode
@@ -161,29 +161,31 @@ def test_segmentation_mask_off_leaves_the_colours_as_they_were():
 
 
 @pytest.mark.parametrize(
-    ("latency_s", "physics_hz", "frame", "deadline"),
+    ("latency_s", "physics_hz", "frame", "deadline", "tick"),
     [
-        (0.0, 240, 0, 1),  # under one frame: the world steps on at once, the next tick it is
-        (0.0, 240, 7, 8),
-        (0.020, 240, 3, 4),
-        (0.060, 960, 0, 1),  # 58 steps: in the next frame's steps (32 to 63)
-        (0.060, 960, 10, 11),
-        (0.100, 960, 2, 5),  # 96 steps, exactly three frames
-        (0.120, 960, 2, 5),
+        (0.0, 240, 0, 8, 1),  # under one frame: the world steps on at once, the next tick it is
+        (0.0, 240, 7, 64, 8),
+        (0.020, 240, 3, 32, 4),
+        (0.060, 960, 0, 58, 1),  # 58 steps: in the next frame's steps (32 to 63)
+        (0.060, 960, 10, 378, 11),
+        (0.100, 960, 2, 160, 5),  # 96 steps, exactly three frames
+        (0.120, 960, 2, 180, 5),
     ],
 )
-def test_a_command_is_due_by_the_tick_of_the_frame_holding_its_effect_step(latency_s, physics_hz, frame, deadline):
+def test_a_command_is_due_by_its_effect_step_and_not_before_the_next_frame(
+    latency_s, physics_hz, frame, deadline, tick
+):
     steps_per_frame = physics_hz // 30
     effect = frame * steps_per_frame + latency_steps(latency_s, 1.0 / physics_hz)
-    assert deadline_tick(frame, effect, steps_per_frame) == deadline
-    # Taken at that tick, the command still takes effect on its step; a tick later, it would not.
-    assert deadline * steps_per_frame <= max(effect, (frame + 1) * steps_per_frame)
-    assert (deadline + 1) * steps_per_frame > effect
+    assert deadline_step(frame, effect, steps_per_frame) == deadline
+    # Taken at the start of the tick holding that step, the command is on time; a tick later it is not.
+    assert deadline // steps_per_frame == tick
+    assert tick * steps_per_frame <= deadline < (tick + 1) * steps_per_frame
 
 
 def test_deadline_of_nonsense_is_refused():
     with pytest.raises(ValueError, match="steps_per_frame >= 1"):
-        deadline_tick(0, 0, 0)
+        deadline_step(0, 0, 0)
 
 
 @pytest.mark.parametrize("profile", list(Profile))
@@ -218,7 +220,7 @@ def test_the_ledger_counts_what_is_late_and_only_that():
     for lag_s in (0.0, 0.004, LATE_FRAME_S, 0.0051, 0.030):
         ledger.frame_started(lag_s)
     assert (ledger.frames, ledger.frames_late, ledger.max_frame_lag_s) == (5, 2, 0.030)
-    assert [ledger.command_taken(tick, 4) for tick in (3, 4, 5)] == [False, False, True]
+    assert [ledger.command_taken(step, 128, 32) for step in (96, 128, 129)] == [False, False, True]
     assert ledger.as_dict() == {
         "frames": 5,
         "frames_late": 2,

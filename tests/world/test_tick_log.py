@@ -2,6 +2,8 @@
 by the clock given, the process's counters over it, and the commands taken; refusals when ticks
 do not pair up."""
 
+import mmap
+
 import numpy as np
 import pytest
 
@@ -36,9 +38,10 @@ def test_a_tick_holds_what_its_stages_took_and_its_work_by_the_clock():
 def test_the_counters_are_the_process_own_over_the_tick():
     log = TickLog(StageTimes())
     log.begin(throw_id=0, tick=0, frame=0, lag_s=0.0)
-    touched = np.ones(4_000_000)  # 32 MB written for the first time: page faults (huge ones maybe), CPU time
-    touched.sum()
-    log.end()
+    with mmap.mmap(-1, 8 << 20) as fresh:  # pages no one has touched: each write faults one in
+        fresh[:: mmap.PAGESIZE] = b"x" * len(range(0, 8 << 20, mmap.PAGESIZE))
+        np.arange(100_000).sum()  # and some CPU time
+        log.end()
     row = log.as_dict()["ticks"][0]
     assert row["minflt"] > 0 and row["majflt"] >= 0 and row["nivcsw"] >= 0
     assert 0.0 < row["cpu_s"] <= row["process_cpu_s"] + 1e-3
@@ -47,11 +50,11 @@ def test_the_counters_are_the_process_own_over_the_tick():
 
 def test_commands_taken_are_kept_with_their_deadline_and_latency():
     log = TickLog(StageTimes())
-    log.command_taken(2, 5, 7, 6, 0.041)
-    log.command_taken(2, 6, 7, 7, None)
+    log.command_taken(2, 5, 7, 224, 218, 0.041)
+    log.command_taken(2, 6, 7, 230, 250, None)
     assert log.as_dict()["commands"] == [
-        dict(zip(COMMAND_FIELDS, (2, 5, 7, 6, 0.041))),
-        {"throw_id": 2, "frame": 6, "tick": 7, "deadline": 7, "latency_s": None},
+        dict(zip(COMMAND_FIELDS, (2, 5, 7, 224, 218, 0.041))),
+        {"throw_id": 2, "frame": 6, "tick": 7, "step": 230, "deadline_step": 250, "latency_s": None},
     ]
 
 

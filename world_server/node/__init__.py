@@ -22,7 +22,7 @@ from .run_stats import RunStats
 from .server import WorldServer, run
 
 # where the wall time goes; realtime keeping
-from .timing import LATE_FRAME_S, STAGES, RealtimeLedger, StageTimes, deadline_tick
+from .timing import LATE_FRAME_S, STAGES, RealtimeLedger, StageTimes, deadline_step
 
 __all__ = [
     "gripper_markers",
@@ -37,7 +37,7 @@ __all__ = [
     "STAGES",
     "RealtimeLedger",
     "StageTimes",
-    "deadline_tick",
+    "deadline_step",
     "RunStats",
     "accept_command",
     "end_event",

@@ -27,7 +27,7 @@ from world_server.node.config import Task, WorldConfig
 from world_server.node.journal import joints_text, log_timing
 from world_server.node.publishing import WorldPublisher
 from world_server.node.run_stats import RunStats
-from world_server.node.timing import deadline_tick
+from world_server.node.timing import deadline_step
 from world_server.robot.command_schedule import Command
 from world_server.task.calibration import ROBOT_STATE_HZ, TARGET_TOOL_M, CalibrationSession, mount_error_m
 from world_server.task.episode import Episode, ThrowResult
@@ -232,10 +232,14 @@ class WorldServer:
                     )
                     episode.hold()  # commands stopped: stand still, do not coast
                 holding = silent
-            for _ in range(cfg.cell.steps_per_frame):
+            for i in range(cfg.cell.steps_per_frame):
                 if cfg.clock is Clock.LOCKSTEP:
                     with stages.timed("wait"):
                         self._await_due(episode)
+                elif i:
+                    # As a robot controller takes a command at its next cycle: one that comes while
+                    # this tick's steps are simulated still meets an effect step among them.
+                    self._take_latest(episode, frame)
                 with stages.timed("physics"):
                     outcome = episode.step()
                 if outcome is not None:
@@ -350,14 +354,16 @@ class WorldServer:
         return False
 
     def _take_latest(self, episode: Episode, tick: int) -> None:
-        schedule = episode.schedule
+        """Realtime: take the commands that came, before simulating the episode's next step."""
+        schedule, step = episode.schedule, episode.step_index
         for answer in self._drain_answers():
             if answer.throw_id == episode.throw_id:
                 self._last_command_wall = time.monotonic()
-                deadline = deadline_tick(answer.frame, schedule.effect_step(answer.frame), schedule.steps_per_frame)
-                self.stats.realtime.command_taken(tick, deadline)
+                spf = schedule.steps_per_frame
+                deadline = deadline_step(answer.frame, schedule.effect_step(answer.frame), spf)
+                self.stats.realtime.command_taken(step, deadline, spf)
                 latency_s = self.stats.answered.get((answer.throw_id, answer.frame))
-                self.stats.ticks.command_taken(answer.throw_id, answer.frame, tick, deadline, latency_s)
+                self.stats.ticks.command_taken(answer.throw_id, answer.frame, tick, step, deadline, latency_s)
                 episode.submit(answer)
 
     def _drain_answers(self) -> list[Command]:

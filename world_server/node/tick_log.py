@@ -30,7 +30,7 @@ TICK_FIELDS = (
     "majflt",
     "nivcsw",  # the main thread's involuntary context switches over that
 )
-COMMAND_FIELDS = ("throw_id", "frame", "tick", "deadline", "latency_s")
+COMMAND_FIELDS = ("throw_id", "frame", "tick", "step", "deadline_step", "latency_s")
 
 
 def _counters() -> tuple[float, float, int, int, int]:
@@ -41,7 +41,8 @@ def _counters() -> tuple[float, float, int, int, int]:
 class TickLog:
     """Rows of ``TICK_FIELDS``, one per tick between ``begin`` and ``end``, and of
     ``COMMAND_FIELDS``, one per command taken (``latency_s`` from the frame's last image put to
-    the command's arrival, None if the frame was not published whole).
+    the command's arrival, None if the frame was not published whole; late when ``step`` >
+    ``deadline_step``, ``timing.deadline_step``).
 
     ``clock`` is the wall clock of ``work_s`` (seconds).
     """
@@ -71,8 +72,12 @@ class TickLog:
         self.ticks.append((*head, *stage_s, self._clock() - started, *deltas))
         self._open = None
 
-    def command_taken(self, throw_id: int, frame: int, tick: int, deadline: int, latency_s: float | None) -> None:
-        self.commands.append((throw_id, frame, tick, deadline, latency_s))
+    def command_taken(
+        self, throw_id: int, frame: int, tick: int, step: int, deadline_step: int, latency_s: float | None
+    ) -> None:
+        """A command answering ``frame`` taken in ``tick`` before simulating ``step`` (late when
+        past ``deadline_step``), ``latency_s`` after the frame's last image was put."""
+        self.commands.append((throw_id, frame, tick, step, deadline_step, latency_s))
 
     def as_dict(self) -> dict:
         """Plain JSON values: ``ticks`` and ``commands``, each a list of field-name dicts."""

@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
-__all__ = ["LATE_FRAME_S", "STAGES", "RealtimeLedger", "StageTimes", "deadline_tick"]
+__all__ = ["LATE_FRAME_S", "STAGES", "RealtimeLedger", "StageTimes", "deadline_step"]
 
 STAGES = ("physics", "render", "publish", "wait")
 LATE_FRAME_S = 0.005
@@ -46,15 +46,18 @@ class StageTimes:
         return {"ticks": self.ticks, "frames": self.frames, "seconds": dict(self.seconds)}
 
 
-def deadline_tick(frame: int, effect_step: int, steps_per_frame: int) -> int:
-    """The last frame tick at which a realtime world can take the command answering ``frame``
-    (effect step ``effect_step``) and still apply it on time; never before the tick after ``frame``.
+def deadline_step(frame: int, effect_step: int, steps_per_frame: int) -> int:
+    """The last physics step before whose simulation a realtime world can take the command answering
+    ``frame`` (effect step ``effect_step``) and still apply it on time; never before the first step of
+    the tick after ``frame`` (frame's own steps are simulated right after it is published). The world
+    takes commands before every step, so a command taken at a tick's start is late exactly when that
+    tick is past the one whose steps hold this step.
     """
     if steps_per_frame < 1 or frame < 0 or effect_step < 0:
         raise ValueError(
             f"need frame >= 0, effect_step >= 0, steps_per_frame >= 1, got {frame}, {effect_step}, {steps_per_frame}"
         )
-    return max(frame + 1, effect_step // steps_per_frame)
+    return max(effect_step, (frame + 1) * steps_per_frame)
 
 
 @dataclass
@@ -64,7 +67,8 @@ class RealtimeLedger:
 
     With a ``clock`` it also dates each overrun, to find what held it back: ``late_frames`` holds
     ``(started_s, lag_s)``, when the late frame's publishing started (the clock's reading) and how
-    far behind its slot; ``late_commands`` holds ``(taken_s, ticks_late)``.
+    far behind its slot; ``late_commands`` holds ``(taken_s, ticks_late)``, late by steps counted
+    in frame ticks.
     """
 
     frames: int = 0
@@ -85,14 +89,15 @@ class RealtimeLedger:
             if self.clock is not None:
                 self.late_frames.append((self.clock(), lag_s))
 
-    def command_taken(self, tick: int, deadline: int) -> bool:
-        """A command was taken at frame tick ``tick`` (its ``deadline_tick`` is ``deadline``), just
-        now by ``clock``; returns whether it was late."""
+    def command_taken(self, step: int, deadline: int, steps_per_frame: int) -> bool:
+        """A command was taken before simulating physics step ``step`` (its ``deadline_step`` is
+        ``deadline``), just now by ``clock``; returns whether it was late. A late one is dated
+        with the frame ticks it was late by, a started one counting whole."""
         self.commands += 1
-        late = tick > deadline
+        late = step > deadline
         self.commands_late += late
         if late and self.clock is not None:
-            self.late_commands.append((self.clock(), tick - deadline))
+            self.late_commands.append((self.clock(), -(-(step - deadline) // steps_per_frame)))
         return late
 
     def as_dict(self) -> dict:
