@@ -263,3 +263,55 @@ def test_modules_import_from_modules_not_from_a_package_of_their_own():
         for line in _from_a_package(name, _statements(name, path), set(paths), packages)
     ]
     assert not wrong, "\n".join(wrong)
+
+
+def _loaded_at_import(root: str) -> set[str]:
+    """The project modules importing ``root`` loads, and what they import at module level: every
+    package above each module too, lazy imports in functions not."""
+    modules, seen, todo = _modules(), set(), [root]
+    while todo:
+        name = todo.pop()
+        parts = name.split(".")
+        for i in range(1, len(parts) + 1):  # importing a.b.c runs a and a.b first
+            module = ".".join(parts[:i])
+            if module in modules and module not in seen:
+                seen.add(module)
+                tree = ast.parse(modules[module].read_text())
+                nodes = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
+                for node in nodes:
+                    for source, names in _statements_of(module, modules[module], node):
+                        todo.append(source)
+                        todo += [f"{source}.{n}" for n in names if f"{source}.{n}" in modules]
+    return seen
+
+
+def _statements_of(name: str, path: Path, node: ast.stmt) -> list[tuple[str, tuple[str, ...]]]:
+    """``_statements`` of one import statement."""
+    if isinstance(node, ast.Import):
+        return [(alias.name, ()) for alias in node.names]
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    source = node.module
+    if node.level:
+        base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+        source = ".".join(base + ([node.module] if node.module else []))
+    return [(source, tuple(alias.name for alias in node.names))]
+
+
+def test_the_import_time_walk_leaves_out_lazy_imports():
+    loaded = _loaded_at_import("harness.loopback")
+    assert {"harness", "harness.rundata", "protocol.keys"} <= loaded
+    assert "harness.mcap.recorder" not in loaded  # imported inside a function
+
+
+@pytest.mark.parametrize("main", ["world_server.__main__", "vision_controller.__main__"])
+def test_a_process_starts_without_scipy(main):
+    """scipy's optimisers, splines and rotations are imported where they are used: loading them at
+    start-up cost every loopback pair ~0.5 s before its first throw (docs/speed.md)."""
+    modules = _modules()
+    at_start = []
+    for name in sorted(_loaded_at_import(main)):
+        tree = ast.parse(modules[name].read_text())
+        nodes = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
+        if any(s.split(".")[0] == "scipy" for n in nodes for s, _ in _statements_of(name, modules[name], n)):
+            at_start.append(name)
+    assert at_start == []

@@ -12,7 +12,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet
-from scipy.spatial.transform import Rotation
 
 from world_server.cell.as_built import AsBuiltCell, build_cell
 from world_server.cell.clutter import CABLE, LightingConfig, SwingingCable, cable_for_throw, throw_lighting
@@ -153,6 +152,8 @@ class RealCameras:
         c, arm = self.lab.client_id, self.lab.robot
         T_now = _transform(*pybullet.getBasePositionAndOrientation(arm, physicsClientId=c))
         T_new = T_world_base @ np.linalg.inv(T_WORLD_BASE) @ T_now
+        from scipy.spatial.transform import Rotation  # here: scipy.spatial costs every world ~0.4 s of start-up
+
         q_xyzw = Rotation.from_matrix(T_new[:3, :3]).as_quat().tolist()
         pybullet.resetBasePositionAndOrientation(arm, T_new[:3, 3].tolist(), q_xyzw, physicsClientId=c)
 

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 
 from vision_controller.cameras.intrinsics import INTRINSIC_NAMES, IntrinsicsResult, undistort_px
 
@@ -227,6 +226,8 @@ def calibrate_extrinsics(
             out.append(prior_whiten[c] @ (params[:9] - intrinsic_prior[c]))
         out.append((x[-3:] - p0) / sigma_target_m)
         return np.concatenate(out)
+
+    from scipy.optimize import least_squares  # here: it costs every controller ~0.5 s of start-up
 
     fit = least_squares(residuals, x0, loss=loss, f_scale=3.0, x_scale="jac", method="trf", xtol=1e-12, ftol=1e-12)
     _log.debug("bundle adjustment: %d evaluations, %s", fit.nfev, fit.message)

@@ -10,8 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.optimize import minimize_scalar
 
 from vision_controller.cameras.extrinsics import CameraModel, project_px
 
@@ -89,6 +87,10 @@ def estimate_time_offset(
     lo, hi = search_s
     if not (lo < hi and step_s > 0.0):
         raise ValueError(f"search_s must be (low, high) with low < high and step_s > 0, got {search_s}, {step_s}")
+    # Imported here: scipy.interpolate and .optimize cost every controller ~0.5 s of start-up.
+    from scipy.interpolate import CubicSpline
+    from scipy.optimize import minimize_scalar
+
     trajectory = CubicSpline(t_robot_s, p_base)
     # Frames inside the robot's reports for every candidate offset, so each candidate sees the same frames.
     keep = np.all(np.isfinite(uv), axis=1) & (t_stamp_s - hi >= t_robot_s[0]) & (t_stamp_s - lo <= t_robot_s[-1])
