@@ -232,18 +232,7 @@ class WorldServer:
                     )
                     episode.hold()  # commands stopped: stand still, do not coast
                 holding = silent
-            for i in range(cfg.cell.steps_per_frame):
-                if cfg.clock is Clock.LOCKSTEP:
-                    with stages.timed("wait"):
-                        self._await_due(episode)
-                elif i:
-                    # As a robot controller takes a command at its next cycle: one that comes while
-                    # this tick's steps are simulated still meets an effect step among them.
-                    self._take_latest(episode, frame)
-                with stages.timed("physics"):
-                    outcome = episode.step()
-                if outcome is not None:
-                    break
+            outcome = self._step_frame(episode, frame)
             frame += 1
             if realtime:
                 self.stats.ticks.end()
@@ -318,6 +307,32 @@ class WorldServer:
         with stages.timed("publish"):
             self._publisher.publish_session_end(session, reason)
         return reason
+
+    def _step_frame(self, episode: Episode, tick: int) -> ThrowResult | None:
+        """Simulate one frame tick's physics steps (fewer if the throw ends), each after the
+        answers it needs (lockstep) or the commands that came (realtime); the throw's result once
+        it has ended. Timed by hand: a timed block per step cost more than the wait it measured."""
+        clock, lockstep = time.perf_counter, self.config.clock is Clock.LOCKSTEP
+        wait_s = physics_s = 0.0
+        outcome = None
+        for i in range(self.config.cell.steps_per_frame):
+            started = clock()
+            if lockstep:
+                self._await_due(episode)
+            elif i:
+                # As a robot controller takes a command at its next cycle: one that comes while
+                # this tick's steps are simulated still meets an effect step among them.
+                self._take_latest(episode, tick)
+            stepping = clock()
+            outcome = episode.step()
+            physics_s += clock() - stepping
+            if lockstep:
+                wait_s += stepping - started
+            if outcome is not None:
+                break
+        self.stats.stages.add("wait", wait_s)
+        self.stats.stages.add("physics", physics_s)
+        return outcome
 
     def _await_due(self, episode: Episode) -> None:
         """Lockstep: before simulating the next step, have every answer that takes effect there."""
