@@ -27,7 +27,7 @@ from world_server.node.config import Task, WorldConfig
 from world_server.node.journal import joints_text, log_timing
 from world_server.node.publishing import WorldPublisher
 from world_server.node.run_stats import RunStats
-from world_server.node.timing import deadline_tick
+from world_server.node.timing import deadline_step
 from world_server.robot.command_schedule import Command
 from world_server.task.calibration import ROBOT_STATE_HZ, TARGET_TOOL_M, CalibrationSession, mount_error_m
 from world_server.task.episode import Episode, ThrowResult
@@ -122,8 +122,8 @@ class WorldServer:
             return
         key, published = (cmd.throw_id, cmd.frame), self.stats.published
         if key in published and key not in self.stats.answered:
-            self.stats.answered.add(key)
-            self.stats.frame_to_command_s.append(time.monotonic() - published[key])
+            self.stats.answered[key] = latency_s = time.monotonic() - published[key]
+            self.stats.frame_to_command_s.append(latency_s)
         self._answers.put(Command(cmd.throw_id, cmd.frame, np.deg2rad(cmd.q_deg), cmd.t_arrive_s, cmd.t_close_s))
 
     # -- the run ---------------------------------------------------------------------------------
@@ -155,6 +155,9 @@ class WorldServer:
 
     def run(self, throws: list[Throw]) -> list[ThrowResult] | None:
         """Serve the throws; None when a controller (or the awaited observer) did not appear in time."""
+        started = time.perf_counter()
+        self._publisher.warm_up()  # while the peers start
+        log.info("warmed up in %.0f ms", 1e3 * (time.perf_counter() - started))
         if not self.wait_for_observer():
             return None if not self.stop.is_set() else []
         results = []
@@ -164,6 +167,8 @@ class WorldServer:
             if not self.wait_for_controller():
                 return None if not self.stop.is_set() else results
             if self.stats.first_start is None:
+                if self.config.clock is Clock.REALTIME:
+                    self._publisher.warm_up_links()  # the peers are linked now
                 self.stats.first_start = time.perf_counter()
             result = self._run_throw(throw_id, throw)
             self.stats.last_end = time.perf_counter()
@@ -177,12 +182,13 @@ class WorldServer:
         episode = Episode(lab, cfg.cell, throw_id, throw, cfg.seed, cfg.max_flight_s)
         self._drain_answers()
         stages = self.stats.stages
-        self.stats.published, self.stats.answered = {}, set()  # new objects: the callback may hold the old
+        self.stats.published, self.stats.answered = {}, {}  # new objects: the callback may hold the old
         params = dict(x0=throw.x0, y0=throw.y0, z0=throw.z0, v0=throw.v0, theta=throw.theta, phi=throw.phi)
         with stages.timed("publish"):
             self._publisher.publish_start(throw_id, **params)
         log.info("throw %d started: %s", throw_id, throw.as_degrees_dict())
 
+        realtime = cfg.clock is Clock.REALTIME
         wall_start = time.monotonic()
         noise = FrameNoise(cfg.noise, throw_id)
         frame, outcome = 0, None
@@ -196,12 +202,15 @@ class WorldServer:
                 outcome = episode.end("controller_lost")
                 break
             stages.ticks += 1
+            if realtime:
+                lag_s = time.monotonic() - (wall_start + frame / CAMERA_RATE_HZ)
+                self.stats.ticks.begin(throw_id, frame, frame if episode.streaming else -1, lag_s)
             if episode.streaming:
                 stages.frames += 1
                 episode.frames += 1
                 self._current = (throw_id, frame)
-                if cfg.clock is Clock.REALTIME:
-                    self.stats.realtime.frame_started(time.monotonic() - (wall_start + frame / CAMERA_RATE_HZ))
+                if realtime:
+                    self.stats.realtime.frame_started(lag_s)
                 complete = self._publisher.publish_tick(throw_id, frame, episode, noise)
                 # With a camera frame lost the controller answers only once the next frame shows
                 # the pair will stay incomplete: waiting would time out, and taking whatever answer
@@ -209,7 +218,7 @@ class WorldServer:
                 # last command; the late answer is passed over.
                 if cfg.clock is Clock.LOCKSTEP and complete:
                     episode.schedule.expect(frame)
-            if cfg.clock is Clock.REALTIME:
+            if realtime:
                 self._take_latest(episode, frame)
                 # No frames go out during the grip test after the first contact: no commands are due.
                 silent = episode.streaming and time.monotonic() - self._last_command_wall > cfg.command_watchdog_s
@@ -223,16 +232,10 @@ class WorldServer:
                     )
                     episode.hold()  # commands stopped: stand still, do not coast
                 holding = silent
-            for _ in range(cfg.cell.steps_per_frame):
-                if cfg.clock is Clock.LOCKSTEP:
-                    with stages.timed("wait"):
-                        self._await_due(episode)
-                with stages.timed("physics"):
-                    outcome = episode.step()
-                if outcome is not None:
-                    break
+            outcome = self._step_frame(episode, frame)
             frame += 1
-            if cfg.clock is Clock.REALTIME:
+            if realtime:
+                self.stats.ticks.end()
                 with stages.timed("wait"):
                     self.stop.wait(max(0.0, wall_start + frame / CAMERA_RATE_HZ - time.monotonic()))
 
@@ -259,7 +262,7 @@ class WorldServer:
             state_every=round(cfg.cell.rate_hz / ROBOT_STATE_HZ),
         )
         self._drain_answers()
-        self.stats.published, self.stats.answered = {}, set()
+        self.stats.published, self.stats.answered = {}, {}
         self.stats.first_start = time.perf_counter()
         with stages.timed("publish"):
             self._publisher.publish_session_start(session)
@@ -280,7 +283,9 @@ class WorldServer:
             session.frames += 1
             self._current = (session.throw_id, frame)
             if cfg.clock is Clock.REALTIME:
-                self.stats.realtime.frame_started(time.monotonic() - (wall_start + frame / CAMERA_RATE_HZ))
+                lag_s = time.monotonic() - (wall_start + frame / CAMERA_RATE_HZ)
+                self.stats.ticks.begin(session.throw_id, frame, frame, lag_s)
+                self.stats.realtime.frame_started(lag_s)
             self._publisher.publish_session_tick(frame, session)
             if cfg.clock is Clock.LOCKSTEP:
                 session.schedule.expect(frame)
@@ -294,6 +299,7 @@ class WorldServer:
                     session.step()
             frame += 1
             if cfg.clock is Clock.REALTIME:
+                self.stats.ticks.end()
                 with stages.timed("wait"):
                     self.stop.wait(max(0.0, wall_start + frame / CAMERA_RATE_HZ - time.monotonic()))
         self.stats.last_end = time.perf_counter()
@@ -301,6 +307,32 @@ class WorldServer:
         with stages.timed("publish"):
             self._publisher.publish_session_end(session, reason)
         return reason
+
+    def _step_frame(self, episode: Episode, tick: int) -> ThrowResult | None:
+        """Simulate one frame tick's physics steps (fewer if the throw ends), each after the
+        answers it needs (lockstep) or the commands that came (realtime); the throw's result once
+        it has ended. Timed by hand: a timed block per step cost more than the wait it measured."""
+        clock, lockstep = time.perf_counter, self.config.clock is Clock.LOCKSTEP
+        wait_s = physics_s = 0.0
+        outcome = None
+        for i in range(self.config.cell.steps_per_frame):
+            started = clock()
+            if lockstep:
+                self._await_due(episode)
+            elif i:
+                # As a robot controller takes a command at its next cycle: one that comes while
+                # this tick's steps are simulated still meets an effect step among them.
+                self._take_latest(episode, tick)
+            stepping = clock()
+            outcome = episode.step()
+            physics_s += clock() - stepping
+            if lockstep:
+                wait_s += stepping - started
+            if outcome is not None:
+                break
+        self.stats.stages.add("wait", wait_s)
+        self.stats.stages.add("physics", physics_s)
+        return outcome
 
     def _await_due(self, episode: Episode) -> None:
         """Lockstep: before simulating the next step, have every answer that takes effect there."""
@@ -337,12 +369,16 @@ class WorldServer:
         return False
 
     def _take_latest(self, episode: Episode, tick: int) -> None:
-        schedule = episode.schedule
+        """Realtime: take the commands that came, before simulating the episode's next step."""
+        schedule, step = episode.schedule, episode.step_index
         for answer in self._drain_answers():
             if answer.throw_id == episode.throw_id:
                 self._last_command_wall = time.monotonic()
-                deadline = deadline_tick(answer.frame, schedule.effect_step(answer.frame), schedule.steps_per_frame)
-                self.stats.realtime.command_taken(tick, deadline)
+                spf = schedule.steps_per_frame
+                deadline = deadline_step(answer.frame, schedule.effect_step(answer.frame), spf)
+                self.stats.realtime.command_taken(step, deadline, spf)
+                latency_s = self.stats.answered.get((answer.throw_id, answer.frame))
+                self.stats.ticks.command_taken(answer.throw_id, answer.frame, tick, step, deadline, latency_s)
                 episode.submit(answer)
 
     def _drain_answers(self) -> list[Command]:
