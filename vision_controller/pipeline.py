@@ -101,6 +101,8 @@ class CatchPlanner:
         markers said about the cameras, stay learnt (unless the learning is per throw)."""
         if self.servo is not None and self.config.learning is Learning.PER_THROW:
             self.set_markers(self.servo.markers)  # each throw's cameras learnt from its own images only
+        elif self.servo is not None:
+            self.servo.new_throw()
         if self._drag is not None and self.config.learn_drag:
             self.drag_prior.add(self._drag, self._drag_config)
         self._drag_config = self.drag_prior.config() if self.config.learn_drag else self.config.drag
@@ -156,9 +158,13 @@ class CatchPlanner:
         """The calibrated rig with each camera as corrected so far (their corrections noted)."""
         rig = self._calibrated_rig
         cams = (rig.camera_a, rig.camera_b)
-        self._rig_xi = {cam: self.servo.correction(cam).xi.copy() for cam in cams}
+        self._rig_xi = {cam: self.servo.correction(cam).xi[:6].copy() for cam in cams}
         a, b = (self.servo.corrected(cam) for cam in cams)
-        return StereoRig(rig.camera_a, rig.camera_b, a, b, rig.corrections)
+        corrections = dict(rig.corrections)  # the lenses and time offsets as the servo knows them
+        for cam in cams:
+            if (learnt := self.servo.camera_correction(cam)) is not None:
+                corrections[cam] = learnt
+        return StereoRig(rig.camera_a, rig.camera_b, a, b, corrections)
 
     def step(self, t_s: float, pixels: dict[str, np.ndarray | None], *, latency_s: float | None = None) -> Decision:
         """Take one frame pair (camera id -> (h, w, 3) uint8 RGB or None if lost) captured at ``t_s``.

@@ -65,9 +65,8 @@ class VisionController:
         self.config = config
         self.stop = stop
         pipeline = config.pipeline
-        if calibration is None:  # the nominal cameras: the servo's corrections start from a weak prior
-            loop = pipeline.servo_loop
-            pipeline = dataclasses.replace(pipeline, servo_loop=dataclasses.replace(loop, correction=loop.uncalibrated))
+        if calibration is None:  # the nominal cameras: a weak prior, the lenses and time offsets learnt
+            pipeline = dataclasses.replace(pipeline, servo_loop=pipeline.servo_loop.nominal())
         self.planner = CatchPlanner(rig, pipeline)
         if markers is not None:
             self.planner.set_markers(GripperMarkerModel(markers.colors_rgb, markers.positions_tool_m, markers.radius_m))
@@ -287,9 +286,8 @@ class VisionController:
             return  # that camera's image of this frame came already: the tracker has seen it
         joints = None
         if self.planner.servo is not None:
-            # The arm as it was during the exposure: the stamp less the camera's calibrated offset.
-            lens = self.planner.rig.corrections.get(image.camera_id)
-            t_exposure_s = image.t_s if lens is None else lens.exposure_time_s(image.t_s)
+            # The arm as it was during the exposure: the stamp less the camera's offset (calibrated or learnt).
+            t_exposure_s = self.planner.servo.exposure_time_s(image.camera_id, image.t_s)
             joints = self.feedback.joints_at(image.throw_id, t_exposure_s)
         pair[image.camera_id] = (image, self.planner.detect(image.camera_id, image.t_s, image.pixels(), joints=joints))
         if len(pair) == len(CAMERA_IDS):
@@ -412,6 +410,16 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
                     c.rotation_deg,
                     1e3 * c.translation_m,
                 )
+                if c.learns_lens:
+                    log.info("servo %s: lens k1 %.3f, focal %+.2f %%", cam, c.k1, 100.0 * c.focal_rel)
+                if (offset := servo.time_offset(cam)) is not None:
+                    log.info(
+                        "servo %s: time offset %.1f +- %.1f ms (%d moving frames)",
+                        cam,
+                        1e3 * offset.offset_s,
+                        1e3 * offset.sigma_s,
+                        offset.frames,
+                    )
         if (latency := controller.feedback.latency).samples:
             log.info("loop latency %.1f ms (%d reports)", 1e3 * latency.value_s, latency.samples)
         if rejected := rejections.counts():

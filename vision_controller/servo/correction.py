@@ -15,7 +15,9 @@ __all__ = [
     "CorrectionConfig",
     "CorrectionUpdate",
     "PoseCorrection",
+    "corrected_intrinsics",
     "corrected_projection",
+    "lens_projection",
     "split_projection",
     "update_correction",
 ]
@@ -51,6 +53,11 @@ class CorrectionConfig:
     # Model error on top of the detector's: the markers' mounts and the arm's kinematics (~1 mm at
     # 5 m is ~0.1 px) and the detector's bias (~0.2 px on some markers).
     model_sigma_px: float = 0.5
+    # The lens learnt too (None: not; the detections come undistorted): the radial k1 toward none
+    # with this sigma, and the focal lengths' relative error with ``prior_focal_rel``. With the
+    # nominal lens (no distortion) a pose alone cannot image the catch region right (docs/servo.md).
+    prior_k1: float | None = None
+    prior_focal_rel: float = 0.02
     gate_sigmas: float = 5.0  # a marker this far off its prediction is not used
     gate_floor_px: float = 3.0
     change_gate: float = 9.0
@@ -64,12 +71,14 @@ class CorrectionConfig:
             "prior_roll_rad",
             "prior_translation_m",
             "prior_depth_m",
+            "prior_k1",
+            "prior_focal_rel",
             "model_sigma_px",
             "gate_sigmas",
             "change_gate",
         ):
             value = getattr(self, name)
-            if name == "prior_depth_m" and value is None:
+            if name in ("prior_depth_m", "prior_k1") and value is None:
                 continue
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
@@ -77,22 +86,31 @@ class CorrectionConfig:
             raise ValueError(f"change_after must be an integer >= 1, got {self.change_after!r}")
 
     @property
+    def learns_lens(self) -> bool:
+        return self.prior_k1 is not None
+
+    @property
     def prior_information(self) -> np.ndarray:
-        """(6, 6): the prior's information on (rotation vector, translation)."""
+        """(6, 6), or (8, 8) when it ``learns_lens``: the prior's information on (rotation vector,
+        translation[, k1, focal_rel])."""
         depth_m = self.prior_translation_m if self.prior_depth_m is None else self.prior_depth_m
+        lens = [] if self.prior_k1 is None else [self.prior_k1**-2, self.prior_focal_rel**-2]
         return np.diag(
             [self.prior_rotation_rad**-2] * 2
             + [self.prior_roll_rad**-2]
             + [self.prior_translation_m**-2] * 2
             + [depth_m**-2]
+            + lens
         )
 
 
 @dataclass(frozen=True, eq=False)
 class PoseCorrection:
     """One camera's correction: ``xi`` (6,) = (rotation vector, rad; translation, m), in the camera
-    frame: the camera's true pose is ``T_camera_world_true = exp(xi) @ T_camera_world``;
-    ``prior`` (6, 6) the prior's information, ``data_information`` (6, 6) and ``data_vector`` (6,)
+    frame: the camera's true pose is ``T_camera_world_true = exp(xi) @ T_camera_world``; when the
+    lens is learnt too ``xi`` (8,) goes on with its radial ``k1`` and the focal lengths' relative
+    error (``K_true`` scales fx, fy by ``1 + focal_rel``); ``prior`` (n, n) the prior's information,
+    ``data_information`` (n, n) and ``data_vector`` (n,)
     what the (forgotten) images said, linearised (``xi`` minimises both); ``updates`` how many
     images taught it; ``surprises`` how many updates in a row said the camera moved."""
 
@@ -106,7 +124,8 @@ class PoseCorrection:
     @classmethod
     def none(cls, config: CorrectionConfig = CorrectionConfig()) -> PoseCorrection:
         """No correction: the prior alone."""
-        return cls(np.zeros(6), config.prior_information, np.zeros((6, 6)), np.zeros(6))
+        n = len(config.prior_information)
+        return cls(np.zeros(n), config.prior_information, np.zeros((n, n)), np.zeros(n))
 
     @property
     def information(self) -> np.ndarray:
@@ -117,8 +136,20 @@ class PoseCorrection:
         """(4, 4) ``exp(xi)``: maps the calibrated camera's frame to the true camera's."""
         T = np.eye(4)
         T[:3, :3] = rotation(self.xi[:3])
-        T[:3, 3] = self.xi[3:]
+        T[:3, 3] = self.xi[3:6]
         return T
+
+    @property
+    def learns_lens(self) -> bool:
+        return len(self.xi) == 8
+
+    @property
+    def k1(self) -> float:
+        return float(self.xi[6]) if self.learns_lens else 0.0
+
+    @property
+    def focal_rel(self) -> float:
+        return float(self.xi[7]) if self.learns_lens else 0.0
 
     @property
     def covariance(self) -> np.ndarray:
@@ -130,11 +161,12 @@ class PoseCorrection:
 
     @property
     def translation_m(self) -> float:
-        return float(np.linalg.norm(self.xi[3:]))
+        return float(np.linalg.norm(self.xi[3:6]))
 
     def forgotten(self) -> PoseCorrection:
         """What the images said dropped (the camera moved): the prior alone, from no correction."""
-        return replace(self, xi=np.zeros(6), data_information=np.zeros((6, 6)), data_vector=np.zeros(6), surprises=0)
+        n = len(self.xi)
+        return replace(self, xi=np.zeros(n), data_information=np.zeros((n, n)), data_vector=np.zeros(n), surprises=0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,10 +196,43 @@ def split_projection(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return K / K[2, 2], T
 
 
+def corrected_intrinsics(K: np.ndarray, correction: PoseCorrection) -> np.ndarray:
+    """(3, 3): ``K`` with its focal lengths as ``correction`` learnt them (unchanged without a lens)."""
+    K = np.array(K, dtype=float)
+    if correction.learns_lens:
+        K[:2, :2] *= 1.0 + correction.focal_rel
+    return K
+
+
 def corrected_projection(P: np.ndarray, correction: PoseCorrection) -> np.ndarray:
-    """(3, 4): the camera ``P`` moved by ``correction``, ``K exp(xi) [R | t]``."""
+    """(3, 4): the camera ``P`` moved by ``correction``, ``K' exp(xi) [R | t]`` (``K'``: its
+    ``corrected_intrinsics``), to the pixels its lens's undistortion gives."""
     K, T_camera_world = split_projection(P)
-    return K @ (correction.T @ T_camera_world)[:3]
+    return corrected_intrinsics(K, correction) @ (correction.T @ T_camera_world)[:3]
+
+
+def lens_projection(K: np.ndarray, k1: float, focal_rel: float, p_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame points ``p_camera`` (N, 3) to the pixels of a radial lens (``K`` with fx, fy
+    scaled by ``1 + focal_rel``, ``x_d = x (1 + k1 r^2)``): (N, 2) pixels and their (N, 2, 5)
+    derivatives by (the point's x, y, z; k1; focal_rel)."""
+    q = np.asarray(p_camera, dtype=float)
+    x, y = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
+    r2 = x**2 + y**2
+    radial = 1.0 + k1 * r2
+    f = np.array([K[0, 0], K[1, 1]]) * (1.0 + focal_rel)
+    xd = np.stack([x * radial, y * radial], axis=1)
+    uv = xd * f + K[:2, 2]
+    # d x_d / d(x, y), then d(x, y) / d q.
+    D = radial[:, None, None] * np.eye(2) + 2.0 * k1 * np.einsum("ni,nj->nij", np.stack([x, y], 1), np.stack([x, y], 1))
+    inv_z = 1.0 / q[:, 2]
+    dxy_dq = np.zeros((len(q), 2, 3))
+    dxy_dq[:, 0, 0] = dxy_dq[:, 1, 1] = inv_z
+    dxy_dq[:, 0, 2], dxy_dq[:, 1, 2] = -x * inv_z, -y * inv_z
+    J = np.zeros((len(q), 2, 5))
+    J[:, :, :3] = f[None, :, None] * (D @ dxy_dq)
+    J[:, :, 3] = f * np.stack([x, y], axis=1) * r2[:, None]
+    J[:, :, 4] = np.array([K[0, 0], K[1, 1]]) * xd
+    return uv, J
 
 
 def update_correction(
@@ -193,7 +258,8 @@ def update_correction(
     p_world : array-like, shape (N, 3)
         The markers where the kinematics put them.
     uv : array-like, shape (N, 2)
-        Where the camera saw them (undistorted pixels), NaN rows where it did not.
+        Where the camera saw them (undistorted pixels; the image's own when the correction learns
+        the lens), NaN rows where it did not.
     sigma_px : array-like, shape (N,)
         Each detection's 1-sigma error, pixels (the model's error is added).
     config : CorrectionConfig
@@ -224,6 +290,8 @@ def update_correction(
     P0 = np.hstack([K, np.zeros((3, 1))])  # projects camera-frame points
 
     def residual_and_jacobian(xi_at):
+        if correction.learns_lens:
+            return _lens_residual_and_jacobian(xi_at, K, p_camera, uv)
         R = rotation(xi_at[:3])
         q = p_camera @ R.T + xi_at[3:]
         r = uv - project_points(P0, q)
@@ -257,7 +325,7 @@ def update_correction(
     # This image linearised where the estimate stands: its information and vector join the data's
     # (an extended information filter; the estimate moves by little per image).
     w = 1.0 / sigma[used]
-    Jw = (J[used] * w[:, None, None]).reshape(-1, 6)
+    Jw = (J[used] * w[:, None, None]).reshape(-1, len(c.xi))
     rw = (r[used] * w[:, None]).ravel()
     data_information = c.data_information + Jw.T @ Jw
     data_vector = c.data_vector + Jw.T @ (rw + Jw @ c.xi)
@@ -267,6 +335,18 @@ def update_correction(
         used,
         float(np.median(nis)),
     )
+
+
+def _lens_residual_and_jacobian(
+    xi: np.ndarray, K: np.ndarray, p_camera: np.ndarray, uv: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The markers' residuals (N, 2) in the image's own pixels and their (N, 2, 8) derivatives by
+    the correction with its lens, at ``xi`` (8,)."""
+    q = p_camera @ rotation(xi[:3]).T + xi[3:6]
+    uv_model, J_lens = lens_projection(K, xi[6], xi[7], q)
+    J_q = J_lens[:, :, :3]
+    J = np.concatenate([-J_q @ skew(q - xi[3:6]), J_q, J_lens[:, :, 3:]], axis=2)
+    return uv - uv_model, J
 
 
 def _nis(r: np.ndarray, J: np.ndarray, cov: np.ndarray, sigma: np.ndarray) -> np.ndarray:

@@ -4,7 +4,7 @@ corrected camera, found near there, and that camera's correction learnt (``docs/
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -17,11 +17,14 @@ from vision_controller.perception.markers import MarkerConfig, MarkerDetections,
 from vision_controller.servo.correction import (
     CorrectionConfig,
     PoseCorrection,
+    corrected_intrinsics,
     corrected_projection,
+    lens_projection,
     split_projection,
     update_correction,
 )
 from vision_controller.servo.gripper_pose import marker_points, project_points, projection_jacobian, skew
+from vision_controller.servo.time_offset import TimeOffsetConfig, TimeOffsetEstimate, TimeOffsetLearner
 
 __all__ = ["GripperMarkerModel", "MarkerObserver", "ServoConfig"]
 
@@ -49,15 +52,22 @@ class GripperMarkerModel:
 
 @dataclass(frozen=True)
 class ServoConfig:
-    """The servo loop's settings: the markers' detector, the corrections' learning, and how much
-    the arm's motion between its reported joints and the exposure may cost (``timing_sigma_s``)."""
+    """The servo loop's settings: the markers' detector, the corrections' learning, the cameras'
+    time offsets' learning (``time_offset``; None: the calibration's), and how much the arm's
+    motion between its reported joints and the exposure may cost (``timing_sigma_s``)."""
 
     markers: MarkerConfig = MarkerConfig()
     correction: CorrectionConfig = CorrectionConfig()
+    time_offset: TimeOffsetConfig | None = None
     # With the nominal calibration (no file: the drawing's poses, the datasheet's lens) the cameras
-    # are off by their mounting (~0.5 deg, ~1 cm) and their focal lengths (~1.5 %): a weak prior.
+    # are off by their mounting (~0.5 deg, ~1 cm) and their focal lengths (~1.5 %), and their lenses
+    # distort (k1 -0.05..-0.3): a weak prior, the lens learnt too (``nominal``).
     uncalibrated: CorrectionConfig = CorrectionConfig(
-        prior_roll_rad=math.radians(0.5), prior_translation_m=0.01, prior_depth_m=0.1
+        prior_roll_rad=math.radians(0.5),
+        prior_translation_m=0.01,
+        prior_depth_m=0.1,
+        prior_k1=0.3,
+        prior_focal_rel=0.02,
     )
     timing_sigma_s: float = 0.1
     # Faster than this (any joint) the arm's timing error outweighs a marker image: not searched.
@@ -89,20 +99,28 @@ class ServoConfig:
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
 
+    def nominal(self) -> ServoConfig:
+        """These settings for the nominal calibration: the weak prior with the lens, and each
+        camera's time offset learnt from the moving arm (the nominal calibration has none)."""
+        return replace(self, correction=self.uncalibrated, time_offset=self.time_offset or TimeOffsetConfig())
+
 
 @dataclass
 class _CameraState:
     correction: PoseCorrection
+    timing: TimeOffsetLearner | None = None  # the camera's time offset, when learnt
     lost: int = 0
     taught_q: np.ndarray | None = None  # the joints of the last image that taught it
 
 
 @dataclass
 class MarkerObserver:
-    """Each camera's correction, learnt from every image of it that came with the arm's joints.
+    """Each camera's correction, learnt from every image of it that came with the arm's joints
+    (the joints at ``exposure_time_s`` of the image's stamp).
 
     ``projections``: each camera's calibrated ``P`` (3, 4) to undistorted pixels; ``lenses``: the
-    calibration's correction of its detections (none: the image is the pinhole's).
+    calibration's correction of its detections (none: the image is the pinhole's, or the lens is
+    learnt).
     """
 
     markers: GripperMarkerModel
@@ -113,7 +131,13 @@ class MarkerObserver:
     last: dict[str, MarkerDetections] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self._cameras = {cam: _CameraState(PoseCorrection.none(self.config.correction)) for cam in self.projections}
+        timing = self.config.time_offset
+        self._cameras = {
+            cam: _CameraState(
+                PoseCorrection.none(self.config.correction), None if timing is None else TimeOffsetLearner(timing)
+            )
+            for cam in self.projections
+        }
         self._split = {cam: split_projection(P) for cam, P in self.projections.items()}  # K, T_camera_world
         # By camera: images searched, markers found, images that taught the correction.
         self.counts = {cam: [0, 0, 0] for cam in self.projections}
@@ -127,6 +151,38 @@ class MarkerObserver:
 
     def correction(self, camera_id: str) -> PoseCorrection:
         return self._cameras[camera_id].correction
+
+    def time_offset(self, camera_id: str) -> TimeOffsetEstimate | None:
+        """Camera ``camera_id``'s learnt time offset; None when not learnt (yet)."""
+        timing = self._cameras[camera_id].timing
+        return None if timing is None else timing.estimate()
+
+    def exposure_time_s(self, camera_id: str, t_s: float) -> float:
+        """When camera ``camera_id``'s image stamped ``t_s`` was exposed, as known now."""
+        timing, lens = self._cameras[camera_id].timing, self.lenses.get(camera_id)
+        if timing is not None:
+            return float(t_s) - timing.offset_s
+        return float(t_s) if lens is None else lens.exposure_time_s(t_s)
+
+    def camera_correction(self, camera_id: str) -> CameraCorrection | None:
+        """How camera ``camera_id``'s ball detections are corrected now: the calibration's lens and
+        time offset, or what was learnt of them (None: neither, the image taken as it comes)."""
+        state, lens = self._cameras[camera_id], self.lenses.get(camera_id)
+        if state.timing is None and not state.correction.learns_lens:
+            return lens
+        K = self._split[camera_id][0]
+        if state.correction.learns_lens:
+            K, dist = corrected_intrinsics(K, state.correction), np.array([state.correction.k1, 0.0, 0.0, 0.0, 0.0])
+        else:
+            K, dist = (K, np.zeros(5)) if lens is None else (lens.K, lens.dist)
+        offset_s = state.timing.offset_s if state.timing is not None else 0.0 if lens is None else lens.time_offset_s
+        return CameraCorrection(K, dist, offset_s)
+
+    def new_throw(self) -> None:
+        """A throw starts: what its moving frames say of the time offsets is a segment of its own."""
+        for state in self._cameras.values():
+            if state.timing is not None:
+                state.timing.new_segment()
 
     def corrected(self, camera_id: str) -> np.ndarray:
         """(3, 4): camera ``camera_id``'s ``P`` as corrected so far."""
@@ -142,7 +198,10 @@ class MarkerObserver:
         state = self._cameras[camera_id]
         self._still.pop(camera_id, None)
         if qd_rad_s is not None and np.max(np.abs(qd_rad_s)) > np.deg2rad(cfg.moving_deg_s):
-            return None
+            timing = state.timing
+            if timing is None or qd_rad_s is None or timing.sigma_s <= timing.config.settled_sigma_s:
+                return None
+            return self._observe_moving(camera_id, pixels, q_rad, qd_rad_s)
         settled = state.correction.surprises == 0 and state.lost == 0
         if settled and state.taught_q is not None and np.allclose(q_rad, state.taught_q, rtol=0.0, atol=1e-5):
             return None  # the pose it just learnt from, unsurprised: the same image again teaches nothing new
@@ -155,12 +214,10 @@ class MarkerObserver:
             return None
         uv_ideal = project_points(K @ T_camera[:3], p_world)
         lens = self.lenses.get(camera_id)
-        uv_raw = (
-            uv_ideal if lens is None else project_px(CameraModel(lens.K, lens.dist, np.linalg.inv(T_camera)), p_world)
-        )
+        uv_raw = self._image_px(camera_id, T_camera, p_world)
         # The window holds what the correction's uncertainty allows (a knock not yet learnt: wide).
         J = _pose_jacobian(K, p_world, T_camera)
-        spread = np.sqrt(np.einsum("nij,jk,nik->n", J, state.correction.covariance, J))  # >= the largest axis
+        spread = np.sqrt(np.einsum("nij,jk,nik->n", J, state.correction.covariance[:6, :6], J))  # >= the largest axis
         margin = np.minimum(cfg.markers.margin_px + cfg.window_sigmas * spread, cfg.max_window_px)
         radius_px = K[0, 0] * self.markers.radius_m / depth
         found = detect_markers(
@@ -187,7 +244,7 @@ class MarkerObserver:
         state.lost = 0
         counts[2] += 1
         uv = found.uv.copy()
-        if lens is not None:
+        if lens is not None and not state.correction.learns_lens:
             uv[found.found] = undistort_px(uv[found.found], lens.K, lens.dist)
         sigma = found.sigma_px.copy()
         if qd_rad_s is not None and cfg.timing_sigma_s > 0.0 and np.any(qd_rad_s):
@@ -199,7 +256,11 @@ class MarkerObserver:
             speed_px_s = np.linalg.norm(project_points(K @ T_camera[:3], later) - uv_ideal, axis=1) / dt
             sigma = np.hypot(sigma, speed_px_s * cfg.timing_sigma_s)
             if np.max(np.abs(qd_rad_s)) < np.deg2rad(cfg.still_deg_s):
-                self._still[camera_id] = (uv, sigma, np.array(q_rad, dtype=float))
+                undistorted = uv.copy()
+                if state.correction.learns_lens:  # the still view is in the pinhole's pixels
+                    ball = self.camera_correction(camera_id)
+                    undistorted[found.found] = undistort_px(uv[found.found], ball.K, ball.dist)
+                self._still[camera_id] = (undistorted, sigma, np.array(q_rad, dtype=float))
         state.taught_q = np.array(q_rad, dtype=float)
         state.correction = update_correction(
             state.correction,
@@ -210,6 +271,60 @@ class MarkerObserver:
             sigma_px=sigma,
             config=cfg.correction,
         ).correction
+        return found
+
+    def _image_px(self, camera_id: str, T_camera_world: np.ndarray, p_world: np.ndarray) -> np.ndarray:
+        """(N, 2): the world points in camera ``camera_id``'s image, through its lens as calibrated
+        or learnt, the camera at ``T_camera_world``."""
+        K = self._split[camera_id][0]
+        correction, lens = self._cameras[camera_id].correction, self.lenses.get(camera_id)
+        if correction.learns_lens:
+            p_camera = p_world @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
+            return lens_projection(K, correction.k1, correction.focal_rel, p_camera)[0]
+        if lens is None:
+            return project_points(K @ T_camera_world[:3], p_world)
+        return project_px(CameraModel(lens.K, lens.dist, np.linalg.inv(T_camera_world)), p_world)
+
+    def _observe_moving(
+        self, camera_id: str, pixels: np.ndarray, q_rad: np.ndarray, qd_rad_s: np.ndarray
+    ) -> MarkerDetections | None:
+        """An image of the moving arm, searched for its markers to learn the camera's time offset
+        (the pose is not learnt from it): the search widened by the markers' image speed times
+        the offset's uncertainty."""
+        cfg, state = self.config, self._cameras[camera_id]
+        K, T_camera_world = self._split[camera_id]
+        T_camera = state.correction.T @ T_camera_world
+        dt = 0.01
+        p_world, later = (
+            marker_points(self.arm.T_world_base @ forward(self.arm.geometry, q), self.markers.positions_tool_m)
+            for q in (q_rad, q_rad + dt * qd_rad_s)
+        )
+        depth = p_world @ T_camera[2, :3] + T_camera[2, 3]
+        if np.any(depth <= 0.0):
+            return None
+        uv_raw = self._image_px(camera_id, T_camera, p_world)
+        velocity = (self._image_px(camera_id, T_camera, later) - uv_raw) / dt
+        J = _pose_jacobian(K, p_world, T_camera)
+        spread = np.sqrt(np.einsum("nij,jk,nik->n", J, state.correction.covariance[:6, :6], J))
+        spread = np.hypot(spread, np.linalg.norm(velocity, axis=1) * state.timing.sigma_s)
+        found = detect_markers(
+            pixels,
+            uv_predicted=uv_raw,
+            colors_rgb=self.markers.colors_rgb,
+            radius_px=K[0, 0] * self.markers.radius_m / depth,
+            margin_px=np.minimum(cfg.markers.margin_px + cfg.window_sigmas * spread, cfg.max_window_px),
+            config=cfg.markers,
+        )
+        self.last[camera_id] = found
+        self.counts[camera_id][0] += 1
+        self.counts[camera_id][1] += int(found.found.sum())
+        state.timing.add(
+            uv=found.uv,
+            uv_predicted=uv_raw,
+            velocity_px_s=velocity,
+            sigma_px=found.sigma_px,
+            offset_used_s=state.timing.offset_s,
+        )
         return found
 
 
