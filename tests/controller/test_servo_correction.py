@@ -186,3 +186,66 @@ def test_correction_refusals():
         sigma_px=[0.2],
     )
     assert not up.used.any() and math.isnan(up.nis) and np.all(up.correction.xi == 0)
+
+
+def test_lens_and_pose_converge_to_the_true_k1():
+    """Nominal cameras (no distortion, the drawing's focal length and pose) against true ones
+    with k1, a focal length off and a mounting error: the 8-parameter correction learns k1 and
+    the focal length, and the corrected rig images the catch region as the true cameras do."""
+    import cv2
+
+    from vision_controller.cameras.intrinsics import undistort_px
+    from vision_controller.servo.correction import corrected_intrinsics
+
+    config = CorrectionConfig(
+        prior_roll_rad=math.radians(0.5),
+        prior_translation_m=0.01,
+        prior_depth_m=0.1,
+        prior_k1=0.3,
+        prior_focal_rel=0.02,
+    )
+    truth = {"cam2": (-0.17, 0.015), "cam3": (-0.29, -0.012)}
+    for seed in range(3):
+        rng = np.random.default_rng(260 + seed)
+        nominal = _cameras()
+        lenses, corrections = {}, {cam: PoseCorrection.none(config) for cam in CAMERA_IDS}
+        for cam, (k1, focal_rel) in truth.items():
+            moved, _ = _moved(nominal[cam], 0.4, 0.008, rng)
+            K_true, T_true = split_projection(moved)
+            K_true[:2, :2] *= 1.0 + focal_rel
+            lenses[cam] = (K_true, np.array([k1, 0.0, 0.0, 0.0, 0.0]), T_true)
+
+        def seen(cam, p):
+            K, dist, T = lenses[cam]
+            rvec = cv2.Rodrigues(T[:3, :3])[0]
+            return cv2.projectPoints(p.reshape(-1, 1, 3), rvec, T[:3, 3], K, dist)[0].reshape(-1, 2)
+
+        for T_tool in _tool_poses(rng, 60):
+            p = marker_points(T_tool, MARKERS_TOOL_M)
+            for cam in CAMERA_IDS:
+                K, T = split_projection(nominal[cam])
+                uv = seen(cam, p) + rng.normal(scale=0.2, size=(4, 2))
+                corrections[cam] = update_correction(
+                    corrections[cam], K=K, T_camera_world=T, p_world=p, uv=uv, sigma_px=np.full(4, 0.2), config=config
+                ).correction
+        for cam, (k1, focal_rel) in truth.items():
+            assert corrections[cam].learns_lens
+            assert abs(corrections[cam].k1 - k1) < 0.03, (cam, corrections[cam].k1, k1)
+            # At 5 m a focal length off looks like the camera nearer: the two trade, held by the prior,
+            # so the focal length is learnt loosely; the region's images below are what counts.
+            assert abs(corrections[cam].focal_rel - focal_rel) < 0.02, (cam, corrections[cam].focal_rel)
+        # The catch region through the true lenses, undistorted by the learnt ones, triangulated.
+        pts = _region_points(rng)
+        pair = StereoPair(*(corrected_projection(nominal[c], corrections[c]) for c in CAMERA_IDS))
+        uv = {}
+        for c in CAMERA_IDS:
+            K_learnt = corrected_intrinsics(split_projection(nominal[c])[0], corrections[c])
+            uv[c] = undistort_px(seen(c, pts), K_learnt, np.array([corrections[c].k1, 0.0, 0.0, 0.0, 0.0]))
+        est = np.array([pair.triangulate(uv["cam2"][i], uv["cam3"][i]) for i in range(len(pts))])
+        rms_m = float(np.sqrt(np.mean(np.sum((est - pts) ** 2, axis=1))))
+        assert rms_m < 0.003, rms_m
+
+
+def test_lens_prior_refusal():
+    with pytest.raises(ValueError, match="prior_k1 must be finite and > 0"):
+        CorrectionConfig(prior_k1=-0.1)
