@@ -215,7 +215,7 @@ def test_lens_and_pose_converge_to_the_true_k1():
             K_true[:2, :2] *= 1.0 + focal_rel
             lenses[cam] = (K_true, np.array([k1, 0.0, 0.0, 0.0, 0.0]), T_true)
 
-        def seen(cam, p):
+        def seen(cam, p, lenses=lenses):
             K, dist, T = lenses[cam]
             rvec = cv2.Rodrigues(T[:3, :3])[0]
             return cv2.projectPoints(p.reshape(-1, 1, 3), rvec, T[:3, 3], K, dist)[0].reshape(-1, 2)
