@@ -39,7 +39,9 @@ def _draw(rng, P, fx, p_world, radius_m):
         vv = (v0 + np.arange(13)[:, None] + sub).ravel()
         inside = (uu[None, :] - u) ** 2 + (vv[:, None] - v) ** 2 <= r**2
         cover = inside.reshape(13, 4, 13, 4).mean(axis=(1, 3))[..., None]
-        region = image[v0 : v0 + 13, u0 : u0 + 13]
+        region = image[max(v0, 0) : v0 + 13, max(u0, 0) : u0 + 13]
+        if region.shape != (13, 13, 3):
+            continue  # at the image's edge: not drawn
         region[:] = region * (1 - cover) + cover * c
     return np.clip(np.round(image), 0, 255).astype(np.uint8)
 
@@ -117,3 +119,46 @@ def test_what_the_cameras_taught_outlives_a_throw_unless_the_learning_is_per_thr
         planner.reset()
         assert (planner.servo is observer) is kept
         assert planner.servo.markers is MARKERS
+
+
+def test_a_cameras_delay_is_learnt_from_the_moving_arm():
+    """Markers drawn where the arm was at each image's exposure, 31 ms before its stamp: the
+    observer, told nothing of the delay, learns it from the moving frames, and the ball's
+    detections then carry it."""
+    from vision_controller.servo.observer import ServoConfig
+    from vision_controller.servo.time_offset import TimeOffsetConfig
+
+    rng = np.random.default_rng(2025)
+    arm = ArmModel()
+    P = {cam: projection(CAMERA_K[cam], T_WORLD_CAMERA[cam]) for cam in CAMERA_IDS}
+    observer = MarkerObserver(MARKERS, arm, P, config=ServoConfig(time_offset=TimeOffsetConfig()))
+    ready = np.deg2rad(REAL_CELL_READY_Q_DEG)
+    delay_s = {"cam2": 0.021, "cam3": 0.031}
+
+    def joints(t, reach, duration_s=0.5):
+        s = np.clip(t / duration_s, 0.0, 1.0)
+        inside = 0.0 < t < duration_s
+        shape = 10 * s**3 - 15 * s**4 + 6 * s**5
+        speed = (30 * s**2 - 60 * s**3 + 30 * s**4) / duration_s * inside
+        return ready + reach * shape, reach * speed
+
+    for _ in range(3):  # three throws, the arm reaching somewhere each time
+        observer.new_throw()
+        reach = rng.uniform(-0.15, 0.15, size=6) * np.array([1, 1, 1, 0, 0, 0])
+        for stamp in np.arange(0.0, 0.6, 1.0 / 30.0):
+            for cam in CAMERA_IDS:
+                q_true = joints(stamp - delay_s[cam], reach)[0]
+                p = marker_points(arm.T_world_base @ forward(arm.geometry, q_true), MARKERS.positions_tool_m)
+                image = _draw(rng, P[cam], CAMERA_K[cam][0, 0], p, MARKERS.radius_m)
+                q, qd = joints(observer.exposure_time_s(cam, stamp), reach)
+                observer.observe(cam, image, q_rad=q, qd_rad_s=qd)
+    for cam in CAMERA_IDS:
+        estimate = observer.time_offset(cam)
+        assert estimate is not None and estimate.frames >= 10
+        assert abs(estimate.offset_s - delay_s[cam]) < 0.003, (cam, estimate)
+        assert observer.camera_correction(cam).exposure_time_s(1.0) == pytest.approx(1.0 - estimate.offset_s)
+    # Without the time offset learnt the moving arm is not searched, and no offset is given.
+    plain = MarkerObserver(MARKERS, arm, P)
+    q, qd = joints(0.25, np.full(6, 0.2))
+    assert plain.observe("cam2", image, q_rad=q, qd_rad_s=qd) is None
+    assert plain.time_offset("cam2") is None and plain.camera_correction("cam2") is None
