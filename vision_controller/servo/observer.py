@@ -197,11 +197,15 @@ class MarkerObserver:
         cfg = self.config
         state = self._cameras[camera_id]
         self._still.pop(camera_id, None)
+        timing = state.timing
         if qd_rad_s is not None and np.max(np.abs(qd_rad_s)) > np.deg2rad(cfg.moving_deg_s):
-            timing = state.timing
-            if timing is None or qd_rad_s is None or timing.sigma_s <= timing.config.settled_sigma_s:
+            if timing is None:
                 return None
-            return self._observe_moving(camera_id, pixels, q_rad, qd_rad_s)
+            if timing.sigma_s > timing.config.settled_sigma_s:
+                return self._observe_moving(camera_id, pixels, q_rad, qd_rad_s)
+            # Known when its images are exposed, the moving arm teaches the correction too, from
+            # poses all over the catch region (what the lens needs).
+        timing_sigma_s = cfg.timing_sigma_s if timing is None else max(timing.sigma_s, timing.config.floor_sigma_s)
         settled = state.correction.surprises == 0 and state.lost == 0
         if settled and state.taught_q is not None and np.allclose(q_rad, state.taught_q, rtol=0.0, atol=1e-5):
             return None  # the pose it just learnt from, unsurprised: the same image again teaches nothing new
@@ -218,6 +222,8 @@ class MarkerObserver:
         # The window holds what the correction's uncertainty allows (a knock not yet learnt: wide).
         J = _pose_jacobian(K, p_world, T_camera)
         spread = np.sqrt(np.einsum("nij,jk,nik->n", J, state.correction.covariance[:6, :6], J))  # >= the largest axis
+        if timing is not None and qd_rad_s is not None:  # and the arm's motion over the offset's uncertainty
+            spread = np.hypot(spread, self._speed_px_s(camera_id, T_camera, q_rad, qd_rad_s) * timing_sigma_s)
         margin = np.minimum(cfg.markers.margin_px + cfg.window_sigmas * spread, cfg.max_window_px)
         radius_px = K[0, 0] * self.markers.radius_m / depth
         found = detect_markers(
@@ -247,14 +253,14 @@ class MarkerObserver:
         if lens is not None and not state.correction.learns_lens:
             uv[found.found] = undistort_px(uv[found.found], lens.K, lens.dist)
         sigma = found.sigma_px.copy()
-        if qd_rad_s is not None and cfg.timing_sigma_s > 0.0 and np.any(qd_rad_s):
+        if qd_rad_s is not None and timing_sigma_s > 0.0 and np.any(qd_rad_s):
             # The arm's motion over the timing's uncertainty: moving frames count less than still ones.
             dt = 0.01
             later = marker_points(
                 self.arm.T_world_base @ forward(self.arm.geometry, q_rad + dt * qd_rad_s), self.markers.positions_tool_m
             )
             speed_px_s = np.linalg.norm(project_points(K @ T_camera[:3], later) - uv_ideal, axis=1) / dt
-            sigma = np.hypot(sigma, speed_px_s * cfg.timing_sigma_s)
+            sigma = np.hypot(sigma, speed_px_s * timing_sigma_s)
             if np.max(np.abs(qd_rad_s)) < np.deg2rad(cfg.still_deg_s):
                 undistorted = uv.copy()
                 if state.correction.learns_lens:  # the still view is in the pinhole's pixels
@@ -284,6 +290,19 @@ class MarkerObserver:
         if lens is None:
             return project_points(K @ T_camera_world[:3], p_world)
         return project_px(CameraModel(lens.K, lens.dist, np.linalg.inv(T_camera_world)), p_world)
+
+    def _speed_px_s(self, camera_id: str, T_camera_world: np.ndarray, q_rad: np.ndarray, qd_rad_s: np.ndarray):
+        """(N,): the markers' image speed (px/s) in camera ``camera_id`` at ``T_camera_world``."""
+        dt = 0.01
+        now, later = (
+            self._image_px(
+                camera_id,
+                T_camera_world,
+                marker_points(self.arm.T_world_base @ forward(self.arm.geometry, q), self.markers.positions_tool_m),
+            )
+            for q in (q_rad, q_rad + dt * qd_rad_s)
+        )
+        return np.linalg.norm(later - now, axis=1) / dt
 
     def _observe_moving(
         self, camera_id: str, pixels: np.ndarray, q_rad: np.ndarray, qd_rad_s: np.ndarray

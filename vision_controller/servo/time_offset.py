@@ -32,9 +32,19 @@ class TimeOffsetConfig:
     gate_px: float = 4.0  # a marker this far off the frame's prediction (the bias removed) is not used
     # Known this well, the moving arm's images are not searched any more (they cost, and teach little).
     settled_sigma_s: float = 0.001
+    # A moving frame's timing error once settled: the joints' interpolation between reports, the
+    # offset's own error.
+    floor_sigma_s: float = 0.002
 
     def __post_init__(self) -> None:
-        for name in ("prior_sigma_s", "model_sigma_px", "min_speed_px_s", "gate_px", "settled_sigma_s"):
+        for name in (
+            "prior_sigma_s",
+            "model_sigma_px",
+            "min_speed_px_s",
+            "gate_px",
+            "settled_sigma_s",
+            "floor_sigma_s",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
