@@ -244,6 +244,7 @@ def update_correction(
     uv: np.ndarray,
     sigma_px: np.ndarray,
     config: CorrectionConfig = CorrectionConfig(),
+    change_test: bool = True,
 ) -> CorrectionUpdate:
     """Learn one camera's correction from one image of the markers.
 
@@ -263,6 +264,9 @@ def update_correction(
     sigma_px : array-like, shape (N,)
         Each detection's 1-sigma error, pixels (the model's error is added).
     config : CorrectionConfig
+    change_test : bool
+        Whether this image may say the camera moved (False: an image of the moving arm, whose
+        timing makes its innovation a poor witness; it neither counts nor clears surprises).
 
     Returns
     -------
@@ -310,9 +314,9 @@ def update_correction(
     # all its markers beyond their spread (an outlier, one).
     cov = c.covariance
     nis = _nis(r[seen], J[seen], cov, sigma[seen])
-    surprises = c.surprises + 1 if np.median(nis) > config.change_gate else 0
-    c = replace(c, surprises=surprises)
-    if surprises >= config.change_after:
+    if change_test:
+        c = replace(c, surprises=c.surprises + 1 if np.median(nis) > config.change_gate else 0)
+    if c.surprises >= config.change_after:
         c = c.forgotten()
         r, J = residual_and_jacobian(c.xi)
         cov = c.covariance

@@ -198,7 +198,8 @@ class MarkerObserver:
         state = self._cameras[camera_id]
         self._still.pop(camera_id, None)
         timing = state.timing
-        if qd_rad_s is not None and np.max(np.abs(qd_rad_s)) > np.deg2rad(cfg.moving_deg_s):
+        moving = qd_rad_s is not None and np.max(np.abs(qd_rad_s)) > np.deg2rad(cfg.moving_deg_s)
+        if moving:
             if timing is None:
                 return None
             if timing.sigma_s > timing.config.settled_sigma_s:
@@ -239,6 +240,8 @@ class MarkerObserver:
         counts[0] += 1
         counts[1] += int(found.found.sum())
         if found.found.sum() < cfg.min_markers:
+            if moving:  # a moving arm's markers may hide or blur: no witness that the camera moved
+                return found
             in_image = sum(s is not MarkerStatus.OUTSIDE for s in found.status)
             state.lost = state.lost + 1 if in_image >= cfg.min_markers else 0
             if state.lost >= cfg.lost_after:
@@ -247,7 +250,8 @@ class MarkerObserver:
                 state.correction = state.correction.forgotten()
                 state.lost = 0
             return found
-        state.lost = 0
+        if not moving:
+            state.lost = 0
         counts[2] += 1
         uv = found.uv.copy()
         if lens is not None and not state.correction.learns_lens:
@@ -276,6 +280,7 @@ class MarkerObserver:
             uv=uv,
             sigma_px=sigma,
             config=cfg.correction,
+            change_test=not moving,
         ).correction
         return found
 
