@@ -148,17 +148,21 @@ def _servo(record: ThrowRecord, judge) -> dict:
         if trace.correction_cam2 is not None or trace.correction_cam3 is not None:
             corrections = {cam: getattr(trace, f"correction_{cam}") for cam in ("cam2", "cam3")}
             corrections = {cam: xi for cam, xi in corrections.items() if xi is not None}
-            return {
-                "servo_correction": {
-                    cam: {
-                        "xi": _vec(xi),
-                        "rotation_deg": math.degrees(float(np.linalg.norm(xi[:3]))),
-                        "translation_m": float(np.linalg.norm(xi[3:])),
-                    }
-                    for cam, xi in corrections.items()
-                },
-                **judge(record, corrections),
+            entries = {
+                cam: {
+                    "xi": _vec(xi),
+                    "rotation_deg": math.degrees(float(np.linalg.norm(xi[:3]))),
+                    "translation_m": float(np.linalg.norm(xi[3:])),
+                }
+                for cam, xi in corrections.items()
             }
+            for cam in list(corrections):
+                if (lens := getattr(trace, f"lens_{cam}")) is not None:
+                    entries[cam].update(k1=float(lens[0]), focal_rel=float(lens[1]))
+                    corrections[cam] = np.concatenate([corrections[cam], lens])  # judged with its lens
+                if (offset_s := getattr(trace, f"time_offset_{cam}_s")) is not None:
+                    entries[cam]["time_offset_s"] = float(offset_s)
+            return {"servo_correction": entries, **judge(record, corrections)}
     return judge(record, None)
 
 

@@ -159,6 +159,12 @@ class CatchPlanner:
         rig = self._calibrated_rig
         cams = (rig.camera_a, rig.camera_b)
         self._rig_xi = {cam: self.servo.correction(cam).xi[:6].copy() for cam in cams}
+        self._rig_lens = {
+            cam: np.array([c.k1, c.focal_rel]) for cam in cams if (c := self.servo.correction(cam)).learns_lens
+        }
+        self._rig_offset_s = {
+            cam: offset.offset_s for cam in cams if (offset := self.servo.time_offset(cam)) is not None
+        }
         a, b = (self.servo.corrected(cam) for cam in cams)
         corrections = dict(rig.corrections)  # the lenses and time offsets as the servo knows them
         for cam in cams:
@@ -438,6 +444,8 @@ class CatchPlanner:
         fields = {"drag_k_per_m": None if self._drag is None else self._drag.k_per_m}
         if self.servo is not None:
             fields["servo_correction"] = self._applied_correction()
+            if self._rig is not self._calibrated_rig:
+                fields.update(servo_lens=dict(self._rig_lens), servo_time_offset_s=dict(self._rig_offset_s))
         if self.config.planner is Planner.INTERCEPT:
             fields.update(
                 t_arrive_s=self._t_arrive_s,

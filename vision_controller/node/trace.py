@@ -58,6 +58,10 @@ def trace_message(
         t_close_s=decision.t_close_s,
         correction_cam2=decision.servo_correction.get("cam2"),
         correction_cam3=decision.servo_correction.get("cam3"),
+        lens_cam2=decision.servo_lens.get("cam2"),
+        lens_cam3=decision.servo_lens.get("cam3"),
+        time_offset_cam2_s=decision.servo_time_offset_s.get("cam2"),
+        time_offset_cam3_s=decision.servo_time_offset_s.get("cam3"),
     )
 
 
