@@ -51,7 +51,7 @@ def corrected_calibration(calibration: CellCalibration, xi: Mapping[str, np.ndar
         if c.camera_name in xi:
             x = np.asarray(xi[c.camera_name], dtype=float)
             exp_xi = np.eye(4)
-            exp_xi[:3, :3], exp_xi[:3, 3] = rotation(x[:3]), x[3:]
+            exp_xi[:3, :3], exp_xi[:3, 3] = rotation(x[:3]), x[3:6]
             K, dist = model.K, model.dist
             if len(x) == 8:
                 K, dist = np.array(K, dtype=float), np.array([x[6], 0.0, 0.0, 0.0, 0.0])

@@ -91,3 +91,34 @@ def test_the_nominal_calibration_is_the_camera_info_on_the_drawings_base():
         nominal_calibration({"cam2": infos["cam2"]})
     # the true lens distorts, the nominal calibration has none: an error over the catch region
     assert rig_error(nominal, truths)["catch_region_rms_error_m"] > 0.005
+
+
+def test_a_learnt_lens_is_judged_with_the_correction():
+    """A correction (8,) carries the lens the servo learnt: the nominal cameras with the true k1
+    and focal length (no k2 in this truth) are exact; the nominal lens is not."""
+    truths = {
+        cam: dataclasses.replace(t, dist_coeffs=np.array([k1, 0.0, 0.0, 0.0, 0.0]))
+        for (cam, t), k1 in zip(_truths().items(), (-0.17, -0.29))
+    }
+    nominal_K = {cam: np.array(t.K) for cam, t in truths.items()}
+    for cam in CAMERA_IDS:
+        nominal_K[cam][:2, :2] /= 1.012  # the true focal lengths 1.2 % longer than the calibration's
+    calibration = CellCalibration(
+        tuple(
+            CameraCalibration.from_model(
+                c.camera_name,
+                dataclasses.replace(c.model(), K=nominal_K[c.camera_name], dist=np.zeros(5)),
+                (c.image_width, c.image_height),
+                0.0,
+                0.0,
+                0,
+            )
+            for c in true_cameras(truths)[0]
+        ),
+        "nominal",
+    )
+    pose_only = rig_error(calibration, truths, {cam: np.zeros(6) for cam in CAMERA_IDS})
+    lens = {cam: np.concatenate([np.zeros(6), [truths[cam].dist_coeffs[0], 0.012]]) for cam in CAMERA_IDS}
+    learnt = rig_error(calibration, truths, lens)
+    assert pose_only["catch_region_rms_error_m"] > 0.005
+    assert learnt["catch_region_rms_error_m"] < 1e-4
