@@ -44,6 +44,22 @@ def timed(timings: dict[str, float], stage: str) -> Iterator[None]:
         timings[stage] = time.perf_counter() - started
 
 
+def _same_cameras(a: StereoRig, b: StereoRig) -> bool:
+    """Whether two rigs are the same calibrated cameras (a world back after a lost link, say)."""
+    return (
+        (a.camera_a, a.camera_b) == (b.camera_a, b.camera_b)
+        and np.array_equal(a.P_a, b.P_a)
+        and np.array_equal(a.P_b, b.P_b)
+        and a.corrections.keys() == b.corrections.keys()
+        and all(
+            np.array_equal(c.K, b.corrections[cam].K)
+            and np.array_equal(c.dist, b.corrections[cam].dist)
+            and c.time_offset_s == b.corrections[cam].time_offset_s
+            for cam, c in a.corrections.items()
+        )
+    )
+
+
 @dataclass(frozen=True)
 class Detected:
     """One camera's image searched: what the tracker found (raw image pixels), and the seconds it
@@ -137,8 +153,9 @@ class CatchPlanner:
 
     @rig.setter
     def rig(self, rig: StereoRig) -> None:
+        same = hasattr(self, "_calibrated_rig") and _same_cameras(rig, self._calibrated_rig)
         self._rig = self._calibrated_rig = rig
-        if self.servo is not None:  # other cameras: what was learnt of the old ones does not hold
+        if self.servo is not None and not same:  # other cameras: what was learnt of the old ones does not hold
             self.set_markers(self.servo.markers)
 
     def set_markers(self, markers: GripperMarkerModel) -> None:

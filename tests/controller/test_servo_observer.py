@@ -162,3 +162,19 @@ def test_a_cameras_delay_is_learnt_from_the_moving_arm():
     q, qd = joints(0.25, np.full(6, 0.2))
     assert plain.observe("cam2", image, q_rad=q, qd_rad_s=qd) is None
     assert plain.time_offset("cam2") is None and plain.camera_correction("cam2") is None
+
+
+def test_the_same_cameras_again_keep_what_was_learnt():
+    """A world back after a lost link sends the same cameras: the corrections stay; other cameras
+    start afresh."""
+    P = {cam: projection(CAMERA_K[cam], T_WORLD_CAMERA[cam]) for cam in CAMERA_IDS}
+    closed = dataclasses.replace(pipeline_for(Profile.REAL), servo=Servo.CLOSED)
+    planner = CatchPlanner(StereoRig("cam2", "cam3", P["cam2"], P["cam3"]), closed)
+    planner.set_markers(MARKERS)
+    observer = planner.servo
+    planner.rig = StereoRig("cam2", "cam3", P["cam2"].copy(), P["cam3"].copy())
+    assert planner.servo is observer
+    moved = P["cam3"].copy()
+    moved[0, 3] += 1.0
+    planner.rig = StereoRig("cam2", "cam3", P["cam2"], moved)
+    assert planner.servo is not observer and planner.servo.markers is MARKERS

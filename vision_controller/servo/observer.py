@@ -202,10 +202,10 @@ class MarkerObserver:
         if moving:
             if timing is None:
                 return None
-            if timing.sigma_s > timing.config.settled_sigma_s:
+            if timing.sigma_s > timing.config.teach_sigma_s:
                 return self._observe_moving(camera_id, pixels, q_rad, qd_rad_s)
-            # Known when its images are exposed, the moving arm teaches the correction too, from
-            # poses all over the catch region (what the lens needs).
+            # Known well enough when its images are exposed, the moving arm teaches the correction
+            # too, from poses all over the catch region (what the lens needs).
         timing_sigma_s = cfg.timing_sigma_s if timing is None else max(timing.sigma_s, timing.config.floor_sigma_s)
         settled = state.correction.surprises == 0 and state.lost == 0
         if settled and state.taught_q is not None and np.allclose(q_rad, state.taught_q, rtol=0.0, atol=1e-5):
@@ -223,8 +223,10 @@ class MarkerObserver:
         # The window holds what the correction's uncertainty allows (a knock not yet learnt: wide).
         J = _pose_jacobian(K, p_world, T_camera)
         spread = np.sqrt(np.einsum("nij,jk,nik->n", J, state.correction.covariance[:6, :6], J))  # >= the largest axis
+        velocity = None
         if timing is not None and qd_rad_s is not None:  # and the arm's motion over the offset's uncertainty
-            spread = np.hypot(spread, self._speed_px_s(camera_id, T_camera, q_rad, qd_rad_s) * timing_sigma_s)
+            velocity = self._velocity_px_s(camera_id, T_camera, q_rad, qd_rad_s)
+            spread = np.hypot(spread, np.linalg.norm(velocity, axis=1) * timing_sigma_s)
         margin = np.minimum(cfg.markers.margin_px + cfg.window_sigmas * spread, cfg.max_window_px)
         radius_px = K[0, 0] * self.markers.radius_m / depth
         found = detect_markers(
@@ -239,6 +241,14 @@ class MarkerObserver:
         counts = self.counts[camera_id]
         counts[0] += 1
         counts[1] += int(found.found.sum())
+        if moving and timing.sigma_s > timing.config.settled_sigma_s:  # the same image teaches the delay
+            timing.add(
+                uv=found.uv,
+                uv_predicted=uv_raw,
+                velocity_px_s=velocity,
+                sigma_px=found.sigma_px,
+                offset_used_s=timing.offset_s,
+            )
         if found.found.sum() < cfg.min_markers:
             if moving:  # a moving arm's markers may hide or blur: no witness that the camera moved
                 return found
@@ -296,8 +306,8 @@ class MarkerObserver:
             return project_points(K @ T_camera_world[:3], p_world)
         return project_px(CameraModel(lens.K, lens.dist, np.linalg.inv(T_camera_world)), p_world)
 
-    def _speed_px_s(self, camera_id: str, T_camera_world: np.ndarray, q_rad: np.ndarray, qd_rad_s: np.ndarray):
-        """(N,): the markers' image speed (px/s) in camera ``camera_id`` at ``T_camera_world``."""
+    def _velocity_px_s(self, camera_id: str, T_camera_world: np.ndarray, q_rad: np.ndarray, qd_rad_s: np.ndarray):
+        """(N, 2): the markers' image velocity (px/s) in camera ``camera_id`` at ``T_camera_world``."""
         dt = 0.01
         now, later = (
             self._image_px(
@@ -307,7 +317,7 @@ class MarkerObserver:
             )
             for q in (q_rad, q_rad + dt * qd_rad_s)
         )
-        return np.linalg.norm(later - now, axis=1) / dt
+        return (later - now) / dt
 
     def _observe_moving(
         self, camera_id: str, pixels: np.ndarray, q_rad: np.ndarray, qd_rad_s: np.ndarray

@@ -32,6 +32,8 @@ class TimeOffsetConfig:
     gate_px: float = 4.0  # a marker this far off the frame's prediction (the bias removed) is not used
     # Known this well, the moving arm's images are not searched any more (they cost, and teach little).
     settled_sigma_s: float = 0.001
+    # Known this well, the moving arm's images teach the camera's pose and lens too.
+    teach_sigma_s: float = 0.003
     # A moving frame's timing error once settled: the joints' interpolation between reports, the
     # offset's own error.
     floor_sigma_s: float = 0.002
@@ -43,6 +45,7 @@ class TimeOffsetConfig:
             "min_speed_px_s",
             "gate_px",
             "settled_sigma_s",
+            "teach_sigma_s",
             "floor_sigma_s",
         ):
             value = getattr(self, name)
