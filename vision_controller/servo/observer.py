@@ -199,13 +199,11 @@ class MarkerObserver:
         self._still.pop(camera_id, None)
         timing = state.timing
         moving = qd_rad_s is not None and np.max(np.abs(qd_rad_s)) > np.deg2rad(cfg.moving_deg_s)
-        if moving:
-            if timing is None:
-                return None
-            if timing.sigma_s > timing.config.teach_sigma_s:
-                return self._observe_moving(camera_id, pixels, q_rad, qd_rad_s)
-            # Known well enough when its images are exposed, the moving arm teaches the correction
-            # too, from poses all over the catch region (what the lens needs).
+        if moving and timing is None:
+            return None
+        # A moving arm's image teaches the camera's delay; once that is known well enough, the
+        # correction too, from poses all over the catch region (what the lens needs).
+        teaches_pose = not moving or timing.sigma_s <= timing.config.teach_sigma_s
         timing_sigma_s = cfg.timing_sigma_s if timing is None else max(timing.sigma_s, timing.config.floor_sigma_s)
         settled = state.correction.surprises == 0 and state.lost == 0
         if settled and state.taught_q is not None and np.allclose(q_rad, state.taught_q, rtol=0.0, atol=1e-5):
@@ -249,7 +247,7 @@ class MarkerObserver:
                 sigma_px=found.sigma_px,
                 offset_used_s=timing.offset_s,
             )
-        if found.found.sum() < cfg.min_markers:
+        if found.found.sum() < cfg.min_markers or not teaches_pose:
             if moving:  # a moving arm's markers may hide or blur: no witness that the camera moved
                 return found
             in_image = sum(s is not MarkerStatus.OUTSIDE for s in found.status)
@@ -318,48 +316,6 @@ class MarkerObserver:
             for q in (q_rad, q_rad + dt * qd_rad_s)
         )
         return (later - now) / dt
-
-    def _observe_moving(
-        self, camera_id: str, pixels: np.ndarray, q_rad: np.ndarray, qd_rad_s: np.ndarray
-    ) -> MarkerDetections | None:
-        """An image of the moving arm, searched for its markers to learn the camera's time offset
-        (the pose is not learnt from it): the search widened by the markers' image speed times
-        the offset's uncertainty."""
-        cfg, state = self.config, self._cameras[camera_id]
-        K, T_camera_world = self._split[camera_id]
-        T_camera = state.correction.T @ T_camera_world
-        dt = 0.01
-        p_world, later = (
-            marker_points(self.arm.T_world_base @ forward(self.arm.geometry, q), self.markers.positions_tool_m)
-            for q in (q_rad, q_rad + dt * qd_rad_s)
-        )
-        depth = p_world @ T_camera[2, :3] + T_camera[2, 3]
-        if np.any(depth <= 0.0):
-            return None
-        uv_raw = self._image_px(camera_id, T_camera, p_world)
-        velocity = (self._image_px(camera_id, T_camera, later) - uv_raw) / dt
-        J = _pose_jacobian(K, p_world, T_camera)
-        spread = np.sqrt(np.einsum("nij,jk,nik->n", J, state.correction.covariance[:6, :6], J))
-        spread = np.hypot(spread, np.linalg.norm(velocity, axis=1) * state.timing.sigma_s)
-        found = detect_markers(
-            pixels,
-            uv_predicted=uv_raw,
-            colors_rgb=self.markers.colors_rgb,
-            radius_px=K[0, 0] * self.markers.radius_m / depth,
-            margin_px=np.minimum(cfg.markers.margin_px + cfg.window_sigmas * spread, cfg.max_window_px),
-            config=cfg.markers,
-        )
-        self.last[camera_id] = found
-        self.counts[camera_id][0] += 1
-        self.counts[camera_id][1] += int(found.found.sum())
-        state.timing.add(
-            uv=found.uv,
-            uv_predicted=uv_raw,
-            velocity_px_s=velocity,
-            sigma_px=found.sigma_px,
-            offset_used_s=state.timing.offset_s,
-        )
-        return found
 
 
 def _pose_jacobian(K: np.ndarray, p_world: np.ndarray, T_camera_world: np.ndarray) -> np.ndarray:
