@@ -6,11 +6,16 @@ from .correction import (
     CorrectionConfig,
     CorrectionUpdate,
     PoseCorrection,
+    corrected_intrinsics,
     corrected_projection,
+    lens_projection,
     split_projection,
     update_correction,
 )
 from .gripper_pose import ToolPose, marker_points, project_points, projection_jacobian, rotation, skew, solve_tool_pose
+
+# each camera's time offset, learnt from the moving arm's markers
+from .time_offset import TimeOffsetConfig, TimeOffsetEstimate, TimeOffsetLearner
 
 __all__ = [
     "ToolPose",
@@ -23,7 +28,12 @@ __all__ = [
     "CorrectionConfig",
     "CorrectionUpdate",
     "PoseCorrection",
+    "corrected_intrinsics",
     "corrected_projection",
+    "lens_projection",
     "split_projection",
     "update_correction",
+    "TimeOffsetConfig",
+    "TimeOffsetEstimate",
+    "TimeOffsetLearner",
 ]
