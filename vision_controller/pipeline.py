@@ -44,6 +44,22 @@ def timed(timings: dict[str, float], stage: str) -> Iterator[None]:
         timings[stage] = time.perf_counter() - started
 
 
+def _same_cameras(a: StereoRig, b: StereoRig) -> bool:
+    """Whether two rigs are the same calibrated cameras (a world back after a lost link, say)."""
+    return (
+        (a.camera_a, a.camera_b) == (b.camera_a, b.camera_b)
+        and np.array_equal(a.P_a, b.P_a)
+        and np.array_equal(a.P_b, b.P_b)
+        and a.corrections.keys() == b.corrections.keys()
+        and all(
+            np.array_equal(c.K, b.corrections[cam].K)
+            and np.array_equal(c.dist, b.corrections[cam].dist)
+            and c.time_offset_s == b.corrections[cam].time_offset_s
+            for cam, c in a.corrections.items()
+        )
+    )
+
+
 @dataclass(frozen=True)
 class Detected:
     """One camera's image searched: what the tracker found (raw image pixels), and the seconds it
@@ -101,6 +117,8 @@ class CatchPlanner:
         markers said about the cameras, stay learnt (unless the learning is per throw)."""
         if self.servo is not None and self.config.learning is Learning.PER_THROW:
             self.set_markers(self.servo.markers)  # each throw's cameras learnt from its own images only
+        elif self.servo is not None:
+            self.servo.new_throw()
         if self._drag is not None and self.config.learn_drag:
             self.drag_prior.add(self._drag, self._drag_config)
         self._drag_config = self.drag_prior.config() if self.config.learn_drag else self.config.drag
@@ -135,8 +153,9 @@ class CatchPlanner:
 
     @rig.setter
     def rig(self, rig: StereoRig) -> None:
+        same = hasattr(self, "_calibrated_rig") and _same_cameras(rig, self._calibrated_rig)
         self._rig = self._calibrated_rig = rig
-        if self.servo is not None:  # other cameras: what was learnt of the old ones does not hold
+        if self.servo is not None and not same:  # other cameras: what was learnt of the old ones does not hold
             self.set_markers(self.servo.markers)
 
     def set_markers(self, markers: GripperMarkerModel) -> None:
@@ -156,9 +175,19 @@ class CatchPlanner:
         """The calibrated rig with each camera as corrected so far (their corrections noted)."""
         rig = self._calibrated_rig
         cams = (rig.camera_a, rig.camera_b)
-        self._rig_xi = {cam: self.servo.correction(cam).xi.copy() for cam in cams}
+        self._rig_xi = {cam: self.servo.correction(cam).xi[:6].copy() for cam in cams}
+        self._rig_lens = {
+            cam: np.array([c.k1, c.focal_rel]) for cam in cams if (c := self.servo.correction(cam)).learns_lens
+        }
+        self._rig_offset_s = {
+            cam: offset.offset_s for cam in cams if (offset := self.servo.time_offset(cam)) is not None
+        }
         a, b = (self.servo.corrected(cam) for cam in cams)
-        return StereoRig(rig.camera_a, rig.camera_b, a, b, rig.corrections)
+        corrections = dict(rig.corrections)  # the lenses and time offsets as the servo knows them
+        for cam in cams:
+            if (learnt := self.servo.camera_correction(cam)) is not None:
+                corrections[cam] = learnt
+        return StereoRig(rig.camera_a, rig.camera_b, a, b, corrections)
 
     def step(self, t_s: float, pixels: dict[str, np.ndarray | None], *, latency_s: float | None = None) -> Decision:
         """Take one frame pair (camera id -> (h, w, 3) uint8 RGB or None if lost) captured at ``t_s``.
@@ -432,6 +461,8 @@ class CatchPlanner:
         fields = {"drag_k_per_m": None if self._drag is None else self._drag.k_per_m}
         if self.servo is not None:
             fields["servo_correction"] = self._applied_correction()
+            if self._rig is not self._calibrated_rig:
+                fields.update(servo_lens=dict(self._rig_lens), servo_time_offset_s=dict(self._rig_offset_s))
         if self.config.planner is Planner.INTERCEPT:
             fields.update(
                 t_arrive_s=self._t_arrive_s,
