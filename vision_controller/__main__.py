@@ -117,6 +117,15 @@ def add_pipeline_arguments(parser: argparse.ArgumentParser, profile: Profile = P
         "images exposed then observe the release point; 0 leaves them out "
         f"(default: {_profiles(lambda c: f'{1e3 * c.release_hold_s:g}')})",
     )
+    parser.add_argument(
+        "--pass-through",
+        type=float,
+        default=None,
+        metavar="F",
+        help="intercept: an arm too late to be at rest at its catch is sent this fraction of the way "
+        "to the target whose motion passes the catch when the ball comes (0: to the catch itself; "
+        f"docs/catcher.md) (default: {_profiles(lambda c: f'{c.intercept.pass_through:g}')})",
+    )
     _add_choice(
         parser,
         "--catch-at",
@@ -184,6 +193,9 @@ def pipeline_from_args(args: argparse.Namespace) -> PlannerConfig:
     }
     if args.catch_at is not None:
         given["intercept"] = catching_at(CatchAt(args.catch_at), base.intercept, base.X_P)
+    if args.pass_through is not None:
+        intercept = given.get("intercept", base.intercept)
+        given["intercept"] = dataclasses.replace(intercept, pass_through=args.pass_through)
     return dataclasses.replace(base, **{name: value for name, value in given.items() if value is not None})
 
 

@@ -398,7 +398,14 @@ class CatchPlanner:
         self._choice = choice
         self._crossing = Crossing(choice.t_catch_s, *(float(c) for c in choice.p_world))
         if new_target:
-            self._q_deg = np.rad2deg(choice.q)
+            q = choice.q
+            if not on_time and cfg.intercept.pass_through > 0.0:
+                # Late, the arm is sent past the catch, to be nearer it when the ball comes than
+                # stopping there would have it.
+                through = self._motion.passing_target(self._t_effect_s, choice.q, choice.t_catch_s)
+                if through is not None:
+                    q = choice.q + cfg.intercept.pass_through * (through - choice.q)
+            self._q_deg = np.rad2deg(q)
             self._t_arrive_s = choice.t_catch_s - cfg.intercept.margin_s
         elif self.servo is not None and (self._t_close_s is None or self._t_effect_s < self._t_close_s):
             self._servo_offset()

@@ -123,3 +123,52 @@ def test_a_command_the_robot_passed_over_is_dropped_and_the_later_ones_planned_a
     reference.command(0.3, targets[2], t_arrive_s=0.7)
     for t in np.linspace(0.0, 1.0, 41):
         np.testing.assert_allclose(model.state_at(t).q, reference.state_at(t).q, atol=1e-12)
+
+
+def test_a_late_arm_is_sent_past_its_catch_and_passes_it_then():
+    rng = np.random.default_rng(23)
+    there = 0
+    for _ in range(40):
+        model = CommandedMotion(Q_READY)
+        model.command(0.0, np.clip(Q_READY + rng.normal(0.0, 0.1, 6), Q_LOW, Q_HIGH))
+        q_catch = np.clip(Q_READY + rng.normal(0.0, 0.15, 6), Q_LOW, Q_HIGH)
+        t_effect = 0.1
+        duration, _ = model.reach(t_effect, q_catch[None], np.array([t_effect]))
+        t_catch = t_effect + rng.uniform(0.75, 0.95) * duration[0]  # too late to be at rest there
+        _, q_short = model.reach(t_effect, q_catch[None], np.array([t_catch]))
+        target = model.passing_target(t_effect, q_catch, t_catch)
+        assert np.all((target >= IRB2000.q_min) & (target <= IRB2000.q_max))
+        model.command(t_effect, target)
+        passed = model.state_at(t_catch)
+        miss_rad, short_rad = np.max(np.abs(passed.q - q_catch)), np.max(np.abs(q_short[0] - q_catch))
+        # Sent to the catch itself the arm would still be short of it then; sent past, it is
+        # never farther, and where the fastest motion gets there, there, on its way on.
+        assert miss_rad <= short_rad
+        if miss_rad <= 2e-3:
+            assert np.linalg.norm(passed.qd) > 0.0
+            there += 1
+    assert there >= 36, there
+
+
+def test_an_arm_that_cannot_get_there_in_time_is_sent_as_near_as_it_gets():
+    model = CommandedMotion(Q_READY)
+    q_catch = np.clip(Q_READY + 0.5, Q_LOW, Q_HIGH)  # a 0.52 s motion, the catch at 0.3 s
+    _, q_short = model.reach(0.0, q_catch[None], np.array([0.3]))
+    target = model.passing_target(0.0, q_catch, 0.3)
+    model.command(0.0, target)
+    miss_rad, short_rad = np.max(np.abs(model.state_at(0.3).q - q_catch)), np.max(np.abs(q_short[0] - q_catch))
+    assert 2e-3 < miss_rad < 0.7 * short_rad
+
+
+def test_an_arm_on_time_is_sent_to_its_catch_itself():
+    model = CommandedMotion(Q_READY)
+    q_catch = Q_READY + 0.1
+    np.testing.assert_array_equal(model.passing_target(0.1, q_catch, 5.0), q_catch)
+
+
+def test_passing_target_rejects_bad_requests():
+    model = CommandedMotion(Q_READY)
+    with pytest.raises(ValueError, match="6 finite joint angles"):
+        model.passing_target(0.1, np.full(6, np.nan), 0.5)
+    with pytest.raises(ValueError, match="must be after t_effect_s"):
+        model.passing_target(0.5, Q_READY, 0.5)

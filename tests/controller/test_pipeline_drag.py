@@ -178,3 +178,34 @@ def test_on_rendered_frames_it_runs_every_stage():
 def test_bad_settings_are_rejected(kwargs, match):
     with pytest.raises(ValueError, match=match):
         PlannerConfig(**kwargs)
+
+
+def _replayed_miss_m(decisions, flight) -> float:
+    """Where the robot controller's motion under ``decisions`` has the TCP when the ball reaches the
+    last decision's catch, against the ball then."""
+    robot = CommandedMotion(np.deg2rad(READY_Q_DEG))
+    for k, d in enumerate(decisions):
+        robot.command(k / 30.0 + 0.06, np.deg2rad(d.q_deg), t_arrive_s=d.t_arrive_s)
+    t_catch = decisions[-1].crossing.t_P
+    T_world_tool = T_WORLD_BASE @ forward(IRB2000, robot.state_at(t_catch).q)
+    return float(np.linalg.norm(T_world_tool[:3, 3] - flight(t_catch)[:3]))
+
+
+def test_a_late_arm_sent_past_its_catch_is_nearer_the_ball_when_it_comes():
+    late = 0
+    for throw in generate_throws(8, seed=31):
+        flight = _flight(throw, 0.014)
+        misses = {}
+        for fraction in (0.0, 1.0):
+            config = dataclasses.replace(
+                CATCHER, intercept=dataclasses.replace(CATCHER.intercept, pass_through=fraction)
+            )
+            decisions = _run(CatchPlanner(RIG, config), flight, 14)
+            misses[fraction] = _replayed_miss_m(decisions, flight)
+        if misses[0.0] > 2e-3:  # too late to be at rest there
+            late += 1
+            # Stopping at the catch, the arm is still short of it; passing it, it is there.
+            assert misses[1.0] < 0.5 * misses[0.0], misses
+        else:
+            assert misses[1.0] == misses[0.0]
+    assert late >= 2, late

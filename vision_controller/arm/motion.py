@@ -54,6 +54,7 @@ class CommandedMotion:
         self._input.max_jerk = list(limits.jerk_rad_s3)
         self._input.min_position = list(geometry.q_min)
         self._input.max_position = list(geometry.q_max)
+        self._q_range = (np.array(geometry.q_min), np.array(geometry.q_max))
         self._input.target_velocity = [0.0] * _DOFS
         self._input.target_acceleration = [0.0] * _DOFS
         self.reset(q_rad)
@@ -149,6 +150,65 @@ class CommandedMotion:
                 elapsed = min(max(times[i] - t_effect_s, 0.0), trajectory.duration)
                 q_at[i] = trajectory.at_time(elapsed)[0]
         return duration, q_at
+
+    def passing_target(
+        self, t_effect_s: float, q_through, t_through_s: float, *, iterations: int = 6, tolerance_rad: float = 1e-4
+    ) -> np.ndarray | None:
+        """A target whose shortest motion from the state at ``t_effect_s`` passes ``q_through`` at
+        ``t_through_s``: for an arm that cannot be at rest there by then, the joints it is to hold
+        at that instant, reached on the way to a target beyond them (docs/catcher.md, the late arm).
+
+        Parameters
+        ----------
+        t_effect_s : float
+            When the command takes effect, s.
+        q_through : array-like, shape (6,)
+            The joints (rad) to pass at ``t_through_s``.
+        t_through_s : float
+            When, s (after ``t_effect_s``).
+        iterations : int
+            Corrections of the target at most: each moves it by what the motion still misses
+            ``q_through`` by at ``t_through_s``.
+        tolerance_rad : float
+            Stop once every joint passes this near ``q_through``.
+
+        Returns
+        -------
+        ndarray, shape (6,) or None
+            ``q_through`` itself when the arm is there at rest in time; else, of the targets tried
+            (inside the joint ranges), the one whose motion passes nearest ``q_through`` then
+            (its largest joint miss): within ``tolerance_rad`` where the fastest motion gets
+            there, as near as the corrections come where it cannot; None when no motion inside
+            the ranges reaches ``q_through``.
+
+        Raises
+        ------
+        ValueError
+            If ``q_through`` is not 6 finite angles or ``t_through_s`` is not after ``t_effect_s``.
+        """
+        q_through = np.asarray(q_through, dtype=float)
+        if q_through.shape != (_DOFS,) or not np.all(np.isfinite(q_through)):
+            raise ValueError(f"passing_target: expected 6 finite joint angles, got {q_through}")
+        elapsed = float(t_through_s) - float(t_effect_s)
+        if not elapsed > 0.0:
+            raise ValueError(f"passing_target: t_through_s {t_through_s} must be after t_effect_s {t_effect_s}")
+        self._start_at(self.state_at(t_effect_s))
+        q_target, scratch = q_through, Trajectory(_DOFS)
+        best, best_shortfall = None, np.inf
+        for _ in range(iterations):
+            trajectory = self._plan_from_start(q_target, None, scratch)
+            if trajectory is None:
+                break
+            if trajectory.duration <= elapsed and best is None:
+                return q_through  # at rest there in time
+            shortfall = q_through - np.array(trajectory.at_time(min(elapsed, trajectory.duration))[0])
+            worst = float(np.max(np.abs(shortfall)))
+            if worst < best_shortfall:
+                best, best_shortfall = q_target, worst
+            if worst <= tolerance_rad:
+                break
+            q_target = np.clip(q_target + shortfall, *self._q_range)
+        return best
 
     def command(self, t_effect_s: float, q_target, *, t_arrive_s: float | None = None) -> float | None:
         """Record a command taking effect at ``t_effect_s``; return when the arm will arrive.

@@ -44,6 +44,10 @@ class InterceptConfig:
     # ball this well: chasing every centimetre a noisy estimate moves would keep the arm from
     # settling, for a ball the gripper takes 30 mm off centre anyway.
     keep_within_m: float = 0.01
+    # An arm too late to be at rest at its catch is sent this fraction of the way from the catch
+    # to the target it would pass the catch on the way to (CommandedMotion.passing_target): 0 sends
+    # it to the catch, still short of it when the ball comes; 1 has it there, but moving fast.
+    pass_through: float = 0.5
     # The gripper takes a ball up to ~20 deg off its approach axis either way and ~30 mm off its
     # centre (measured in the real cell's physics): angles cost little up to angle_free_rad.
     angle_free_rad: float = float(np.deg2rad(15.0))
@@ -63,6 +67,8 @@ class InterceptConfig:
             raise ValueError(f"InterceptConfig.x_step_m must be > 0, got {self.x_step_m}")
         if not self.tilt_fractions or any(not 0.0 <= f <= 1.0 for f in self.tilt_fractions):
             raise ValueError(f"InterceptConfig.tilt_fractions must be in [0, 1], got {self.tilt_fractions}")
+        if not 0.0 <= self.pass_through <= 1.0:
+            raise ValueError(f"InterceptConfig.pass_through must be in [0, 1], got {self.pass_through}")
         if self.margin_s < 0 or self.commit_s < 0:
             raise ValueError(f"InterceptConfig: margin_s, commit_s must be >= 0, got {self.margin_s}, {self.commit_s}")
 
