@@ -1,6 +1,7 @@
 """vision-controller's options and settings: the profiles, the options over them, one-line errors before any network."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +81,15 @@ def test_the_options_given_override_the_profile():
     assert (given.estimator, given.planner, given.latency_s) == (Estimator.DRAG, Planner.INTERCEPT, 0.04)
     assert given.intercept == catching_at(CatchAt.PLANE) and len(given.intercept.planes_x_m) == 1
     assert (given.learning, given.ready_q_deg) == (Learning.PER_THROW, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0))
+
+
+def test_the_late_arms_pass_through_is_an_option_kept_with_the_catch_region():
+    assert _pipeline().intercept.pass_through == 0.5
+    assert _pipeline("--pass-through", "0").intercept == replace(pipeline_for(Profile.REAL).intercept, pass_through=0.0)
+    given = _pipeline("--catch-at", "plane", "--pass-through", "1")
+    assert given.intercept == replace(catching_at(CatchAt.PLANE), pass_through=1.0)
+    with pytest.raises(ValueError, match=r"pass_through must be in \[0, 1\], got 1.5"):
+        _pipeline("--pass-through", "1.5")
 
 
 def test_the_detector_is_the_colour_one_unless_scene_is_chosen():
