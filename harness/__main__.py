@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import enum
 import logging
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -528,5 +529,16 @@ def cli(argv: list[str] | None = None) -> int:
     return args.func(args)
 
 
+def main() -> int:
+    """The ``catchlab`` command: ``cli``, with SIGTERM ending it as Ctrl-C does, so that the world and
+    controller processes it started are stopped on the way out instead of left running."""
+    signal.signal(signal.SIGTERM, _exit_on_signal)
+    return cli()
+
+
+def _exit_on_signal(signum: int, _frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
 if __name__ == "__main__":
-    sys.exit(cli())
+    sys.exit(main())
