@@ -23,7 +23,7 @@ __all__ = [
     "parse_knock",
 ]
 
-UPPER_ARM_ERROR_M = 0.001  # the kinematic error's link length: ~1 mm (issue 24)
+UPPER_ARM_ERROR_M = 0.001  # the kinematic error's link length: ~1 mm
 JOINT_OFFSET_RAD = math.radians(0.1)  # and its joint offset, ~0.1 deg
 _MAX_KNOCK_MM, _MAX_KNOCK_DEG, _MAX_SHIFT_MM = 200.0, 10.0, 200.0  # beyond: no knock, a rebuild
 _KNOCK_STREAM, _BASE_STREAM, _ARM_STREAM = 60, 61, 62
