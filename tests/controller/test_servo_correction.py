@@ -151,6 +151,31 @@ def test_no_error_stays_no_correction():
         assert np.abs(shift).max() < 0.1
 
 
+def test_correction_within_its_noise_is_not_applied_a_knock_is():
+    """With no error the learnt correction is noise under its own covariance and the ball's cameras
+    take none of it (the calibration as it was); a knock's stands out and is applied at once."""
+    rng = np.random.default_rng(35)
+    cal = _cameras()
+    config = CorrectionConfig()
+    corrections, history = _run(rng, cal, cal, throws=5)
+    for c in CAMERA_IDS:
+        assert np.any(corrections[c].xi != 0.0)  # learnt something: the noise
+        for learnt in history:
+            assert learnt[c].significance < config.apply_gate
+            assert np.all(learnt[c].applied(config).xi == 0.0)
+            assert learnt[c].applied(config).updates == learnt[c].updates  # what it knows kept
+    true = dict(cal)
+    true["cam3"], _ = _moved(cal["cam3"], 0.5, 0.01, rng)
+    corrections, history = _run(rng, true, cal, throws=1)
+    assert history[0]["cam3"].significance > 100.0 * config.apply_gate
+    assert history[0]["cam3"].applied(config) is history[0]["cam3"]
+    assert np.all(history[0]["cam2"].applied(config).xi == 0.0)
+    applied = {c: corrections[c].applied(config) for c in CAMERA_IDS}
+    assert _catch_error_m(rng, true, cal, applied) < 0.005
+    with pytest.raises(ValueError, match="apply_gate"):
+        CorrectionConfig(apply_gate=0.0)
+
+
 def test_knock_after_learning_is_relearned():
     """Learnt a camera's place, then it is knocked again: the change is seen and learnt afresh."""
     rng = np.random.default_rng(34)

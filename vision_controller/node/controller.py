@@ -402,13 +402,16 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
             for cam, (images, found, taught) in servo.counts.items():
                 c = servo.correction(cam)
                 log.info(
-                    "servo %s: %d markers found in %d images, %d taught; correction %.2f deg, %.1f mm",
+                    "servo %s: %d markers found in %d images, %d taught; correction %.2f deg, %.1f mm, "
+                    "chi-square per dof %.1f (%s)",
                     cam,
                     found,
                     images,
                     taught,
                     c.rotation_deg,
                     1e3 * c.translation_m,
+                    c.significance,
+                    "applied" if servo.applied(cam) is c else "held: within its noise",
                 )
                 if c.learns_lens:
                     log.info("servo %s: lens k1 %.3f, focal %+.2f %%", cam, c.k1, 100.0 * c.focal_rel)

@@ -62,6 +62,11 @@ class CorrectionConfig:
     gate_floor_px: float = 3.0
     change_gate: float = 9.0
     change_after: int = 3
+    # A correction is applied to the ball's cameras only where it stands out of its own noise: its
+    # chi-square against none (under its covariance) per degree of freedom over this. A good
+    # calibration's correction is noise (0.02-0.03 deg at 5 m, millimetres over the catch region,
+    # more than a measured calibration's own error); a knock is hundreds of sigmas.
+    apply_gate: float = 4.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.forgetting <= 1.0:
@@ -76,6 +81,7 @@ class CorrectionConfig:
             "model_sigma_px",
             "gate_sigmas",
             "change_gate",
+            "apply_gate",
         ):
             value = getattr(self, name)
             if name in ("prior_depth_m", "prior_k1") and value is None:
@@ -154,6 +160,18 @@ class PoseCorrection:
     @property
     def covariance(self) -> np.ndarray:
         return np.linalg.inv(self.information)
+
+    @property
+    def significance(self) -> float:
+        """The correction's chi-square against none under its own covariance, per degree of freedom."""
+        return float(self.xi @ self.information @ self.xi) / len(self.xi)
+
+    def applied(self, config: CorrectionConfig = CorrectionConfig()) -> PoseCorrection:
+        """What the ball's cameras take of it: itself when ``significance`` exceeds the config's
+        ``apply_gate``, otherwise none (what it knows kept, so the markers' search is unchanged)."""
+        if self.significance > config.apply_gate:
+            return self
+        return replace(self, xi=np.zeros_like(self.xi))
 
     @property
     def rotation_deg(self) -> float:

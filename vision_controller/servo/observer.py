@@ -150,7 +150,13 @@ class MarkerObserver:
         return self._still.get(camera_id)
 
     def correction(self, camera_id: str) -> PoseCorrection:
+        """Camera ``camera_id``'s correction as learnt (what its markers are searched with)."""
         return self._cameras[camera_id].correction
+
+    def applied(self, camera_id: str) -> PoseCorrection:
+        """Camera ``camera_id``'s correction as the ball's rays take it: none while it is within its
+        own noise (``CorrectionConfig.apply_gate``), so a good calibration is left as it is."""
+        return self.correction(camera_id).applied(self.config.correction)
 
     def time_offset(self, camera_id: str) -> TimeOffsetEstimate | None:
         """Camera ``camera_id``'s learnt time offset; None when not learnt (yet)."""
@@ -170,9 +176,9 @@ class MarkerObserver:
         state, lens = self._cameras[camera_id], self.lenses.get(camera_id)
         if state.timing is None and not state.correction.learns_lens:
             return lens
-        K = self._split[camera_id][0]
-        if state.correction.learns_lens:
-            K, dist = corrected_intrinsics(K, state.correction), np.array([state.correction.k1, 0.0, 0.0, 0.0, 0.0])
+        K, applied = self._split[camera_id][0], self.applied(camera_id)
+        if applied.learns_lens:
+            K, dist = corrected_intrinsics(K, applied), np.array([applied.k1, 0.0, 0.0, 0.0, 0.0])
         else:
             K, dist = (K, np.zeros(5)) if lens is None else (lens.K, lens.dist)
         offset_s = state.timing.offset_s if state.timing is not None else 0.0 if lens is None else lens.time_offset_s
@@ -185,8 +191,8 @@ class MarkerObserver:
                 state.timing.new_segment()
 
     def corrected(self, camera_id: str) -> np.ndarray:
-        """(3, 4): camera ``camera_id``'s ``P`` as corrected so far."""
-        return corrected_projection(self.projections[camera_id], self.correction(camera_id))
+        """(3, 4): camera ``camera_id``'s ``P`` as the ball's rays take it (``applied``)."""
+        return corrected_projection(self.projections[camera_id], self.applied(camera_id))
 
     def observe(
         self, camera_id: str, pixels: np.ndarray, *, q_rad: np.ndarray, qd_rad_s: np.ndarray | None
