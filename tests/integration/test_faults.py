@@ -355,21 +355,26 @@ def _peak_rss_mb(pid: int) -> float:
 
 @pytest.mark.parametrize("how", ["kill", "stop"])
 def test_controller_killed_or_stopped_mid_run(cell, baseline, how):
-    """The world ends the throw in progress (controller lost) and serves the rest to the next one."""
+    """The lockstep world holds the throw in progress (controller lost), and serves it again from its
+    release to the controller that comes next (a new one, or the stopped one once it runs again):
+    the run is the undisturbed one."""
     cell.start()
     cell.wait_state(ATTACKED, AT_FRAME)
     if how == "kill":
         cell.controller.send_signal(signal.SIGKILL)
         cell.controller.wait()
-        cell.start_controller()
     else:
         cell.controller.send_signal(signal.SIGSTOP)
-        # Past the link lease the world declares the frozen controller lost and ends the throw.
-        assert wait_until(lambda: cell.result(ATTACKED) is not None, 30), "the world did not end the throw"
+    # Past the link lease (at once for a killed process's closed socket) the world notices.
+    assert wait_until(lambda: "controller lost" in cell.world_log().read_text(), 30), "the world did not notice"
+    assert cell.result(ATTACKED) is None  # held, not ended
+    if how == "kill":
+        cell.start_controller()
+    else:
         cell.controller.send_signal(signal.SIGCONT)
     results = cell.finish()
-    assert results[ATTACKED].reason == "controller_lost"
-    assert_unchanged(results, baseline, except_throw=ATTACKED)
+    assert f"throw {ATTACKED}: the controller is back, serving the throw again" in cell.world_log().read_text()
+    assert_unchanged(results, baseline)
 
 
 def test_world_killed_mid_run_and_restarted(cell, baseline):

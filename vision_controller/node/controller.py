@@ -169,12 +169,15 @@ class VisionController:
         if alive:
             self._replay_early()  # images that came before the world's token
 
-    def _start_throw(self, throw_id: int) -> None:
-        # A pair of the last throw still waiting for its other half will not get it: answer it now.
-        # (Not on the throw's end event: Zenoh runs each subscription's callback on its own thread,
-        # so that event may overtake the throw's last image.)
-        self._answer_incomplete(before_frame=None)
-        self._answer_ready(force=True)
+    def _start_throw(self, throw_id: int, *, again: bool = False) -> None:
+        if again:
+            self._ready.clear()  # answers to the voided attempt would pass for the new one's
+        else:
+            # A pair of the last throw still waiting for its other half will not get it: answer it
+            # now. (Not on the throw's end event: Zenoh runs each subscription's callback on its
+            # own thread, so that event may overtake the throw's last image.)
+            self._answer_incomplete(before_frame=None)
+            self._answer_ready(force=True)
         self._throw_id = throw_id
         self._last_frame = -1
         self._answered.clear()
@@ -223,6 +226,11 @@ class VisionController:
                 )
                 return
             self._start_throw(event.throw_id)
+        elif self._ended != event.throw_id:
+            # A lockstep world serves a throw again from its release when it lost this controller
+            # mid-throw (docs/world.md); whatever this controller made of the voided attempt goes.
+            log.warning("throw %d started again by the world: starting it afresh", event.throw_id)
+            self._start_throw(event.throw_id, again=True)
         log.info("throw %d started", event.throw_id)
         self._replay_early()
 

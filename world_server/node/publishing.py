@@ -234,7 +234,9 @@ class WorldPublisher:
             time.sleep(1.0 / CAMERA_RATE_HZ)
 
     def publish_start(self, throw_id: int, **params) -> None:
-        """The throw's start event, with its release parameters ``params``."""
+        """The throw's start event, with its release parameters ``params``; a throw started again
+        (lockstep, after its controller came back) has its cameras start it again too."""
+        self._camera_throw = None
         if self._cameras is not None:
             self._cameras.apply_knocks(throw_id)  # the truth put next is the knocked camera's
         self._put_true_calibrations(throw_id)

@@ -18,6 +18,7 @@ class RunStats:
     command_timeouts: int = 0
     answers_missed: int = 0  # lockstep answers simulated past: timed out, or the controller went
     commands_late: int = 0
+    throws_restarted: int = 0  # lockstep throws served again after their controller came back
     frames_dropped: int = 0
     render_s: list = field(default_factory=list)
     stages: StageTimes = field(default_factory=StageTimes)
@@ -44,6 +45,7 @@ class RunStats:
             "wall_s": wall_s,
             "command_timeouts": self.command_timeouts,
             "answers_missed": self.answers_missed,
+            "throws_restarted": self.throws_restarted,
             # From the first throw's start to the last one's end: the world's time without its start-up.
             "serving_s": 0.0 if self.last_end is None else self.last_end - self.first_start,
             "stages": self.stages.as_dict(),

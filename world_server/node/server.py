@@ -30,11 +30,20 @@ from world_server.node.run_stats import RunStats
 from world_server.node.timing import deadline_step
 from world_server.robot.command_schedule import Command
 from world_server.task.calibration import ROBOT_STATE_HZ, TARGET_TOOL_M, CalibrationSession, mount_error_m
-from world_server.task.episode import Episode, ThrowResult
+from world_server.task.episode import CONTROLLER_LOST, Episode, ThrowResult
 
 __all__ = ["WorldServer", "run"]
 
 log = logging.getLogger("world_server")
+
+
+# Lockstep: how often a throw is served again after its controller vanished mid-throw.
+_RESTARTS = 3
+
+
+def _throw_params(throw: Throw) -> dict[str, float]:
+    """The throw as its start and end events carry it."""
+    return dict(x0=throw.x0, y0=throw.y0, z0=throw.z0, v0=throw.v0, theta=throw.theta, phi=throw.phi)
 
 
 # Valid commands waiting for the simulation: lockstep needs the few that take effect next, realtime
@@ -170,22 +179,44 @@ class WorldServer:
                 if self.config.clock is Clock.REALTIME:
                     self._publisher.warm_up_links()  # the peers are linked now
                 self.stats.first_start = time.perf_counter()
-            result = self._run_throw(throw_id, throw)
+            result = self._serve_throw(throw_id, throw)
             self.stats.last_end = time.perf_counter()
             if result is None:
                 break
             results.append(result)
         return results
 
-    def _run_throw(self, throw_id: int, throw: Throw) -> ThrowResult | None:
+    def _serve_throw(self, throw_id: int, throw: Throw) -> ThrowResult | None:
+        """Run the throw and publish its end. Lockstep: a throw whose controller vanished mid-throw
+        (its link's lease ran out on a stalled machine) is served again from its release once the
+        controller is back, up to ``_RESTARTS`` times, so the run stays the run it would have been;
+        its voided attempt gets no end event. Realtime: the throw ends ``controller_lost``."""
+        for attempt in range(_RESTARTS + 1):
+            served = self._run_throw(throw_id, throw)
+            if served is None:
+                return None
+            outcome, episode = served
+            lockstep = self.config.clock is Clock.LOCKSTEP
+            if not (lockstep and outcome.reason == CONTROLLER_LOST and attempt < _RESTARTS):
+                break
+            if not self.wait_for_controller():
+                break
+            self.stats.throws_restarted += 1
+            log.warning("throw %d: the controller is back, serving the throw again from its release", throw_id)
+        with self.stats.stages.timed("publish"):
+            self._publisher.publish_end(throw_id, outcome, episode, **_throw_params(throw))
+        return outcome
+
+    def _run_throw(self, throw_id: int, throw: Throw) -> tuple[ThrowResult, Episode] | None:
+        """One attempt at the throw, from its start event to its outcome (its end not published);
+        None when the run is stopping."""
         lab, cfg = self.lab, self.config
         episode = Episode(lab, cfg.cell, throw_id, throw, cfg.seed, cfg.max_flight_s)
         self._drain_answers()
         stages = self.stats.stages
         self.stats.published, self.stats.answered = {}, {}  # new objects: the callback may hold the old
-        params = dict(x0=throw.x0, y0=throw.y0, z0=throw.z0, v0=throw.v0, theta=throw.theta, phi=throw.phi)
         with stages.timed("publish"):
-            self._publisher.publish_start(throw_id, **params)
+            self._publisher.publish_start(throw_id, **_throw_params(throw))
         log.info("throw %d started: %s", throw_id, throw.as_degrees_dict())
 
         realtime = cfg.clock is Clock.REALTIME
@@ -199,7 +230,7 @@ class WorldServer:
                 return None
             if not self._controller_alive.is_set():
                 episode.hold()
-                outcome = episode.end("controller_lost")
+                outcome = episode.end(CONTROLLER_LOST)
                 break
             stages.ticks += 1
             if realtime:
@@ -240,9 +271,7 @@ class WorldServer:
                     self.stop.wait(max(0.0, wall_start + frame / CAMERA_RATE_HZ - time.monotonic()))
 
         self.stats.commands_late += episode.schedule.late
-        with stages.timed("publish"):
-            self._publisher.publish_end(throw_id, outcome, episode, **params)
-        return outcome
+        return outcome, episode
 
     # -- the calibration task ------------------------------------------------------------------
 

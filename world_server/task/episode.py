@@ -19,12 +19,13 @@ from world_server.task.arm_drive import ArmDrive
 from world_server.task.judge import GraspJudge, GraspVerdict, PlaneCrossing, find_crossing
 from world_server.task.step_history import StepHistory
 
-__all__ = ["REST_S", "Episode", "ThrowResult"]
+__all__ = ["CONTROLLER_LOST", "REST_S", "Episode", "ThrowResult"]
 
 REST_S = 0.05  # a grasp scene at rest this long is left as it is until something is commanded
 _STILL_RAD_S = 1e-9  # an arm joint slower than this stands still
 # The drawn joints kept: beyond the oldest exposure a camera delivers (~80 ms before its tick).
 _DRAWN_HISTORY_S = 0.2
+CONTROLLER_LOST = "controller_lost"  # the end reason of a throw whose controller left mid-throw
 
 
 @dataclass(frozen=True)
