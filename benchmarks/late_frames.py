@@ -30,6 +30,7 @@ from harness.rundata import RunData
 from harness.settings import RunSettings
 from protocol.conventions import CAMERA_RATE_HZ, STAGES, Clock
 from world_server.cell.profile import Profile
+from world_server.imaging.camera_model import CameraMode
 from world_server.node.timing import LATE_FRAME_S
 
 _LEAD_TICKS = 2  # the on-time ticks shown before a burst: the overrun that started it is theirs
@@ -158,7 +159,13 @@ def report(result: Mapping) -> str:
 
 def run(profile: Profile, throws: int, seed: int, priority: int | None = None) -> dict:
     load_before = os.getloadavg()
-    settings = RunSettings(throws=throws, seed=seed, clock=Clock.REALTIME, profile=profile)
+    settings = RunSettings(
+        throws=throws,
+        seed=seed,
+        clock=Clock.REALTIME,
+        profile=profile,
+        cameras=CameraMode.IDEAL,  # as docs/speed.md's figures
+    )
     with processes.prefixed(() if priority is None else processes.fifo_prefix(priority)):
         evaluation = evaluate(settings)
     stats = evaluation.data.world_stats

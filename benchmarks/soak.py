@@ -45,6 +45,7 @@ from harness.shards import merge_world_stats
 from harness.stalls import command_windows, contrast, frame_windows, intervals, window_sums
 from protocol.conventions import CAMERA_RATE_HZ, Clock
 from world_server.cell.profile import Profile
+from world_server.imaging.camera_model import CameraMode
 
 _HISTOGRAM_MS = (0, 2, 4, 6, 8, 10, 15, 20, 33.3, 50, 100, math.inf)
 _ROLES = {"world": "world_server", "controller": "vision_controller"}
@@ -72,7 +73,13 @@ _PROBE_THRESHOLD_MS = 2.0
 
 def _settings(profile: Profile, throws: int, seed: int) -> RunSettings:
     """A realtime run of the profile with its own pipeline (``RunSettings``' default for it)."""
-    return RunSettings(throws=throws, seed=seed, clock=Clock.REALTIME, profile=profile)
+    return RunSettings(
+        throws=throws,
+        seed=seed,
+        clock=Clock.REALTIME,
+        profile=profile,
+        cameras=CameraMode.IDEAL,  # as docs/speed.md's figures
+    )
 
 
 def soak(

@@ -24,6 +24,7 @@ from vision_controller.config import Learning
 from world_server.cell.layout import CAMERA_IDS
 from world_server.cell.profile import CellConfig, Profile
 from world_server.cell.throws import Throw
+from world_server.imaging.camera_model import CameraMode
 from world_server.lab import Lab
 from world_server.robot.command_schedule import Command
 from world_server.task.episode import Episode, ThrowResult
@@ -51,6 +52,7 @@ def run_settings(case: Case, throws: int, seed: int, jobs: int = 1) -> RunSettin
         throws=throws,
         seed=seed,
         profile=case.profile,
+        cameras=CameraMode.IDEAL,  # the bound renders the world's own pinholes (docs/speed.md)
         learning=case.learning,
         jobs=jobs,
     )

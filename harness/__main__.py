@@ -58,14 +58,18 @@ def _fail(command: str, problem: object) -> int:
     return 1
 
 
-def _calibrate_first(settings) -> None:
-    """``--calibrate``: the cell's calibration measured afresh into the cache, before any shard starts."""
+def _calibrate_first(settings, refresh: bool) -> None:
+    """The cell's own calibration in the cache before any shard starts (and before the progress
+    bar): measured if there is none, or afresh with ``refresh`` (``--calibrate``)."""
     world_args = settings.process_args(WORLD)
     cameras = world_cameras(world_args)
     if settings.calibration != MEASURED or cameras.mode is not CameraMode.REAL:
-        raise ValueError(f"--calibrate needs --cameras real and --calibration {MEASURED}")
-    print(f"calibrating cell {cameras.cell_seed} first", file=sys.stderr)
-    measured_calibration(cameras, arm_error=kinematic_error(world_args), refresh=True)
+        if refresh:
+            raise ValueError(f"--calibrate needs --cameras real and --calibration {MEASURED}")
+        return
+    if refresh:
+        print(f"calibrating cell {cameras.cell_seed} first", file=sys.stderr)
+    measured_calibration(cameras, arm_error=kinematic_error(world_args), refresh=refresh)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -78,11 +82,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         view = run_view_output(args)
         settings = options.run_settings(args, report=args.report, plots=args.plots, record=args.record, view=view)
-        if args.calibrate:
-            _calibrate_first(settings)
+        _calibrate_first(settings, refresh=args.calibrate)
         print(
-            f"{settings.profile.value} profile, {settings.run_estimator.value} estimator,"
-            f" {settings.run_planner.value} planner",
+            f"{settings.profile.value} profile, {settings.cameras.value} cameras, {settings.run_detector.value}"
+            f" detector, {settings.run_estimator.value} estimator, {settings.run_planner.value} planner,"
+            f" calibration {settings.calibration}",
             file=sys.stderr,
         )
         with Progress(settings.expected_throws) as progress:
@@ -129,7 +133,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     try:
         levels = tuple(getattr(args, _levels_dest(kind)))
-        settings = SweepSettings(options.run_settings(args), kind, levels, report=args.report, plots=args.plots)
+        # The swept noises are an ideal camera's (real cameras have their own sensor): ideal unless told.
+        run = options.run_settings(args, cameras=args.cameras or CameraMode.IDEAL)
+        settings = SweepSettings(run, kind, levels, report=args.report, plots=args.plots)
         result = sweep(settings, on_level, lambda record: progress.update(record))
     except (RunFailed, ValueError, OSError, ImportError) as exc:
         where = "" if level is None else f" at {kind.value} = {level:g}"

@@ -22,11 +22,13 @@ CAMERA_PARTS = (
 
 
 def check_camera_settings(settings) -> None:
-    """ValueError if a part of the real cameras is set without them, or a cell seed or exposure is one
-    the world refuses: checked before any process starts."""
+    """ValueError if a part of the real cameras is set without them, or a cell seed, an exposure or
+    centroid noise the world refuses with them: checked before any process starts."""
     if settings.cameras is CameraMode.IDEAL:
         for name in CAMERA_PARTS[1:]:
             if getattr(settings, name) is not None:
                 raise ValueError(f"{name}: a part of the real cameras, needs cameras real")
     else:
         check_camera_values(settings.cell_seed, settings.exposure_ms)
+        if settings.centroid_noise_px:
+            raise ValueError("centroid noise shifts an ideal camera's ball: with cameras real it is not used")

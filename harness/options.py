@@ -103,9 +103,11 @@ def add_calibration_option(parser: argparse.ArgumentParser) -> None:
 
 
 def run_settings(args: argparse.Namespace, **overrides) -> RunSettings:
+    """The run the options ask for, ``overrides`` taking precedence."""
     values = {f.name: getattr(args, f.name) for f, _ in passed_fields(RunSettings) if hasattr(args, f.name)}
     if hasattr(args, "calibration"):
         values["calibration"] = args.calibration
+    values.update(overrides)
     return RunSettings(
         throws=args.throws,
         seed=args.seed,
@@ -117,5 +119,4 @@ def run_settings(args: argparse.Namespace, **overrides) -> RunSettings:
         ray=args.ray,
         ray_cpus_per_shard=args.ray_cpus_per_shard,
         **values,
-        **overrides,
     )

@@ -200,7 +200,14 @@ class RunSettings:
         metavar="L",
         kind=float,
     )
-    cameras: CameraMode = passed("--cameras", CameraMode.IDEAL, to=WORLD, help="ideal or real (docs/cameras.md)")
+    cameras: CameraMode | None = passed(
+        "--cameras",
+        None,
+        to=WORLD,
+        help="ideal or real (docs/cameras.md; default: the profile's: real in the real cell, with its own"
+        " calibration, ideal in the thesis's lab)",
+        kind=CameraMode,
+    )
     sensor: Switch | None = passed("--sensor", None, to=WORLD, help="real cameras: the sensor", kind=Switch)
     blur: Switch | None = passed("--blur", None, to=WORLD, help="real cameras: exposure blur", kind=Switch)
     distortion: Switch | None = passed("--distortion", None, to=WORLD, help="real cameras: the lens", kind=Switch)
@@ -245,6 +252,10 @@ class RunSettings:
             if value is not None and issubclass(kind, enum.Enum) and not isinstance(value, kind):
                 raise ValueError(f"{f.name}: expected a {kind.__name__}, got {getattr(self, f.name)!r}")
         keys.check_chunk(self.world_id, "world id")
+        if self.cameras is None:
+            # Real cameras in the real cell, unless the run asks for an ideal camera's noises.
+            ideal = self.profile is Profile.THESIS or bool(self.centroid_noise_px or self.pixel_noise)
+            object.__setattr__(self, "cameras", CameraMode.IDEAL if ideal else CameraMode.REAL)
         check_camera_settings(self)
         check_calibration(self.calibration, real_cameras=self.cameras is CameraMode.REAL)
         if self.throws_file is None and self.throws < 1:
@@ -284,8 +295,11 @@ class RunSettings:
 
     @property
     def run_detector(self) -> Detector:
-        """The controller's detector: ``detector``, else the controller's default (the colour one)."""
-        return Detector.COLOR if self.detector is None else self.detector
+        """The controller's detector: ``detector``, else the cameras': the scene detector for real
+        ones, the colour one (the thesis's) for ideal ones."""
+        if self.detector is not None:
+            return self.detector
+        return Detector.SCENE if self.cameras is CameraMode.REAL else Detector.COLOR
 
     @property
     def run_estimator(self) -> Estimator:
@@ -349,6 +363,8 @@ class RunSettings:
             # measures the real one from the robot's reports.
             args += ["--latency-ms", _option_value(self.nominal_latency_ms)]
             args += ["--ready-pose", ",".join(repr(float(q)) for q in self.cell.home_q_deg)]
+            if self.detector is None:
+                args += ["--detector", _option_value(self.run_detector)]
             if self.estimator is None:
                 args += ["--estimator", _option_value(self.run_estimator)]
             if self.planner is None:

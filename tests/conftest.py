@@ -7,6 +7,7 @@ exercise what the harness does. A test that starts a process must be marked ``sl
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import time
@@ -54,6 +55,30 @@ def wait_until(predicate, timeout_s: float, interval_s: float = 0.05):
             return value
         time.sleep(interval_s)
     return predicate()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def default_cell_calibration(tmp_path_factory):
+    """A calibration cache holding the default cell's calibration, for every run of the session:
+    ``catchlab run`` (real cameras, the cell's own calibration by default) would otherwise calibrate
+    the cell first, two minutes. The file is the cell's truth, as the harness writes it for
+    ``--calibration truth``: these runs test what they run, not the calibration, which has its own
+    tests (tests/integration/test_calibrate_loopback.py, tests/harness/test_calibration.py)."""
+    from harness.calibration import CACHE_ENV, measured_calibration, true_calibration
+    from vision_controller.cameras.calibration_file import write_calibration
+    from world_server.imaging.camera_model import CameraMode, CameraModelConfig
+
+    before = os.environ.get(CACHE_ENV)
+    os.environ[CACHE_ENV] = str(tmp_path_factory.mktemp("catchlab-cache"))
+    measured_calibration(
+        CameraModelConfig(mode=CameraMode.REAL),
+        calibrate=lambda out, cameras, _: write_calibration(out, true_calibration(cameras)),
+    )
+    yield
+    if before is None:
+        del os.environ[CACHE_ENV]
+    else:
+        os.environ[CACHE_ENV] = before
 
 
 @pytest.fixture

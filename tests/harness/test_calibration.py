@@ -65,7 +65,7 @@ def test_the_controller_gets_the_file_it_catches_with(tmp_path, monkeypatch):
 
 def test_a_bad_calibration_is_refused_before_any_process_starts(tmp_path):
     with pytest.raises(ValueError, match="calibration truth: needs cameras real"):
-        RunSettings(calibration="truth")
+        RunSettings(cameras=CameraMode.IDEAL, calibration="truth")
     with pytest.raises(ValueError, match="calibration: expected measured, nominal, truth or a file's path"):
         RunSettings(calibration="")
     with pytest.raises(CalibrationFileError, match="no such calibration file"):

@@ -4,7 +4,8 @@ any process starts; compare's cameras dimension."""
 import pytest
 
 from harness.compare import CompareSettings, conditions
-from harness.settings import WORLD, RunSettings
+from harness.settings import CONTROLLER, WORLD, RunSettings
+from vision_controller.config import Detector
 from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
 from world_server.imaging.camera_model import CameraMode, ShutterMode, Switch
@@ -24,16 +25,34 @@ def test_real_cameras_and_their_parts_go_to_the_world_and_into_the_report():
     )
 
 
+def test_the_real_cell_has_real_cameras_and_the_scene_detector_unless_told_otherwise():
+    real, thesis = RunSettings(), RunSettings(profile=Profile.THESIS)
+    assert (real.cameras, real.run_detector, real.calibration) == (CameraMode.REAL, Detector.SCENE, "measured")
+    assert (thesis.cameras, thesis.run_detector) == (CameraMode.IDEAL, Detector.COLOR)
+    world, controller = real.process_args(WORLD), real.process_args(CONTROLLER)
+    assert world[world.index("--cameras") + 1] == "real"
+    assert controller[controller.index("--detector") + 1] == "scene"
+    ideal = RunSettings(cameras=CameraMode.IDEAL)
+    assert ideal.run_detector is Detector.COLOR
+    assert RunSettings(profile=Profile.THESIS, cameras=CameraMode.REAL).run_detector is Detector.SCENE
+    # An ideal camera's noises ask for ideal cameras; with real ones the world would refuse them.
+    assert RunSettings(centroid_noise_px=1.0).cameras is CameraMode.IDEAL
+    assert RunSettings(pixel_noise=2.0).cameras is CameraMode.IDEAL
+    assert RunSettings(drop_frames=0.1).cameras is CameraMode.REAL
+    with pytest.raises(ValueError, match="centroid noise shifts an ideal camera's ball"):
+        RunSettings(cameras=CameraMode.REAL, centroid_noise_px=1.0)
+
+
 def test_an_ideal_run_records_no_camera_setting():
-    recorded = RunSettings().report_settings()
+    recorded = RunSettings(cameras=CameraMode.IDEAL).report_settings()
     assert not {"cameras", "sensor", "distractors", "exposure_ms"} & recorded.keys()
 
 
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        (dict(sensor=Switch.OFF), "sensor: a part of the real cameras, needs cameras real"),
-        (dict(cell_seed=2), "cell_seed: a part of the real cameras"),
+        (dict(cameras=CameraMode.IDEAL, sensor=Switch.OFF), "sensor: a part of the real cameras, needs cameras real"),
+        (dict(cameras=CameraMode.IDEAL, cell_seed=2), "cell_seed: a part of the real cameras"),
         (dict(cameras=CameraMode.REAL, cell_seed=-1), "cell seed must be an integer >= 0"),
         (dict(cameras=CameraMode.REAL, exposure_ms=40.0), "exposure must be in"),
         (dict(cameras="real"), "cameras: expected a CameraMode"),

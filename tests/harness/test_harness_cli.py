@@ -52,7 +52,7 @@ def test_run_writes_a_valid_report_and_the_figures(tmp_path):
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
     assert sum(line.startswith("throw ") for line in out.splitlines()) == 3
-    assert "real profile, drag estimator, intercept planner" in err  # the defaults: the real cell's catcher
+    assert "real profile, real cameras, scene detector, drag estimator, intercept planner, calibration measured" in err
     assert "throws per minute" in out and "3/3 throws" in err  # summary table; progress bar on stderr
     report = json.loads((tmp_path / "r.json").read_text())
     validate_report(report)

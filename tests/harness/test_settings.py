@@ -12,6 +12,7 @@ from harness.settings import CONTROLLER, WORLD, RunSettings
 from vision_controller.config import CatchAt, Detector, Estimator, Planner, catching_at
 from world_server.cell.profile import Profile
 from world_server.cell.throws import Window
+from world_server.imaging.camera_model import CameraMode
 
 
 def test_by_default_a_run_is_the_real_cell_with_the_drag_catcher():
@@ -26,11 +27,12 @@ def test_by_default_a_run_is_the_real_cell_with_the_drag_catcher():
     assert (settings.report_settings()["estimator"], settings.report_settings()["planner"]) == ("drag", "intercept")
 
 
-def test_the_detector_is_the_controllers_own_unless_given():
-    settings = RunSettings()
-    assert "--detector" not in settings.process_args(CONTROLLER)  # its default: the colour detector
+def test_the_detector_is_the_cameras_unless_given():
+    settings = RunSettings(cameras=CameraMode.IDEAL)
+    controller = settings.process_args(CONTROLLER)
+    assert controller[controller.index("--detector") + 1] == "color"  # the thesis's, for ideal cameras
     assert settings.report_settings()["detector"] == "color"
-    scene = RunSettings(detector=Detector.SCENE)
+    scene = RunSettings(cameras=CameraMode.IDEAL, detector=Detector.SCENE)
     controller = scene.process_args(CONTROLLER)
     assert controller[controller.index("--detector") + 1] == "scene"
     assert scene.report_settings()["detector"] == "scene"

@@ -16,6 +16,7 @@ from harness.shards import Shard, merge, merge_world_stats, plan_shards
 from vision_controller.config import Estimator, Learning, Planner
 from world_server.__main__ import cli as world_cli
 from world_server.cell.profile import Profile
+from world_server.imaging.camera_model import CameraMode
 
 # Timing is the one thing a parallel run changes.
 TIMING = {"controller_frame_pair_ms", "stage_median_ms", "wall_s", "throws_per_minute"}
@@ -221,6 +222,8 @@ def test_the_learning_catcher_run_per_throw_gives_the_single_pairs_report_on_two
         throws=4,
         seed=3,
         profile=Profile.REAL,
+        # Ideal ones: real cameras' scene detector keeps its background from throw to throw (docs/speed.md).
+        cameras=CameraMode.IDEAL,
         estimator=Estimator.DRAG,
         planner=Planner.INTERCEPT,
         learning=Learning.PER_THROW,

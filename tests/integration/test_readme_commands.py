@@ -33,7 +33,9 @@ def test_make_demo_catches_and_prints_what_decides_a_real_catch():
     assert all(re.search(r" on \w+ ", line) or "no contact" in line for line in lines)
     assert not any("plane miss" in line or "final prediction error" in line for line in lines)
     caught = re.search(r"^caught +(\d+) ", result.stdout, re.MULTILINE)
-    assert caught and int(caught.group(1)) >= 9  # the real cell's extended window (95.5 % of 200 throws)
+    # The real cell's extended window with real cameras: 8 of these 10 with the cell's measured
+    # calibration and with its truth (which the session's cache holds, tests/conftest.py); 10 with ideal ones.
+    assert caught and int(caught.group(1)) >= 7
     summary = result.stdout[caught.start() :]
     judge = summary.index("the thesis's geometric judge")
     assert summary.index("catch prediction error") < judge < summary.index("final prediction error")
