@@ -36,6 +36,17 @@ class ThrowRecord:
     true_cameras: dict[str, protocol.TrueCalibration] = field(default_factory=dict)
     # A few raw frames kept for figures (frame index -> camera id -> Image).
     images: dict[int, dict[str, protocol.Image]] = field(default_factory=dict)
+    # How often a lockstep world started the throw again (its controller lost or silent mid-throw).
+    restarts: int = 0
+
+    def keep_one_per_frame(self) -> None:
+        """A throw served again has each frame's messages from both attempts, frame for frame the
+        same (lockstep), and some of the second may have overtaken its start event: one of each,
+        the last to come, in frame order, as an uninterrupted throw has them."""
+        for name in ("commands", "traces", "truth", "states"):
+            setattr(self, name, sorted({m.frame: m for m in getattr(self, name)}.values(), key=lambda m: m.frame))
+        by_frame = {(m.frame, m.camera_id): m for m in self.camera_truth}
+        self.camera_truth = [by_frame[key] for key in sorted(by_frame)]
 
     @property
     def caught(self) -> bool:
@@ -101,6 +112,9 @@ class RunData:
             return None
         if isinstance(message, protocol.ThrowEvent):
             if message.event == "start":
+                if (record := self.throws.get(message.throw_id)) is not None and record.end is None:
+                    record.restarts += 1  # served again from its release: its messages are kept
+                    return None
                 self.throws[message.throw_id] = ThrowRecord(message.throw_id, message)
                 ended = None
                 for early in self._early.pop(message.throw_id, []):
@@ -110,6 +124,8 @@ class RunData:
             if record is None:
                 return self._keep_early(message)
             record.end = message
+            if record.restarts:
+                record.keep_one_per_frame()
             return record
         if isinstance(message, protocol.RobotState):
             self.rejected["joint_commands"] = message.commands_rejected or 0

@@ -65,7 +65,8 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         default=WorldConfig.command_timeout_s,
         metavar="S",
-        help="lockstep: seconds to wait for the command answering a frame "
+        help="lockstep: seconds to wait for the command answering a frame, then the throw is served again "
+        "from its release (up to 3 times; then the last command is held) "
         f"(default: {WorldConfig.command_timeout_s:g})",
     )
     parser.add_argument(

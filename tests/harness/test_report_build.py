@@ -225,6 +225,43 @@ def test_messages_that_overtake_their_throws_start_are_filed_when_it_comes():
     assert not b._early
 
 
+def test_a_throw_served_again_keeps_one_message_per_frame_whatever_overtook_its_second_start():
+    """A lockstep world serves a throw again from its release when its controller was lost or silent:
+    the record holds each frame's messages once, the last to come, in frame order, as if the throw
+    had run once; the second attempt's first messages may overtake its start event."""
+    from report_helpers import _command, _end, _start, _trace
+
+    crossing = np.array([-3.0, 0.1, 0.7])
+    once = [_start(5), *(m for k in range(4) for m in (_trace(5, k, k + 1, "collecting samples"), _command(5, k, k)))]
+    once.append(_end(5, crossing_world=crossing, tcp_world=crossing))
+    again = [
+        _start(5),
+        _trace(5, 0, 1, "collecting samples"),
+        _command(5, 0, 0),
+        _trace(5, 1, 2, "collecting samples"),  # the first attempt's last: the controller stalled
+        _trace(5, 0, 1, "collecting samples"),  # the second attempt's first, before its start event
+        _start(5),
+        *(m for k in range(1, 4) for m in (_trace(5, k, k + 1, "collecting samples"), _command(5, k, k))),
+        _command(5, 0, 0),
+        _end(5, crossing_world=crossing, tcp_world=crossing),
+    ]
+    records = []
+    for messages in (once, again):
+        data = RunData()
+        ended = [r for m in messages if (r := data.add(m)) is not None]
+        assert [r.throw_id for r in ended] == [5]
+        records.append(data.throws[5])
+    single, served_twice = records
+    assert (single.restarts, served_twice.restarts) == (0, 1)
+    for name in ("traces", "commands"):
+        assert (
+            [m.frame for m in getattr(served_twice, name)] == [m.frame for m in getattr(single, name)] == [0, 1, 2, 3]
+        )
+    assert (
+        build_report(RunData(throws={5: served_twice}))["throws"] == build_report(RunData(throws={5: single}))["throws"]
+    )
+
+
 def test_a_disturbed_throws_truth_is_in_its_report_and_an_undisturbed_one_has_none():
     """Per throw, the cameras' true poses and the base's true offset, from the world's throw-tagged
     TrueCalibration (put before the throw's start, so it may come first); without them no field."""

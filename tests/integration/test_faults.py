@@ -373,7 +373,8 @@ def test_controller_killed_or_stopped_mid_run(cell, baseline, how):
     else:
         cell.controller.send_signal(signal.SIGCONT)
     results = cell.finish()
-    assert f"throw {ATTACKED}: the controller is back, serving the throw again" in cell.world_log().read_text()
+    # Served again once back (or, stopped within the lease, once its answer was late).
+    assert re.search(rf"throw {ATTACKED}\b.*serving the throw again", cell.world_log().read_text())
     assert_unchanged(results, baseline)
 
 
@@ -401,7 +402,7 @@ def test_world_stopped_mid_run(cell, baseline):
     assert wait_until(lambda: "world lost" in cell.controller_log().read_text(), 30), "the controller waits on"
     cell.world.send_signal(signal.SIGCONT)
     results = cell.finish()
-    assert results[ATTACKED] != baseline[ATTACKED]
+    assert results[ATTACKED] == baseline[ATTACKED]  # served again once the controller was back
     # Frozen past the link lease, the world and the controller each see the other lost and recover
     # when it resumes; that recovery can overlap the next throw's first frame (seen once in CI: a
     # miss of 0.137 instead of 0.110 mm), so that throw keeps only its verdict, the others stay exact.

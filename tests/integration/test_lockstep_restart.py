@@ -1,11 +1,12 @@
-"""A lockstep run whose controller stalls past its link's lease (a machine stopped, a process
-paused) serves the interrupted throw again once the controller is back: the report is the one an
-uninterrupted run writes, throw for throw."""
+"""A lockstep run whose controller stalls mid-throw (a machine stopped, a process paused), past its
+link's lease or past the world's command timeout, serves the interrupted throw again once the
+controller is back: the report is the one an uninterrupted run writes, throw for throw."""
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -50,13 +51,24 @@ def _report(path: Path) -> dict:
     return report
 
 
+# The controller stopped past its link's lease (the world loses it), or within the lease but past the
+# world's command timeout (the world waits for an answer that does not come in time).
+LEASE = ("lost", 2.5 * LINK_LEASE_MS / 1e3, [])
+TIMEOUT = ("silent", 0.8, ["--world-arg=--command-timeout=0.5"])
+
+
 @pytest.mark.parametrize(
-    "cameras",
-    [[], ["--cameras", "real", "--detector", "scene", "--calibration", "truth"]],
-    ids=["ideal cameras", "real cameras"],
+    "cameras, stall",
+    [
+        (["--cameras", "ideal"], LEASE),
+        (["--cameras", "real", "--calibration", "truth"], LEASE),
+        (["--cameras", "ideal"], TIMEOUT),
+    ],
+    ids=["ideal cameras, lost", "real cameras, lost", "ideal cameras, silent"],
 )
-def test_a_controller_stalled_past_its_lease_mid_throw_leaves_the_report_as_it_was(tmp_path, cameras):
-    argv = ["--throws", "4", "--seed", "3", "--window", "standard", "--learning", "per-throw", *cameras]
+def test_a_controller_stalled_mid_throw_leaves_the_report_as_it_was(tmp_path, cameras, stall):
+    how, stalled_s, world_args = stall
+    argv = ["--throws", "4", "--seed", "3", "--window", "standard", "--learning", "per-throw", *cameras, *world_args]
     undisturbed = _run(tmp_path, "undisturbed", argv)
     assert undisturbed.wait(timeout=300) == 0, undisturbed.stderr.read()[-3000:]
 
@@ -70,7 +82,7 @@ def test_a_controller_stalled_past_its_lease_mid_throw_leaves_the_report_as_it_w
             time.sleep(0.02)
         controller = _controller(run.pid)
         os.kill(controller, signal.SIGSTOP)  # mid-throw: the world publishes and waits for its answers
-        time.sleep(2.5 * LINK_LEASE_MS / 1e3)
+        time.sleep(stalled_s)
         os.kill(controller, signal.SIGCONT)
         assert run.wait(timeout=300) == 0, run.stderr.read()[-3000:]
     finally:
@@ -78,8 +90,12 @@ def test_a_controller_stalled_past_its_lease_mid_throw_leaves_the_report_as_it_w
             run.kill()
             run.wait()
     log = world_log.read_text()
-    assert "controller lost" in log and "throw 1: the controller is back, serving the throw again" in log
-    assert "ended (controller_lost)" not in log
+    if how == "lost":
+        assert "controller lost" in log and "throw 1: the controller is back, serving the throw again" in log
+    else:
+        assert "controller lost" not in log
+        assert re.search(r"no command for throw 1 frame \d+ within 0.5 s: serving the throw again", log), log
+    assert "ended (controller_lost)" not in log and "holding the last one" not in log
     stats = json.loads((tmp_path / "stalled" / "world-stats.json").read_text())
-    assert stats["throws_restarted"] == 1
+    assert stats["throws_restarted"] >= 1 and stats["command_timeouts"] == 0
     assert _report(tmp_path / "stalled.json") == _report(tmp_path / "undisturbed.json")

@@ -37,8 +37,12 @@ __all__ = ["WorldServer", "run"]
 log = logging.getLogger("world_server")
 
 
-# Lockstep: how often a throw is served again after its controller vanished mid-throw.
+# Lockstep: how often a throw is served again after its controller vanished or fell silent mid-throw.
 _RESTARTS = 3
+_VOIDED = "voided"  # an attempt at a throw given up on to serve it again (never published)
+# Before serving a throw again after a missing answer: until the slow controller's answers to the
+# voided attempt have stopped coming for this long, so that none reaches the new attempt.
+_SETTLE_S = 0.5
 
 
 def _throw_params(throw: Throw) -> dict[str, float]:
@@ -80,6 +84,8 @@ class WorldServer:
         self._controller_alive = threading.Event()
         self._observer_present = threading.Event()
         self._last_command_wall = 0.0
+        # Lockstep: whether a missing answer voids the throw's attempt (to serve it again), and whether one did.
+        self._voidable = self._voided = False
         w = config.world_id
         with contextlib.ExitStack() as handles:
             self._publisher = handles.enter_context(
@@ -188,28 +194,35 @@ class WorldServer:
 
     def _serve_throw(self, throw_id: int, throw: Throw) -> ThrowResult | None:
         """Run the throw and publish its end. Lockstep: a throw whose controller vanished mid-throw
-        (its link's lease ran out on a stalled machine) is served again from its release once the
-        controller is back, up to ``_RESTARTS`` times, so the run stays the run it would have been;
-        its voided attempt gets no end event. Realtime: the throw ends ``controller_lost``."""
+        (its link's lease ran out on a stalled machine) or left a frame unanswered for the command
+        timeout (a loaded machine) is served again from its release once the controller is back,
+        up to ``_RESTARTS`` times, so the run stays the run it would have been; a voided attempt gets
+        no end event. The last attempt, and realtime, end as before: ``controller_lost``, or the
+        robot holding its last command."""
+        lockstep = self.config.clock is Clock.LOCKSTEP
         for attempt in range(_RESTARTS + 1):
-            served = self._run_throw(throw_id, throw)
+            served = self._run_throw(throw_id, throw, may_restart=lockstep and attempt < _RESTARTS)
             if served is None:
                 return None
             outcome, episode = served
-            lockstep = self.config.clock is Clock.LOCKSTEP
-            if not (lockstep and outcome.reason == CONTROLLER_LOST and attempt < _RESTARTS):
+            if outcome.reason == _VOIDED:
+                self._settle()
+            elif not (lockstep and outcome.reason == CONTROLLER_LOST and attempt < _RESTARTS):
                 break
             if not self.wait_for_controller():
+                outcome = episode.end(CONTROLLER_LOST)
                 break
+            if outcome.reason == CONTROLLER_LOST:
+                log.warning("throw %d: the controller is back, serving the throw again from its release", throw_id)
             self.stats.throws_restarted += 1
-            log.warning("throw %d: the controller is back, serving the throw again from its release", throw_id)
         with self.stats.stages.timed("publish"):
             self._publisher.publish_end(throw_id, outcome, episode, **_throw_params(throw))
         return outcome
 
-    def _run_throw(self, throw_id: int, throw: Throw) -> tuple[ThrowResult, Episode] | None:
+    def _run_throw(self, throw_id: int, throw: Throw, *, may_restart: bool) -> tuple[ThrowResult, Episode] | None:
         """One attempt at the throw, from its start event to its outcome (its end not published);
-        None when the run is stopping."""
+        ``may_restart``: a missing answer voids it (reason ``_VOIDED``). None when the run is stopping."""
+        self._voidable, self._voided = may_restart, False
         lab, cfg = self.lab, self.config
         episode = Episode(lab, cfg.cell, throw_id, throw, cfg.seed, cfg.max_flight_s)
         self._drain_answers()
@@ -228,9 +241,9 @@ class WorldServer:
         while outcome is None:
             if self.stop.is_set():
                 return None
-            if not self._controller_alive.is_set():
+            if not self._controller_alive.is_set() or self._voided:
                 episode.hold()
-                outcome = episode.end(CONTROLLER_LOST)
+                outcome = episode.end(_VOIDED if self._voided else CONTROLLER_LOST)
                 break
             stages.ticks += 1
             if realtime:
@@ -365,8 +378,8 @@ class WorldServer:
 
     def _await_due(self, episode: Episode) -> None:
         """Lockstep: before simulating the next step, have every answer that takes effect there."""
-        while (frame := episode.schedule.missing_before(episode.step_index)) is not None:
-            if not self._await_answer(episode, frame):
+        while not self._voided and (frame := episode.schedule.missing_before(episode.step_index)) is not None:
+            if not self._await_answer(episode, frame) and not self._voided:
                 self.stats.answers_missed += 1
                 episode.schedule.give_up(frame)
 
@@ -377,12 +390,15 @@ class WorldServer:
         while not self.stop.is_set() and self._controller_alive.is_set():
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                self.stats.command_timeouts += 1
+                self._voided = self._voidable
+                if not self._voided:
+                    self.stats.command_timeouts += 1
                 log.warning(
-                    "no command for throw %d frame %d within %.1f s: holding the last one",
+                    "no command for throw %d frame %d within %.1f s: %s",
                     episode.throw_id,
                     frame,
                     self.config.command_timeout_s,
+                    "serving the throw again from its release" if self._voided else "holding the last one",
                 )
                 return False
             try:
@@ -412,6 +428,15 @@ class WorldServer:
 
     def _drain_answers(self) -> list[Command]:
         return self._answers.drain()
+
+    def _settle(self) -> None:
+        """Wait until no answer has come for ``_SETTLE_S`` (at most the command timeout), dropping them."""
+        deadline = time.monotonic() + self.config.command_timeout_s
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            try:
+                self._answers.get(timeout=_SETTLE_S)
+            except queue.Empty:
+                return
 
     def run_stats(self, throws: int, wall_s: float) -> dict:
         """The run's timing as plain JSON values: per-stage seconds, every frame-to-command
