@@ -137,6 +137,46 @@ def test_the_nodes_are_those_of_the_elementwise_numpy_form_bit_for_bit():
         assert np.array_equal(np.c_[p, v, dp.reshape(-1, 21), dv.reshape(-1, 21)], reference)
 
 
+def _numpy_crossing_times(flight, planes_x_m):
+    """The crossings in numpy's elementwise form, every plane at once: the first crossing node of
+    each plane on the whole span, the linear guess, 3 Newton steps on ``at``'s x and vx."""
+    planes_x_m = np.asarray(planes_x_m, dtype=float)
+    p, v, _, _ = flight.at(flight.t_s)
+    x_nodes, vx_nodes = p[:, 0], v[:, 0]
+    crosses = (x_nodes[None, :-1] > planes_x_m[:, None]) & (x_nodes[None, 1:] <= planes_x_m[:, None])
+    crosses &= vx_nodes[None, 1:] < 0
+    j = np.where(crosses.any(axis=1), np.argmax(crosses, axis=1), -1)
+    t = np.full(len(planes_x_m), np.nan)
+    found = j >= 0
+    jf = j[found]
+    s = (x_nodes[jf] - planes_x_m[found]) / (x_nodes[jf] - x_nodes[jf + 1])
+    t[found] = flight.t_s[jf] + s * (flight.t_s[jf + 1] - flight.t_s[jf])
+    for _ in range(3 if found.any() else 0):
+        p, v, _, _ = flight.at(t[found])
+        x, vx = p[:, 0], v[:, 0]
+        t[found] = np.minimum(np.maximum(t[found] - (x - planes_x_m[found]) / vx, flight.t_s[0]), flight.t_end_s)
+    return t
+
+
+def test_crossing_times_are_those_of_the_elementwise_numpy_form_bit_for_bit():
+    """Each plane's Newton steps in floats: the numbers of the vectorised form, planes crossed or
+    not, read on a fresh flight or one integrated whole."""
+    rng = np.random.default_rng(7)
+    crossed = 0
+    for i, state in enumerate(_states(40, seed=7)):
+        step = (1.0 / 30.0, 1.0 / 60.0)[i % 2]
+        t_ref = float(rng.uniform(0.0, 0.2))
+        planes = np.sort(rng.uniform(-3.6, -2.3, int(rng.integers(1, 20))))
+        if i % 3 == 0:
+            planes = np.r_[planes, 5.0]  # never crossed
+        fresh = integrate(state, t_ref, t_ref + float(rng.uniform(0.3, 1.2)), step)
+        t = crossing_times(fresh, planes)
+        reference = _numpy_crossing_times(integrate(state, t_ref, fresh.t_end_s, step), planes)
+        assert np.array_equal(t, reference, equal_nan=True)
+        crossed += int(np.isfinite(t).sum())
+    assert crossed > 200
+
+
 @pytest.mark.parametrize(
     ("call", "match"),
     [

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -210,14 +211,13 @@ class FlightSolution:
             y[:, 27:].reshape(n, 3, STATE_SIZE),
         )
 
-    def _interpolate(self, t: np.ndarray, columns=slice(None)) -> np.ndarray:
-        """The cubic Hermite interpolant of the nodes' ``columns`` of y at the times ``t`` (n,)
-        inside the span; elementwise, so a column is the same numbers whichever are asked."""
+    def _interpolate(self, t: np.ndarray) -> np.ndarray:
+        """The cubic Hermite interpolant of the nodes' y at the times ``t`` (n,) inside the span;
+        elementwise, so a column is the same numbers whichever others are asked with it."""
         t_s = self.t_s
         i = np.minimum(np.maximum(np.searchsorted(t_s, t, side="right") - 1, 0), len(t_s) - 2)
         j = i + 1
         y_nodes, dy_nodes = self._upto(int(i.max()) + 2)
-        y_nodes, dy_nodes = y_nodes[:, columns], dy_nodes[:, columns]
         t_i = t_s[i]
         h = t_s[j] - t_i
         s = ((t - t_i) / h)[:, None]
@@ -326,13 +326,58 @@ def crossing_times(flight: FlightSolution, planes_x_m) -> np.ndarray:
         else:
             count = len(flight.t_s)
     t = np.full(len(planes_x_m), np.nan)
-    found = j >= 0
-    if found.any():
-        jf = j[found]
-        s = (x_nodes[jf] - planes_x_m[found]) / (x_nodes[jf] - x_nodes[jf + 1])
-        t[found] = flight.t_s[jf] + s * (flight.t_s[jf + 1] - flight.t_s[jf])
-        # Newton on the interpolant: the node-wise linear guess is off by ~|a| h^2 / 8 / |v|.
-        for _ in range(3):
-            x, vx = flight._interpolate(t[found], [_X, _VX]).T  # at()'s x and vx
-            t[found] = np.minimum(np.maximum(t[found] - (x - planes_x_m[found]) / vx, flight.t_s[0]), flight.t_end_s)
+    if (j >= 0).any():
+        columns = _Columns(flight, len(x_nodes))
+        for plane, (index, x_m) in enumerate(zip(j.tolist(), planes_x_m.tolist())):
+            if index >= 0:
+                t[plane] = columns.crossing(index, x_m)
     return t
+
+
+class _Columns:
+    """x and vx of a flight's nodes and their slopes as Python floats, for ``_interpolate``'s
+    arithmetic on scalars: a plane's crossing is a few numbers, where numpy's calls cost more."""
+
+    def __init__(self, flight: FlightSolution, count: int) -> None:
+        self.flight = flight
+        self.times = flight.t_s.tolist()
+        self._read(count)
+
+    def _read(self, count: int) -> None:
+        y, dy = self.flight._upto(count)
+        self.count = len(y)
+        self.x, self.vx = y[:, _X].tolist(), y[:, _VX].tolist()
+        self.dx, self.dvx = dy[:, _X].tolist(), dy[:, _VX].tolist()
+
+    def crossing(self, j: int, x_m: float) -> float:
+        """When the interpolant crosses ``X = x_m``, the ball between nodes ``j`` and ``j + 1``:
+        the node-wise linear guess (off by ~|a| h^2 / 8 / |v|), then 3 Newton steps on ``at``'s x
+        and vx; one IEEE operation at a time, the numbers of ``_interpolate``'s elementwise form."""
+        times, x_nodes = self.times, self.x
+        t = times[j] + ((x_nodes[j] - x_m) / (x_nodes[j] - x_nodes[j + 1])) * (times[j + 1] - times[j])
+        t_lo, t_hi, last = times[0], times[-1], len(times) - 2
+        for _ in range(3):
+            i = min(max(bisect.bisect_right(times, t) - 1, 0), last)
+            if i + 2 > self.count:
+                self._read(i + 2)
+            t_i = times[i]
+            h = times[i + 1] - t_i
+            s = (t - t_i) / h
+            s2 = s * s
+            s3 = s2 * s
+            twice_s3, thrice_s2 = 2.0 * s3, 3.0 * s2
+            a, b = twice_s3 - thrice_s2 + 1.0, (s3 - 2.0 * s2 + s) * h
+            c, d = thrice_s2 - twice_s3, (s3 - s2) * h
+            x = a * self.x[i] + b * self.dx[i] + c * self.x[i + 1] + d * self.dx[i + 1]
+            vx = a * self.vx[i] + b * self.dvx[i] + c * self.vx[i + 1] + d * self.dvx[i + 1]
+            t = min(max(t - _divide(x - x_m, vx), t_lo), t_hi)
+        return t
+
+
+def _divide(a: float, b: float) -> float:
+    """``a / b`` as numpy divides: signed infinity, or NaN for 0 / 0, where b is zero."""
+    if b != 0.0:
+        return a / b
+    if a == 0.0 or a != a:
+        return math.nan
+    return math.copysign(math.inf, a) * math.copysign(1.0, b)
