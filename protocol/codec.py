@@ -4,6 +4,7 @@ length (docs/protocol.md, "Payload encoding" and "Rules a reader enforces")."""
 from __future__ import annotations
 
 import math
+import threading
 
 import msgpack
 import numpy as np
@@ -92,7 +93,19 @@ def encode(msg: Message) -> bytes:
     for name, spec in field_specs(cls):
         value = getattr(msg, name)
         wire[name] = _array_to_wire(value) if spec.kind == "array" and value is not None else value
-    return msgpack.packb(wire, use_bin_type=True)
+    return _packer().pack(wire)
+
+
+_PACKERS = threading.local()
+
+
+def _packer() -> msgpack.Packer:
+    """This thread's packer: ``msgpack.packb``'s bytes, but its buffer kept from message to message
+    (a fresh one per image costs ~20x the copy, its 230 kB faulted in anew)."""
+    packer = getattr(_PACKERS, "packer", None)
+    if packer is None:
+        packer = _PACKERS.packer = msgpack.Packer(use_bin_type=True, autoreset=True)
+    return packer
 
 
 class _Reader:
@@ -270,6 +283,13 @@ def _field_from_wire(reader: _Reader, where: str, spec: FieldSpec) -> object:
     return reader.scalar(where)
 
 
+def _bin_value(view: memoryview, start: int, end: int) -> bytes:
+    """The bin value spanning ``view[start:end]`` (the walk found it whole): its bytes after the
+    header, copied once (an unpacker would copy the span in, then out; an image's are 230 kB)."""
+    header = {0xC4: 2, 0xC5: 3, 0xC6: 5}[view[start]]
+    return bytes(view[start + header : end])
+
+
 class _Named:
     """A container where a scalar belongs, shown by its type only."""
 
@@ -370,7 +390,9 @@ def decode(
     kwargs = {}
     for field_name, spec in field_specs(cls):
         where = f"{name}.{field_name}"
-        if field_name in spans:
+        if field_name in spans and spec.kind == "bytes" and _FAMILY[data[spans[field_name][0]]] == "bytes":
+            kwargs[field_name] = _bin_value(view, *spans[field_name])
+        elif field_name in spans:
             kwargs[field_name] = _field_from_wire(at(field_name), where, spec)
         elif not spec.optional:
             raise ProtocolError(f"{where}: missing required field")

@@ -1,6 +1,8 @@
 """Messages and codec: round trips, equality, the wire layout, and the package's shape."""
 
+import concurrent.futures
 import dataclasses
+import platform
 import struct
 import subprocess
 import sys
@@ -128,6 +130,40 @@ def test_image_pixels_view_and_from_pixels():
         Image.from_pixels(rgba[..., :3], world_id="w", camera_id="cam2", throw_id=1, frame=0, t_s=0.0) == image
     )  # non-contiguous input
     assert "data" not in repr(image)
+
+
+@pytest.mark.parametrize(("height", "width"), [(8, 10), (20, 20), (240, 320)])  # bin 8, 16, 32
+def test_images_are_packb_bytes_and_read_back_whole_from_every_bin_size(height, width):
+    """The kept packer writes what msgpack.packb writes; the pixels are read straight from the
+    payload, whichever header their length takes, in every thread."""
+    rng = np.random.default_rng(height)
+    pixels = rng.integers(0, 256, size=(height, width, 3), dtype=np.uint8)
+    image = Image.from_pixels(pixels, world_id="w", camera_id="cam2", throw_id=2, frame=5, t_s=0.1)
+    wire = {"schema": Image.SCHEMA, "version": Image.VERSION} | {
+        name: getattr(image, name) for name, _ in field_specs(Image)
+    }
+    payload = encode(image)
+    assert payload == msgpack.packb(wire, use_bin_type=True)
+    decoded = decode(payload, expected=Image)
+    assert decoded == image and type(decoded.data) is bytes
+    assert decode(bytearray(payload)) == image and decode(memoryview(payload)) == image
+    with concurrent.futures.ThreadPoolExecutor(4) as pool:
+        assert all(p == payload for p in pool.map(lambda _: encode(image), range(16)))
+
+
+def test_keep_freed_memory_tunes_glibc():
+    from protocol.allocator import keep_freed_memory
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("another C library")
+    assert keep_freed_memory() is True
+    assert decode(
+        encode(
+            Image.from_pixels(
+                np.zeros((240, 320, 3), np.uint8), world_id="w", camera_id="c", throw_id=0, frame=0, t_s=0.0
+            )
+        )
+    )
 
 
 def test_wire_layout_is_as_documented():
