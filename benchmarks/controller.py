@@ -48,7 +48,6 @@ import msgspec
 import numpy as np
 
 import protocol
-from protocol.allocator import keep_freed_memory
 from protocol.conventions import CAMERA_IDS, STAGES, projection
 from vision_controller.__main__ import add_pipeline_arguments, pipeline_from_args
 from vision_controller.cameras.calibration_file import read_calibration
@@ -217,7 +216,6 @@ def _summary(timings: dict[str, list[float]], windowed: int, images: int) -> Sea
 
 def measure(rig: StereoRig, throws: Frames, passes: int, config: PlannerConfig, source: str) -> Result:
     cv2.setNumThreads(1)  # as the controller process runs OpenCV
-    keep_freed_memory()  # and as it keeps freed memory (protocol.allocator)
     load_before = os.getloadavg()[0]
     load_max = load_before
     planners = {"full": CatchPlanner(rig, replace(config, tracking=None)), "tracked": CatchPlanner(rig, config)}

@@ -100,8 +100,8 @@ _PACKERS = threading.local()
 
 
 def _packer() -> msgpack.Packer:
-    """This thread's packer: ``msgpack.packb``'s bytes, but its buffer kept from message to message
-    (a fresh one per image costs ~20x the copy, its 230 kB faulted in anew)."""
+    """This thread's packer: ``msgpack.packb``'s bytes, its buffer kept from message to message
+    (``packb`` makes a packer, and grows a buffer for every image, each time)."""
     packer = getattr(_PACKERS, "packer", None)
     if packer is None:
         packer = _PACKERS.packer = msgpack.Packer(use_bin_type=True, autoreset=True)
@@ -285,7 +285,7 @@ def _field_from_wire(reader: _Reader, where: str, spec: FieldSpec) -> object:
 
 def _bin_value(view: memoryview, start: int, end: int) -> bytes:
     """The bin value spanning ``view[start:end]`` (the walk found it whole): its bytes after the
-    header, copied once (an unpacker would copy the span in, then out; an image's are 230 kB)."""
+    header, copied once (an unpacker would copy the span in, then out again)."""
     header = {0xC4: 2, 0xC5: 3, 0xC6: 5}[view[start]]
     return bytes(view[start + header : end])
 

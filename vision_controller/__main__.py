@@ -13,7 +13,6 @@ from pathlib import Path
 import zenoh
 
 from protocol import transport
-from protocol.allocator import keep_freed_memory
 from vision_controller.cameras.calibration_walk import WalkSettings
 from vision_controller.config import (
     CatchAt,
@@ -297,7 +296,6 @@ def cli(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"vision-controller: {exc}", file=sys.stderr)
         return 2
-    keep_freed_memory()  # two images a frame pair, decoded into reused pages
     stop = transport.stop_on_signals()
     try:
         return run(zenoh_config, config, stop)

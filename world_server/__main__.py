@@ -11,7 +11,6 @@ import sys
 import zenoh
 
 from protocol import transport
-from protocol.allocator import keep_freed_memory
 from protocol.conventions import Clock
 from world_server.cell.profile import DEFAULT_PROFILE, CellConfig, Profile
 from world_server.cell.throws import WINDOWS, Window, generate_throws, load_throws
@@ -253,7 +252,6 @@ def cli(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"world-server: {exc}", file=sys.stderr)
         return 2
-    keep_freed_memory()  # two images encoded a frame, into reused pages
     stop = transport.stop_on_signals()
     try:
         return run(zenoh_config, config, throws=throws[first:end], stop=stop, stats_path=args.stats_file)

@@ -2,7 +2,6 @@
 
 import concurrent.futures
 import dataclasses
-import platform
 import struct
 import subprocess
 import sys
@@ -149,21 +148,6 @@ def test_images_are_packb_bytes_and_read_back_whole_from_every_bin_size(height, 
     assert decode(bytearray(payload)) == image and decode(memoryview(payload)) == image
     with concurrent.futures.ThreadPoolExecutor(4) as pool:
         assert all(p == payload for p in pool.map(lambda _: encode(image), range(16)))
-
-
-def test_keep_freed_memory_tunes_glibc():
-    from protocol.allocator import keep_freed_memory
-
-    if platform.libc_ver()[0] != "glibc":
-        pytest.skip("another C library")
-    assert keep_freed_memory() is True
-    assert decode(
-        encode(
-            Image.from_pixels(
-                np.zeros((240, 320, 3), np.uint8), world_id="w", camera_id="c", throw_id=0, frame=0, t_s=0.0
-            )
-        )
-    )
 
 
 def test_wire_layout_is_as_documented():
