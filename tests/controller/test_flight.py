@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from vision_controller.estimation.flight import crossing_times, integrate
+from vision_controller.estimation.flight import _divide, crossing_times, integrate
 from vision_controller.estimation.regression import GRAVITY_M_S2
 from world_server.cell.throws import generate_throws, position, velocity
 
@@ -175,6 +175,14 @@ def test_crossing_times_are_those_of_the_elementwise_numpy_form_bit_for_bit():
         assert np.array_equal(t, reference, equal_nan=True)
         crossed += int(np.isfinite(t).sum())
     assert crossed > 200
+
+
+def test_a_newton_step_divides_by_zero_as_numpy_does():
+    pairs = [(1.0, 0.0), (-1.0, 0.0), (1.0, -0.0), (0.0, 0.0), (np.nan, 0.0), (np.inf, -0.0), (3.0, 2.0), (-0.0, 5.0)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for a, b in pairs:
+            assert np.array_equal(_divide(a, b), np.divide(a, b), equal_nan=True), (a, b)
+            assert np.signbit(_divide(a, b)) == np.signbit(np.divide(a, b)) or np.isnan(np.divide(a, b))
 
 
 @pytest.mark.parametrize(
