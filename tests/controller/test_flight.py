@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from vision_controller.estimation.flight import _divide, crossing_times, integrate
+from vision_controller.estimation.flight import _AS_RETURNED, _divide, crossing_times, integrate
 from vision_controller.estimation.regression import GRAVITY_M_S2
 from world_server.cell.throws import generate_throws, position, velocity
 
@@ -175,6 +175,24 @@ def test_crossing_times_are_those_of_the_elementwise_numpy_form_bit_for_bit():
         assert np.array_equal(t, reference, equal_nan=True)
         crossed += int(np.isfinite(t).sum())
     assert crossed > 200
+
+
+def test_one_time_is_the_numbers_of_the_same_time_among_others():
+    """``at`` of a single time, interpolated in floats: its row of a vectorised call, laid out alike."""
+    rng = np.random.default_rng(8)
+    for i, state in enumerate(_states(20, seed=8)):
+        step = (1.0 / 30.0, 1.0 / 60.0)[i % 2]
+        fresh = integrate(state, 0.0, 0.7, step)
+        times = np.r_[rng.uniform(0.0, 0.7, 10), fresh.t_s[[0, 3, -1]]]
+        whole = integrate(state, 0.0, 0.7, step).at(times)
+        for k, t in enumerate(times):
+            one = fresh.at([t])
+            assert all(np.array_equal(a, b[k : k + 1]) for a, b in zip(one, whole))
+            y = np.ascontiguousarray(fresh._interpolate(np.array([t]))[:, _AS_RETURNED])  # the vectorised form
+            vectorised = (y[:, 0:3], y[:, 3:6], y[:, 6:27].reshape(1, 3, 7), y[:, 27:].reshape(1, 3, 7))
+            assert all(np.array_equal(a, b) and a.strides == b.strides for a, b in zip(one, vectorised))
+    with pytest.raises(ValueError, match=r"must lie in \[0.000000, 0.700000\]"):
+        fresh.at([np.nan])
 
 
 def test_a_newton_step_divides_by_zero_as_numpy_does():

@@ -150,6 +150,7 @@ class FlightSolution:
     def __init__(self, nodes: _Nodes, steps: int) -> None:
         self._nodes = nodes
         self.t_s = nodes.t_ref_s + nodes.step_s * np.arange(steps + 1)
+        self._times: list[float] | None = None  # t_s as floats, once a single time is asked
 
     @property
     def y(self) -> np.ndarray:
@@ -196,20 +197,51 @@ class FlightSolution:
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         if t.ndim != 1:
             raise ValueError(f"FlightSolution.at: expected times of shape (n,), got {t.shape}")
-        lo, hi = self.t_s[0], self.t_s[-1]
+        lo, hi = float(self.t_s[0]), float(self.t_s[-1])
         slack = 1e-9 * max(1.0, abs(hi))
-        if not np.isfinite(t).all() or (t < lo - slack).any() or (t > hi + slack).any():
+        n = len(t)
+        if n == 1:
+            outside = not lo - slack <= float(t[0]) <= hi + slack  # NaN too
+        else:
+            outside = not np.isfinite(t).all() or (t < lo - slack).any() or (t > hi + slack).any()
+        if outside:
             raise ValueError(f"FlightSolution.at: times must lie in [{lo:.6f}, {hi:.6f}] s, got {t.min()}..{t.max()}")
         # C order, as the callers' einsums have always seen it (a column gather gives F order,
         # and einsum's sums may round otherwise on other strides).
-        y = np.ascontiguousarray(self._interpolate(t)[:, _AS_RETURNED])
-        n = len(t)
+        y = (
+            self._interpolate_one(float(t[0]))
+            if n == 1
+            else np.ascontiguousarray(self._interpolate(t)[:, _AS_RETURNED])
+        )
         return (
             y[:, 0:3],
             y[:, 3:6],
             y[:, 6:27].reshape(n, 3, STATE_SIZE),
             y[:, 27:].reshape(n, 3, STATE_SIZE),
         )
+
+    def _interpolate_one(self, t: float) -> np.ndarray:
+        """``_interpolate`` of one time in ``at``'s column order, shape (1, 48): Python floats, one
+        IEEE operation at a time in the same order, so the same numbers (a planner's one catch
+        time is 48 numbers, where numpy's calls cost more)."""
+        if self._times is None:
+            self._times = self.t_s.tolist()
+        times = self._times
+        i = min(max(bisect.bisect_right(times, t) - 1, 0), len(times) - 2)
+        y_nodes, dy_nodes = self._upto(i + 2)
+        t_i = times[i]
+        h = times[i + 1] - t_i
+        s = (t - t_i) / h
+        s2 = s * s
+        s3 = s2 * s
+        twice_s3, thrice_s2 = 2.0 * s3, 3.0 * s2
+        a, b = twice_s3 - thrice_s2 + 1.0, (s3 - 2.0 * s2 + s) * h
+        c, d = thrice_s2 - twice_s3, (s3 - s2) * h
+        rows = (y_nodes[i], dy_nodes[i], y_nodes[i + 1], dy_nodes[i + 1])
+        y_i, dy_i, y_j, dy_j = (row[_AS_RETURNED].tolist() for row in rows)
+        y = np.empty((_N, 1)).T  # strides (8, 8), as the vectorised form's column gather lays one row out
+        y[0] = [a * p + b * q + c * r + d * u for p, q, r, u in zip(y_i, dy_i, y_j, dy_j)]
+        return y
 
     def _interpolate(self, t: np.ndarray) -> np.ndarray:
         """The cubic Hermite interpolant of the nodes' y at the times ``t`` (n,) inside the span;
