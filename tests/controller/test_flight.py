@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from vision_controller.estimation.flight import crossing_times, integrate
+from vision_controller.estimation.flight import _AS_RETURNED, _divide, crossing_times, integrate
 from vision_controller.estimation.regression import GRAVITY_M_S2
 from world_server.cell.throws import generate_throws, position, velocity
 
@@ -135,6 +135,72 @@ def test_the_nodes_are_those_of_the_elementwise_numpy_form_bit_for_bit():
         reference = _numpy_rk4(state, len(solution.t_s) - 1, step)
         p, v, dp, dv = solution.at(solution.t_s)
         assert np.array_equal(np.c_[p, v, dp.reshape(-1, 21), dv.reshape(-1, 21)], reference)
+
+
+def _numpy_crossing_times(flight, planes_x_m):
+    """The crossings in numpy's elementwise form, every plane at once: the first crossing node of
+    each plane on the whole span, the linear guess, 3 Newton steps on ``at``'s x and vx."""
+    planes_x_m = np.asarray(planes_x_m, dtype=float)
+    p, v, _, _ = flight.at(flight.t_s)
+    x_nodes, vx_nodes = p[:, 0], v[:, 0]
+    crosses = (x_nodes[None, :-1] > planes_x_m[:, None]) & (x_nodes[None, 1:] <= planes_x_m[:, None])
+    crosses &= vx_nodes[None, 1:] < 0
+    j = np.where(crosses.any(axis=1), np.argmax(crosses, axis=1), -1)
+    t = np.full(len(planes_x_m), np.nan)
+    found = j >= 0
+    jf = j[found]
+    s = (x_nodes[jf] - planes_x_m[found]) / (x_nodes[jf] - x_nodes[jf + 1])
+    t[found] = flight.t_s[jf] + s * (flight.t_s[jf + 1] - flight.t_s[jf])
+    for _ in range(3 if found.any() else 0):
+        p, v, _, _ = flight.at(t[found])
+        x, vx = p[:, 0], v[:, 0]
+        t[found] = np.minimum(np.maximum(t[found] - (x - planes_x_m[found]) / vx, flight.t_s[0]), flight.t_end_s)
+    return t
+
+
+def test_crossing_times_are_those_of_the_elementwise_numpy_form_bit_for_bit():
+    """Each plane's Newton steps in floats: the numbers of the vectorised form, planes crossed or
+    not, read on a fresh flight or one integrated whole."""
+    rng = np.random.default_rng(7)
+    crossed = 0
+    for i, state in enumerate(_states(40, seed=7)):
+        step = (1.0 / 30.0, 1.0 / 60.0)[i % 2]
+        t_ref = float(rng.uniform(0.0, 0.2))
+        planes = np.sort(rng.uniform(-3.6, -2.3, int(rng.integers(1, 20))))
+        if i % 3 == 0:
+            planes = np.r_[planes, 5.0]  # never crossed
+        fresh = integrate(state, t_ref, t_ref + float(rng.uniform(0.3, 1.2)), step)
+        t = crossing_times(fresh, planes)
+        reference = _numpy_crossing_times(integrate(state, t_ref, fresh.t_end_s, step), planes)
+        assert np.array_equal(t, reference, equal_nan=True)
+        crossed += int(np.isfinite(t).sum())
+    assert crossed > 200
+
+
+def test_one_time_is_the_numbers_of_the_same_time_among_others():
+    """``at`` of a single time, interpolated in floats: its row of a vectorised call, laid out alike."""
+    rng = np.random.default_rng(8)
+    for i, state in enumerate(_states(20, seed=8)):
+        step = (1.0 / 30.0, 1.0 / 60.0)[i % 2]
+        fresh = integrate(state, 0.0, 0.7, step)
+        times = np.r_[rng.uniform(0.0, 0.7, 10), fresh.t_s[[0, 3, -1]]]
+        whole = integrate(state, 0.0, 0.7, step).at(times)
+        for k, t in enumerate(times):
+            one = fresh.at([t])
+            assert all(np.array_equal(a, b[k : k + 1]) for a, b in zip(one, whole))
+            y = np.ascontiguousarray(fresh._interpolate(np.array([t]))[:, _AS_RETURNED])  # the vectorised form
+            vectorised = (y[:, 0:3], y[:, 3:6], y[:, 6:27].reshape(1, 3, 7), y[:, 27:].reshape(1, 3, 7))
+            assert all(np.array_equal(a, b) and a.strides == b.strides for a, b in zip(one, vectorised))
+    with pytest.raises(ValueError, match=r"must lie in \[0.000000, 0.700000\]"):
+        fresh.at([np.nan])
+
+
+def test_a_newton_step_divides_by_zero_as_numpy_does():
+    pairs = [(1.0, 0.0), (-1.0, 0.0), (1.0, -0.0), (0.0, 0.0), (np.nan, 0.0), (np.inf, -0.0), (3.0, 2.0), (-0.0, 5.0)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for a, b in pairs:
+            assert np.array_equal(_divide(a, b), np.divide(a, b), equal_nan=True), (a, b)
+            assert np.signbit(_divide(a, b)) == np.signbit(np.divide(a, b)) or np.isnan(np.divide(a, b))
 
 
 @pytest.mark.parametrize(
