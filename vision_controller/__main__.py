@@ -15,6 +15,8 @@ import zenoh
 from protocol import transport
 from vision_controller.cameras.calibration_walk import WalkSettings
 from vision_controller.config import (
+    REAL_CELL_THROW_PRIOR_BROADEN,
+    REAL_CELL_THROWER,
     CatchAt,
     Detector,
     Estimator,
@@ -26,6 +28,7 @@ from vision_controller.config import (
     catching_at,
     pipeline_for,
 )
+from vision_controller.estimation.throw_prior import throw_prior
 from vision_controller.node.calibrate import CalibrateConfig, format_summary, run_calibration
 from vision_controller.node.config import ControllerConfig
 from vision_controller.node.controller import run
@@ -118,6 +121,23 @@ def add_pipeline_arguments(parser: argparse.ArgumentParser, profile: Profile = P
         f"(default: {_profiles(lambda c: f'{1e3 * c.release_hold_s:g}')})",
     )
     parser.add_argument(
+        "--throw-prior",
+        type=float,
+        default=None,
+        metavar="F",
+        help="drag: the fit's prior on the release point and velocity, from the cell's thrower's "
+        "assumed throws, their spread times F (0: none, a fit from two frame pairs; docs/catcher.md) "
+        f"(default: {_profiles(lambda c: 0 if c.drag.prior is None else REAL_CELL_THROW_PRIOR_BROADEN)})",
+    )
+    parser.add_argument(
+        "--prior-first-in-flight",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with a throw prior: the first fit once N observations of the flight are in (0: from the "
+        f"release point) (default: {_profiles(lambda c: c.prior_first_in_flight)})",
+    )
+    parser.add_argument(
         "--pass-through",
         type=float,
         default=None,
@@ -193,6 +213,13 @@ def pipeline_from_args(args: argparse.Namespace) -> PlannerConfig:
     }
     if args.catch_at is not None:
         given["intercept"] = catching_at(CatchAt(args.catch_at), base.intercept, base.X_P)
+    if args.throw_prior is not None:
+        if args.throw_prior < 0:
+            raise ValueError(f"--throw-prior must be >= 0, got {args.throw_prior:g}")
+        prior = throw_prior(REAL_CELL_THROWER, args.throw_prior) if args.throw_prior > 0 else None
+        given["drag"] = dataclasses.replace(base.drag, prior=prior)
+    if args.prior_first_in_flight is not None:
+        given["prior_first_in_flight"] = args.prior_first_in_flight
     if args.pass_through is not None:
         intercept = given.get("intercept", base.intercept)
         given["intercept"] = dataclasses.replace(intercept, pass_through=args.pass_through)

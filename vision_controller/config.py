@@ -13,6 +13,7 @@ from vision_controller.arm.ik_selection import within_limits
 from vision_controller.arm.model import ArmModel
 from vision_controller.estimation.drag_fit import DragFitConfig
 from vision_controller.estimation.prediction import CATCH_PLANE_X_M
+from vision_controller.estimation.throw_prior import ThrowerAssumption, throw_prior
 from vision_controller.perception.color import GreenThreshold
 from vision_controller.perception.scene import SceneConfig
 from vision_controller.perception.tracking import TrackerConfig
@@ -24,6 +25,8 @@ __all__ = [
     "REAL_CELL_LATENCY_S",
     "REAL_CELL_RELEASE_HOLD_S",
     "REAL_CELL_READY_Q_DEG",
+    "REAL_CELL_THROWER",
+    "REAL_CELL_THROW_PRIOR_BROADEN",
     "CatchAt",
     "Detector",
     "Estimator",
@@ -46,6 +49,11 @@ REAL_CELL_LATENCY_S = 0.060
 # How long before the release the real cell's thrower is known to hold the ball still at its
 # release point, s (docs/catcher.md, "The cameras' delay").
 REAL_CELL_RELEASE_HOLD_S = 0.1
+# What the real cell's thrower is assumed to throw (the extended window's throws, docs/world.md),
+# and how much broader than their spread the drag fit's prior on the throws is
+# (docs/catcher.md, "A prior on the cell's throws").
+REAL_CELL_THROWER = ThrowerAssumption()
+REAL_CELL_THROW_PRIOR_BROADEN = 1.5
 
 
 class Detector(enum.Enum):
@@ -121,6 +129,9 @@ class PlannerConfig:
     # DRAG starts on a rough estimate from two frame pairs, so the arm is moving early.
     drag_first_observations: int = 4
     drag: DragFitConfig = DragFitConfig()
+    # With a prior on the throws (``drag.prior``), the first fit comes once this many observations
+    # of the flight (t > 0) are in (0: from the release point alone, the prior's catch).
+    prior_first_in_flight: int = 1
     # ACROSS_THROWS learns the cell's k over the throws (DragPrior), with this throw-to-throw
     # spread of k (1/m) assumed, and keeps the measured loop latency.
     learning: Learning = Learning.ACROSS_THROWS
@@ -164,6 +175,8 @@ class PlannerConfig:
             raise ValueError(f"latency must be in [0, 1000] ms, got {1e3 * self.latency_s:g} ms")
         if not (np.isfinite(self.release_hold_s) and 0.0 <= self.release_hold_s <= 1.0):
             raise ValueError(f"release hold must be in [0, 1000] ms, got {1e3 * self.release_hold_s:g} ms")
+        if self.prior_first_in_flight < 0:
+            raise ValueError(f"prior_first_in_flight must be >= 0, got {self.prior_first_in_flight}")
         if self.drag_first_observations < self.drag.min_observations:
             raise ValueError(
                 f"drag_first_observations must be >= drag.min_observations ({self.drag.min_observations}),"
@@ -192,8 +205,8 @@ def catching_at(catch_at: CatchAt, intercept: InterceptConfig = InterceptConfig(
 
 def pipeline_for(profile: Profile) -> PlannerConfig:
     """The profile's pipeline: the thesis's (regression, plane, no latency, its ready pose), or the
-    real cell's catcher (drag fit, intercept anywhere in the region, its latency, ready pose and
-    thrower's hold)."""
+    real cell's catcher (drag fit under the prior on its thrower's throws, intercept anywhere in the
+    region, its latency, ready pose and thrower's hold)."""
     if profile is Profile.THESIS:
         return PlannerConfig()
     if profile is Profile.REAL:
@@ -201,6 +214,7 @@ def pipeline_for(profile: Profile) -> PlannerConfig:
             ready_q_deg=REAL_CELL_READY_Q_DEG,
             estimator=Estimator.DRAG,
             planner=Planner.INTERCEPT,
+            drag=DragFitConfig(prior=throw_prior(REAL_CELL_THROWER, REAL_CELL_THROW_PRIOR_BROADEN)),
             latency_s=REAL_CELL_LATENCY_S,
             release_hold_s=REAL_CELL_RELEASE_HOLD_S,
         )

@@ -347,9 +347,17 @@ class CatchPlanner:
         if not uv:
             return self._keep(DecisionStatus.SAMPLE_LOST, uv, p_world)
         # The release point alone (the thrower's hold) says nothing of the velocity: two
-        # observations of the flight at least, or the fit is singular.
+        # observations of the flight at least, or the fit is singular; a prior on the throws
+        # holds what fewer leave open.
         in_flight = sum(1 for t_obs, _, _ in self._observations if t_obs > 0.0)
-        if len(self._observations) < cfg.drag_first_observations or in_flight < 2:
+        if self._drag_config.prior is None:
+            ready = len(self._observations) >= cfg.drag_first_observations and in_flight >= 2
+        else:
+            ready = (
+                len(self._observations) >= self._drag_config.prior_min_observations
+                and in_flight >= cfg.prior_first_in_flight
+            )
+        if not ready:
             return self._keep(DecisionStatus.COLLECTING_SAMPLES, uv, p_world)
         with timed(timings, "identification"):
             t, P, uvs = zip(*self._observations)

@@ -9,6 +9,7 @@ import numpy as np
 
 from vision_controller.estimation.flight import STATE_SIZE, FlightSolution, integrate
 from vision_controller.estimation.regression import GRAVITY_M_S2, ThrowEstimate, identify_from_rays, ray_observations
+from vision_controller.estimation.throw_prior import ThrowPrior, prior_start
 
 __all__ = ["DragEstimate", "DragFitConfig", "DragPrior", "identify_with_drag"]
 
@@ -36,6 +37,10 @@ class DragFitConfig:
     warm_iterations: int = 2
     step_s: float = 1.0 / 30.0  # RK4 grid; its error is ~1e-8 m over a throw
     converged_px: float = 1e-3  # stop once a step moves no observation by more than this
+    # A prior on the release state (t = 0): the fit's state is then the release's, and it starts
+    # from ``prior_min_observations`` rays (docs/catcher.md, "A prior on the cell's throws").
+    prior: ThrowPrior | None = None
+    prior_min_observations: int = 1
 
     def __post_init__(self) -> None:
         for name in ("k_sigma_per_m", "huber_sigmas", "gate_sigmas", "sigma_floor_px", "step_s", "converged_px"):
@@ -47,6 +52,13 @@ class DragFitConfig:
             raise ValueError(f"DragFitConfig.min_observations must be >= 4, got {self.min_observations}")
         if self.first_iterations < 1 or self.warm_iterations < 1:
             raise ValueError("DragFitConfig: iteration counts must be >= 1")
+        if self.prior_min_observations < 1:
+            raise ValueError(f"DragFitConfig.prior_min_observations must be >= 1, got {self.prior_min_observations}")
+
+    @property
+    def needed_observations(self) -> int:
+        """The fewest observations a fit is made from: the prior holds what fewer rays leave open."""
+        return self.min_observations if self.prior is None else self.prior_min_observations
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,8 +144,8 @@ def _median(x: np.ndarray) -> float:
 
 def _scale(norms: np.ndarray, in_front: np.ndarray, config: DragFitConfig) -> float:
     """The robust per-axis pixel sigma: from the median residual norm, scaled up by the degrees of
-    freedom left (2 N equations, 7 unknowns; at most 3 times), never below the floor."""
-    equations = 2 * int(np.count_nonzero(in_front))
+    freedom left (2 N equations, and a prior's 6, for 7 unknowns; at most 3 times), never below the floor."""
+    equations = 2 * int(np.count_nonzero(in_front)) + (0 if config.prior is None else 6)
     dof = min(3.0, np.sqrt(equations / max(equations - STATE_SIZE, equations / 9.0)))
     return max(config.sigma_floor_px, dof * _median(norms[in_front]) / _RAYLEIGH_MEDIAN)
 
@@ -147,23 +159,34 @@ def _weights(norms: np.ndarray, in_front: np.ndarray, sigma: float, config: Drag
     return weights
 
 
-def _robust_cost(norms: np.ndarray, in_front: np.ndarray, sigma: float, k: float, config: DragFitConfig) -> float:
-    """Huber's loss of the residuals at a fixed sigma (gated ones count as at the gate), plus the prior."""
+def _robust_cost(
+    norms: np.ndarray, in_front: np.ndarray, sigma: float, state: np.ndarray, config: DragFitConfig
+) -> float:
+    """Huber's loss of the residuals at a fixed sigma (gated ones count as at the gate), plus the priors."""
     c = config.huber_sigmas * sigma
     gate = max(config.gate_sigmas * sigma, config.gate_floor_px)
     gated = np.minimum(norms, gate) if np.count_nonzero(in_front) >= config.gate_after else norms
     r = np.where(in_front, gated, gate)
     loss = np.where(r <= c, r * r, 2.0 * c * r - c * c)
-    return float(np.sum(loss) / sigma**2 + ((k - config.k_prior_per_m) / config.k_sigma_per_m) ** 2)
+    cost = float(np.sum(loss) / sigma**2 + ((state[6] - config.k_prior_per_m) / config.k_sigma_per_m) ** 2)
+    if config.prior is not None:
+        mean, information = config.prior.arrays()
+        d = state[:6] - mean
+        cost += float(d @ information @ d)
+    return cost
 
 
-def _normal_equations(w: np.ndarray, J: np.ndarray, residual: np.ndarray, k: float, config: DragFitConfig):
-    """Gauss-Newton's H (7, 7) and gradient b (7,) with the k prior; (None, None) if H is singular."""
+def _normal_equations(w: np.ndarray, J: np.ndarray, residual: np.ndarray, state: np.ndarray, config: DragFitConfig):
+    """Gauss-Newton's H (7, 7) and gradient b (7,) with the priors; (None, None) if H is singular."""
     H = np.einsum("n,nik,nil->kl", w, J, J)
     b = np.einsum("n,nik,ni->k", w, J, residual)
     prior_information = 1.0 / config.k_sigma_per_m**2
     H[6, 6] += prior_information
-    b[6] += prior_information * (k - config.k_prior_per_m)
+    b[6] += prior_information * (state[6] - config.k_prior_per_m)
+    if config.prior is not None:
+        mean, information = config.prior.arrays()
+        H[:6, :6] += information
+        b[:6] += information @ (state[:6] - mean)
     # np.linalg.cond's reciprocal, without its wrapping (a zero singular value: infinite).
     singular_values = np.linalg.svd(H, compute_uv=False)
     if not singular_values[-1] > 0.0 or 1.0 / (singular_values[0] / singular_values[-1]) < _MIN_RCOND:
@@ -192,7 +215,8 @@ def identify_with_drag(
         The ball's centroid in that camera, pixels (column, row; row 0 at the top).
     previous : DragEstimate, optional
         The last frame's estimate of the same throw: the fit starts from it (and keeps its
-        ``t_ref_s``). Without one, it starts from the linear vacuum fit, k at the prior.
+        ``t_ref_s``). Without one, it starts from the linear vacuum fit, k at the prior (with
+        ``config.prior``: from the linear fit under it, ``t_ref_s`` = 0, the release).
     config : DragFitConfig
     g : float
         Gravitational acceleration along world -z, m/s^2.
@@ -200,20 +224,32 @@ def identify_with_drag(
     Returns
     -------
     DragEstimate or None
-        None with fewer than ``config.min_observations`` observations, or when they do not determine
+        None with fewer than ``config.needed_observations`` observations, or when they do not determine
         the throw (a singular system, most observations behind a camera, no inliers left).
 
     Raises
     ------
     ValueError
-        If the shapes disagree, a value is not finite, or ``previous`` starts after the first
-        observation.
+        If the shapes disagree, a value is not finite, ``previous`` starts after the first
+        observation, or with ``config.prior`` an observation comes before the release.
     """
     t_s, P, uv = ray_observations(t_s, P, uv)
     n = t_s.shape[0]
-    if n < config.min_observations:
+    needed = config.needed_observations
+    if n < needed:
         return None
-    if previous is None:
+    if previous is None and config.prior is not None:
+        if t_s.min() < 0.0:
+            raise ValueError(
+                f"t_s: with a prior on the release (t = 0), expected no earlier observation, got {t_s.min()}"
+            )
+        t_ref_s = 0.0
+        start = prior_start(config.prior, t_s, P, uv, config.sigma_floor_px, g)
+        if start is None:
+            return None
+        state = np.concatenate([start, [config.k_prior_per_m]])
+        iterations = config.first_iterations
+    elif previous is None:
         t_ref_s = float(t_s.min())
         state = _initial_state(t_s, P, uv, t_ref_s, config, g)
         if state is None:
@@ -232,23 +268,23 @@ def identify_with_drag(
     residual, J, depth = _residuals(solution, t_s, P, uv)
     for _ in range(iterations):
         in_front = depth > 0
-        if np.count_nonzero(in_front) < config.min_observations:
+        if np.count_nonzero(in_front) < needed:
             return None
         norms = np.linalg.norm(residual, axis=1)
         sigma = _scale(norms, in_front, config)
         weights = _weights(norms, in_front, sigma, config)
-        H, b = _normal_equations(weights / sigma**2, J, residual, state[6], config)
+        H, b = _normal_equations(weights / sigma**2, J, residual, state, config)
         if H is None:
             return None
         step = -np.linalg.solve(H, b)
         step[6] = max(step[6], -state[6])  # k >= 0: the air never pushes the ball along
-        cost = _robust_cost(norms, in_front, sigma, state[6], config)
+        cost = _robust_cost(norms, in_front, sigma, state, config)
         for _halving in range(4):
             candidate = state + step
             new_solution = integrate(candidate, t_ref_s, float(t_s.max()), config.step_s, g)
             new_residual, new_J, new_depth = _residuals(new_solution, t_s, P, uv)
             new_norms = np.linalg.norm(new_residual, axis=1)
-            if _robust_cost(new_norms, new_depth > 0, sigma, candidate[6], config) <= cost:
+            if _robust_cost(new_norms, new_depth > 0, sigma, candidate, config) <= cost:
                 break
             step = 0.5 * step  # Gauss-Newton overshot (far from the solution): halve the step
         else:
@@ -259,14 +295,14 @@ def identify_with_drag(
             break
 
     in_front = depth > 0
-    if np.count_nonzero(in_front) < config.min_observations:
+    if np.count_nonzero(in_front) < needed:
         return None
     norms = np.linalg.norm(residual, axis=1)
     sigma = _scale(norms, in_front, config)
     weights = _weights(norms, in_front, sigma, config)
-    if np.count_nonzero(weights) < config.min_observations:
+    if np.count_nonzero(weights) < needed:
         return None
-    H, _ = _normal_equations(weights / sigma**2, J, residual, state[6], config)
+    H, _ = _normal_equations(weights / sigma**2, J, residual, state, config)
     if H is None:
         return None
     covariance = np.linalg.inv(H)
