@@ -138,6 +138,14 @@ def add_pipeline_arguments(parser: argparse.ArgumentParser, profile: Profile = P
         f"release point) (default: {_profiles(lambda c: c.prior_first_in_flight)})",
     )
     parser.add_argument(
+        "--first-command-sigma-mm",
+        type=float,
+        default=None,
+        metavar="MM",
+        help="intercept: the arm waits at its ready pose until the catch's 1-sigma lateral uncertainty "
+        f"is below MM (default: {_profiles(lambda c: f'{1e3 * c.first_command_sigma_m:g}')})",
+    )
+    parser.add_argument(
         "--pass-through",
         type=float,
         default=None,
@@ -218,6 +226,8 @@ def pipeline_from_args(args: argparse.Namespace) -> PlannerConfig:
             raise ValueError(f"--throw-prior must be >= 0, got {args.throw_prior:g}")
         prior = throw_prior(REAL_CELL_THROWER, args.throw_prior) if args.throw_prior > 0 else None
         given["drag"] = dataclasses.replace(base.drag, prior=prior)
+    if args.first_command_sigma_mm is not None:
+        given["first_command_sigma_m"] = 1e-3 * args.first_command_sigma_mm
     if args.prior_first_in_flight is not None:
         given["prior_first_in_flight"] = args.prior_first_in_flight
     if args.pass_through is not None:

@@ -132,6 +132,8 @@ class PlannerConfig:
     # With a prior on the throws (``drag.prior``), the first fit comes once this many observations
     # of the flight (t > 0) are in (0: from the release point alone, the prior's catch).
     prior_first_in_flight: int = 1
+    # INTERCEPT: the first command waits for a catch whose 1-sigma lateral uncertainty is below this (m).
+    first_command_sigma_m: float = float("inf")
     # ACROSS_THROWS learns the cell's k over the throws (DragPrior), with this throw-to-throw
     # spread of k (1/m) assumed, and keeps the measured loop latency.
     learning: Learning = Learning.ACROSS_THROWS
@@ -175,6 +177,8 @@ class PlannerConfig:
             raise ValueError(f"latency must be in [0, 1000] ms, got {1e3 * self.latency_s:g} ms")
         if not (np.isfinite(self.release_hold_s) and 0.0 <= self.release_hold_s <= 1.0):
             raise ValueError(f"release hold must be in [0, 1000] ms, got {1e3 * self.release_hold_s:g} ms")
+        if not self.first_command_sigma_m > 0:
+            raise ValueError(f"first_command_sigma_m must be > 0, got {self.first_command_sigma_m}")
         if self.prior_first_in_flight < 0:
             raise ValueError(f"prior_first_in_flight must be >= 0, got {self.prior_first_in_flight}")
         if self.drag_first_observations < self.drag.min_observations:

@@ -394,6 +394,10 @@ class CatchPlanner:
                 return self._keep(DecisionStatus.NO_CROSSING_AHEAD, uv, p_world, estimate, "no crossing of the region")
             detail = f"none of {len(options)} catch candidates reachable"
             return self._keep(DecisionStatus.UNREACHABLE, uv, p_world, estimate, detail)
+        if self._choice is None and choice.sigma_lateral_m > cfg.first_command_sigma_m:
+            # The arm waits at its ready pose until a catch is known well enough to move for.
+            detail = f"first catch 1-sigma {1e3 * choice.sigma_lateral_m:.0f} mm"
+            return self._keep(DecisionStatus.COLLECTING_SAMPLES, uv, p_world, estimate, detail)
         return self._command_intercept(choice, on_time, uv, p_world, estimate, new_target=True)
 
     def _still_meets(self, drag: DragEstimate, flight) -> CatchCandidate | None:

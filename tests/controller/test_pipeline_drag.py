@@ -12,10 +12,12 @@ from vision_controller.arm.kinematics import forward
 from vision_controller.arm.model import GRIPPER, IRB2000, T_WORLD_BASE
 from vision_controller.arm.motion import CommandedMotion
 from vision_controller.config import READY_Q_DEG, Estimator, Planner, PlannerConfig
+from vision_controller.estimation.drag_fit import DragFitConfig
 from vision_controller.estimation.regression import GRAVITY_M_S2
+from vision_controller.estimation.throw_prior import throw_prior
 from vision_controller.pipeline import CatchPlanner, StereoRig
 from world_server.cell.layout import CAMERA_K, T_WORLD_CAMERA
-from world_server.cell.throws import generate_throws, position, velocity
+from world_server.cell.throws import EXTENDED_WINDOW, generate_throws, position, velocity
 from world_server.lab import Lab
 
 P = {cam: projection(CAMERA_K[cam], T_WORLD_CAMERA[cam]) for cam in ("cam2", "cam3")}
@@ -138,6 +140,41 @@ def test_a_ball_held_before_the_release_is_the_flight_s_start_within_the_hold():
             assert decision.status is DecisionStatus.COLLECTING_SAMPLES
 
 
+def test_with_the_throw_prior_one_ray_of_the_flight_after_the_held_release_plans():
+    # Delayed cameras: the release point from the images exposed in the hand, then one camera's
+    # first ray of the flight. Without the prior that is too few; with it, a first command.
+    throw = generate_throws(1, seed=38, window=EXTENDED_WINDOW)[0]
+    flight = _flight(throw, 0.014)
+    held = {cam: (-0.01, project(Pc, throw.p0)) for cam, Pc in P.items()}
+    first_ray = {"cam2": (0.02, project(P["cam2"], flight(0.02)[:3]))}
+    with_prior = dataclasses.replace(CATCHER, release_hold_s=0.1, drag=DragFitConfig(prior=throw_prior()))
+    for config, plans in (
+        (dataclasses.replace(with_prior, drag=DragFitConfig()), False),
+        (with_prior, True),
+        (dataclasses.replace(with_prior, prior_first_in_flight=2), False),
+        (dataclasses.replace(with_prior, first_command_sigma_m=0.001), False),
+    ):
+        planner = CatchPlanner(RIG, config)
+        assert planner._plan(0.0, {}, {}, 0.06, seen=held).status is DecisionStatus.SAMPLE_LOST
+        decision = planner._plan(0.04, {"cam2": first_ray["cam2"][1]}, {}, 0.06, seen=first_ray)
+        if plans:
+            # One ray leaves the speed along its line of sight to the prior (this throw's vx is
+            # 1.5 m/s beyond the prior's mean): a rough catch, corrected as rays come.
+            _assert_a_plan(decision, flight, within_m=1.0)
+            assert decision.drag_k_per_m is not None
+        else:
+            assert decision.status is DecisionStatus.COLLECTING_SAMPLES
+            np.testing.assert_array_equal(decision.q_deg, np.asarray(config.ready_q_deg))
+    # The gate holds the first command, not the fit: the fit goes on, and a catch known well enough moves the arm.
+    held = _run(CatchPlanner(RIG, dataclasses.replace(with_prior, first_command_sigma_m=1e-4)), flight, 8)
+    assert all(d.status is DecisionStatus.COLLECTING_SAMPLES and "1-sigma" in d.detail for d in held[1:])
+    _assert_a_plan(
+        _run(CatchPlanner(RIG, dataclasses.replace(with_prior, first_command_sigma_m=0.05)), flight, 8)[-1],
+        flight,
+        0.05,
+    )
+
+
 def test_drag_with_the_plane_planner_catches_at_the_thesis_plane():
     throw = generate_throws(1, seed=35)[0]
     flight = _flight(throw, 0.014)
@@ -173,6 +210,8 @@ def test_on_rendered_frames_it_runs_every_stage():
         ({"estimator": Estimator.DRAG, "latency_s": -0.01}, r"latency must be in \[0, 1000\] ms"),
         ({"estimator": Estimator.DRAG, "drag_first_observations": 3}, "drag_first_observations must be >="),
         ({"release_hold_s": -0.001}, r"release hold must be in \[0, 1000\] ms"),
+        ({"prior_first_in_flight": -1}, "prior_first_in_flight must be >= 0"),
+        ({"first_command_sigma_m": 0.0}, "first_command_sigma_m must be > 0"),
     ],
 )
 def test_bad_settings_are_rejected(kwargs, match):
