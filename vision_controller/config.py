@@ -53,7 +53,7 @@ REAL_CELL_RELEASE_HOLD_S = 0.1
 # and how much broader than their spread the drag fit's prior on the throws is
 # (docs/catcher.md, "A prior on the cell's throws").
 REAL_CELL_THROWER = ThrowerAssumption()
-REAL_CELL_THROW_PRIOR_BROADEN = 1.5
+REAL_CELL_THROW_PRIOR_BROADEN = 1.0
 
 
 class Detector(enum.Enum):

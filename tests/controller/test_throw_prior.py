@@ -6,6 +6,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from protocol.conventions import project, projection
+from vision_controller.config import REAL_CELL_THROW_PRIOR_BROADEN, REAL_CELL_THROWER
 from vision_controller.estimation.drag_fit import DragFitConfig, identify_with_drag
 from vision_controller.estimation.regression import GRAVITY_M_S2
 from vision_controller.estimation.throw_prior import ThrowerAssumption, ThrowPrior, prior_start, throw_prior
@@ -58,10 +59,12 @@ def test_the_moments_are_those_of_the_windows_throws():
 
 @pytest.mark.parametrize("window", [STANDARD_WINDOW, EXTENDED_WINDOW], ids=["standard", "extended"])
 def test_the_real_cells_prior_holds_both_windows_throws(window):
-    # Every throw inside the chi-square's 99 % of six degrees of freedom (16.8).
-    mean, information = throw_prior().arrays()
+    # Every throw inside the chi-square's 99.9 % of six degrees of freedom (22.5), nine in ten inside
+    # its 90 % (10.6).
+    mean, information = throw_prior(REAL_CELL_THROWER, REAL_CELL_THROW_PRIOR_BROADEN).arrays()
     d = np.array([np.r_[t.p0, velocity(t)] for t in generate_throws(2000, seed=4, window=window)]) - mean
-    assert np.max(np.einsum("ni,ij,nj->n", d, information, d)) < 16.8
+    squared = np.einsum("ni,ij,nj->n", d, information, d)
+    assert np.max(squared) < 22.5 and np.mean(squared < 10.6) > 0.9
 
 
 def test_broadening_scales_the_covariance():

@@ -67,7 +67,7 @@ class ThrowPrior:
         return np.array(self.mean), np.array(self.information)
 
 
-def throw_prior(assumption: ThrowerAssumption = ThrowerAssumption(), broaden: float = 1.5, g: float = GRAVITY_M_S2):
+def throw_prior(assumption: ThrowerAssumption = ThrowerAssumption(), broaden: float = 1.0, g: float = GRAVITY_M_S2):
     """The Gaussian with the moments of the throws ``assumption`` draws (the release point per axis,
     the crossing and the flight time uniform; velocity solved in vacuum, as eq. 1-3 do), its
     standard deviations times ``broaden`` (a thrower a little off its assumption, and air).
