@@ -13,6 +13,8 @@ from vision_controller.config import (
     READY_Q_DEG,
     REAL_CELL_LATENCY_S,
     REAL_CELL_READY_Q_DEG,
+    REAL_CELL_THROW_PRIOR_BROADEN,
+    REAL_CELL_THROWER,
     CatchAt,
     Detector,
     Estimator,
@@ -23,6 +25,7 @@ from vision_controller.config import (
     catching_at,
     pipeline_for,
 )
+from vision_controller.estimation.throw_prior import throw_prior
 from vision_controller.node.config import ControllerConfig
 from vision_controller.node.controller_info import controller_info
 
@@ -90,6 +93,18 @@ def test_the_late_arms_pass_through_is_an_option_kept_with_the_catch_region():
     assert given.intercept == replace(catching_at(CatchAt.PLANE), pass_through=1.0)
     with pytest.raises(ValueError, match=r"pass_through must be in \[0, 1\], got 1.5"):
         _pipeline("--pass-through", "1.5")
+
+
+def test_the_throw_prior_is_the_real_cells_unless_switched_off_or_broadened():
+    real = pipeline_for(Profile.REAL)
+    assert real.drag.prior == throw_prior(REAL_CELL_THROWER, REAL_CELL_THROW_PRIOR_BROADEN)
+    assert pipeline_for(Profile.THESIS).drag.prior is None
+    assert _pipeline("--throw-prior", "0").drag == replace(real.drag, prior=None)
+    assert _pipeline("--throw-prior", "2").drag.prior == throw_prior(REAL_CELL_THROWER, 2.0)
+    given = _pipeline("--prior-first-in-flight", "2", "--first-command-sigma-mm", "150")
+    assert (given.prior_first_in_flight, given.first_command_sigma_m) == (2, 0.15)
+    with pytest.raises(ValueError, match="--throw-prior must be >= 0, got -1"):
+        _pipeline("--throw-prior", "-1")
 
 
 def test_the_detector_is_the_colour_one_unless_scene_is_chosen():
