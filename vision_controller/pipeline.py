@@ -347,9 +347,17 @@ class CatchPlanner:
         if not uv:
             return self._keep(DecisionStatus.SAMPLE_LOST, uv, p_world)
         # The release point alone (the thrower's hold) says nothing of the velocity: two
-        # observations of the flight at least, or the fit is singular.
+        # observations of the flight at least, or the fit is singular; a prior on the throws
+        # holds what fewer leave open.
         in_flight = sum(1 for t_obs, _, _ in self._observations if t_obs > 0.0)
-        if len(self._observations) < cfg.drag_first_observations or in_flight < 2:
+        if self._drag_config.prior is None:
+            ready = len(self._observations) >= cfg.drag_first_observations and in_flight >= 2
+        else:
+            ready = (
+                len(self._observations) >= self._drag_config.prior_min_observations
+                and in_flight >= cfg.prior_first_in_flight
+            )
+        if not ready:
             return self._keep(DecisionStatus.COLLECTING_SAMPLES, uv, p_world)
         with timed(timings, "identification"):
             t, P, uvs = zip(*self._observations)
@@ -386,6 +394,10 @@ class CatchPlanner:
                 return self._keep(DecisionStatus.NO_CROSSING_AHEAD, uv, p_world, estimate, "no crossing of the region")
             detail = f"none of {len(options)} catch candidates reachable"
             return self._keep(DecisionStatus.UNREACHABLE, uv, p_world, estimate, detail)
+        if self._choice is None and choice.sigma_lateral_m > cfg.first_command_sigma_m:
+            # The arm waits at its ready pose until a catch is known well enough to move for.
+            detail = f"first catch 1-sigma {1e3 * choice.sigma_lateral_m:.0f} mm"
+            return self._keep(DecisionStatus.COLLECTING_SAMPLES, uv, p_world, estimate, detail)
         return self._command_intercept(choice, on_time, uv, p_world, estimate, new_target=True)
 
     def _still_meets(self, drag: DragEstimate, flight) -> CatchCandidate | None:
