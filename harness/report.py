@@ -158,7 +158,7 @@ def _servo(record: ThrowRecord, judge) -> dict:
             }
             for cam in list(corrections):
                 if (lens := getattr(trace, f"lens_{cam}")) is not None:
-                    entries[cam].update(k1=float(lens[0]), focal_rel=float(lens[1]))
+                    entries[cam].update(k1=float(lens[0]), focal_rel=float(lens[1]), k2=float(lens[2]))
                     corrections[cam] = np.concatenate([corrections[cam], lens])  # judged with its lens
                 if (offset_s := getattr(trace, f"time_offset_{cam}_s")) is not None:
                     entries[cam]["time_offset_s"] = float(offset_s)

@@ -51,14 +51,15 @@ class Prediction(_Object):
 
 class ServoCorrection(_Object):
     """One camera's correction: ``xi`` rotation vector (rad) then translation (m) in its calibrated
-    frame, and their sizes; with the nominal calibration the lens (``k1``, ``focal_rel``) and the
-    ``time_offset_s`` learnt."""
+    frame, and their sizes; with the nominal calibration the lens (``k1``, ``focal_rel``, ``k2``)
+    and the ``time_offset_s`` learnt."""
 
     xi: list[float]
     rotation_deg: float
     translation_m: float
     k1: float | None = None
     focal_rel: float | None = None
+    k2: float | None = None
     time_offset_s: float | None = None
 
 

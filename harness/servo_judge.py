@@ -43,8 +43,8 @@ def nominal_calibration(infos: Mapping[str, protocol.CameraInfo]) -> CellCalibra
 def corrected_calibration(calibration: CellCalibration, xi: Mapping[str, np.ndarray]) -> CellCalibration:
     """``calibration`` with each camera in ``xi`` moved by its servo correction (``xi`` (6,): rotation
     vector, rad, then translation, m, in the camera's frame; ``T_camera_base_true = exp(xi) @
-    T_camera_base``, docs/servo.md; (8,): then the lens it learnt, k1 and the focal lengths'
-    relative error, in place of the calibration's); the others as they are."""
+    T_camera_base``, docs/servo.md; (9,): then the lens it learnt, k1, the focal lengths'
+    relative error and k2, in place of the calibration's); the others as they are."""
     cameras = []
     for c in calibration.cameras:
         model = c.model()
@@ -53,8 +53,8 @@ def corrected_calibration(calibration: CellCalibration, xi: Mapping[str, np.ndar
             exp_xi = np.eye(4)
             exp_xi[:3, :3], exp_xi[:3, 3] = rotation(x[:3]), x[3:6]
             K, dist = model.K, model.dist
-            if len(x) == 8:
-                K, dist = np.array(K, dtype=float), np.array([x[6], 0.0, 0.0, 0.0, 0.0])
+            if len(x) == 9:
+                K, dist = np.array(K, dtype=float), np.array([x[6], x[8], 0.0, 0.0, 0.0])
                 K[:2, :2] *= 1.0 + x[7]
             model = CameraModel(K, dist, model.T_base_camera @ np.linalg.inv(exp_xi))
         size = (c.image_width, c.image_height)

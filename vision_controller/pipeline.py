@@ -176,9 +176,7 @@ class CatchPlanner:
         rig = self._calibrated_rig
         cams = (rig.camera_a, rig.camera_b)
         self._rig_xi = {cam: self.servo.applied(cam).xi[:6].copy() for cam in cams}
-        self._rig_lens = {
-            cam: np.array([c.k1, c.focal_rel]) for cam in cams if (c := self.servo.applied(cam)).learns_lens
-        }
+        self._rig_lens = {cam: c.lens for cam in cams if (c := self.servo.applied(cam)).learns_lens}
         self._rig_offset_s = {
             cam: offset.offset_s for cam in cams if (offset := self.servo.time_offset(cam)) is not None
         }

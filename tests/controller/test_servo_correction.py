@@ -274,3 +274,116 @@ def test_lens_and_pose_converge_to_the_true_k1():
 def test_lens_prior_refusal():
     with pytest.raises(ValueError, match="prior_k1 must be finite and > 0"):
         CorrectionConfig(prior_k1=-0.1)
+
+
+def test_lens_projection_derivatives_with_k2():
+    """The analytic derivatives of the radial lens by the point, k1, focal_rel and k2 against
+    central differences."""
+    from vision_controller.servo.correction import lens_projection
+
+    rng = np.random.default_rng(281)
+    K = CAMERA_K["cam2"]
+    q = np.column_stack([rng.uniform(-1.5, 1.5, 20), rng.uniform(-1.0, 1.0, 20), rng.uniform(4.0, 6.0, 20)])
+    k1, focal_rel, k2 = -0.21, 0.012, 0.09
+    _, J = lens_projection(K, k1, focal_rel, q, k2)
+    assert J.shape == (20, 2, 6)
+    h = 1e-6
+    for i in range(3):
+        dq = np.zeros(3)
+        dq[i] = h
+        num = (lens_projection(K, k1, focal_rel, q + dq, k2)[0] - lens_projection(K, k1, focal_rel, q - dq, k2)[0]) / (
+            2 * h
+        )
+        assert np.allclose(J[:, :, i], num, rtol=1e-5, atol=1e-4)
+    for j, (dk1, df, dk2) in enumerate([(h, 0, 0), (0, h, 0), (0, 0, h)]):
+        up = lens_projection(K, k1 + dk1, focal_rel + df, q, k2 + dk2)[0]
+        down = lens_projection(K, k1 - dk1, focal_rel - df, q, k2 - dk2)[0]
+        assert np.allclose(J[:, :, 3 + j], (up - down) / (2 * h), rtol=1e-5, atol=1e-4)
+
+
+def test_the_lens_prior_has_a_mean():
+    """With the field's lens prior the correction starts at its mean, stays there while nothing is
+    seen, and goes back to it when what the images said is dropped."""
+    from vision_controller.servo.observer import ServoConfig
+
+    config = ServoConfig().uncalibrated
+    none = PoseCorrection.none(config)
+    assert len(none.xi) == 9 and none.learns_lens
+    assert (none.k1, none.k2) == (config.prior_k1_mean, config.prior_k2_mean)
+    assert np.array_equal(none.dist, [config.prior_k1_mean, config.prior_k2_mean, 0.0, 0.0, 0.0])
+    K, T = split_projection(_cameras()["cam2"])
+    p = marker_points(_tool_poses(np.random.default_rng(282), 1)[0], MARKERS_TOOL_M)
+    blind = update_correction(
+        none, K=K, T_camera_world=T, p_world=p, uv=np.full((4, 2), np.nan), sigma_px=np.full(4, 0.2), config=config
+    )
+    assert np.array_equal(blind.correction.xi, none.xi)
+    # An image taken as if the lens had none: it pulls k1 and k2 toward 0; forgotten, back at the mean.
+    uv = project_points(K @ T[:3], p)
+    learnt = update_correction(
+        none, K=K, T_camera_world=T, p_world=p, uv=uv, sigma_px=np.full(4, 0.2), config=config
+    ).correction
+    assert not np.allclose(learnt.xi, none.xi)
+    assert np.array_equal(learnt.forgotten().xi, none.xi)
+    with pytest.raises(ValueError, match="prior_k2 needs prior_k1"):
+        CorrectionConfig(prior_k2=0.03)
+
+
+def test_lens_with_k2_learnt_under_the_field_prior():
+    """True lenses with k2 (the world's kind: k1 and k2 both): with markers all over the catch
+    region the 9-parameter correction under the field's prior learns k1 and k2, and the region
+    triangulated through the learnt lenses is within 3 mm RMS."""
+    import cv2
+
+    from vision_controller.cameras.intrinsics import undistort_px
+    from vision_controller.servo.correction import corrected_intrinsics
+    from vision_controller.servo.observer import ServoConfig
+
+    field = ServoConfig().uncalibrated
+    truth = {"cam2": (-0.14, 0.012, 0.11), "cam3": (-0.27, -0.01, 0.05)}
+    rng = np.random.default_rng(283)
+    nominal = _cameras()
+    lenses = {}
+    for cam, (k1, focal_rel, k2) in truth.items():
+        moved, _ = _moved(nominal[cam], 0.4, 0.008, rng)
+        K_true, T_true = split_projection(moved)
+        K_true[:2, :2] *= 1.0 + focal_rel
+        lenses[cam] = (K_true, np.array([k1, k2, 0.0, 0.0, 0.0]), T_true)
+
+    def seen(cam, p):
+        K, dist, T = lenses[cam]
+        return cv2.projectPoints(p.reshape(-1, 1, 3), cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], K, dist)[0].reshape(-1, 2)
+
+    def learnt(config, poses):
+        corrections = {cam: PoseCorrection.none(config) for cam in CAMERA_IDS}
+        for T_tool in poses:
+            p = marker_points(T_tool, MARKERS_TOOL_M)
+            for cam in CAMERA_IDS:
+                K, T = split_projection(nominal[cam])
+                corrections[cam] = update_correction(
+                    corrections[cam],
+                    K=K,
+                    T_camera_world=T,
+                    p_world=p,
+                    uv=seen(cam, p) + rng.normal(scale=0.2, size=(4, 2)),
+                    sigma_px=np.full(4, 0.2),
+                    config=config,
+                ).correction
+        return corrections
+
+    def region_rms_m(corrections):
+        pair = StereoPair(*(corrected_projection(nominal[c], corrections[c]) for c in CAMERA_IDS))
+        uv = {
+            c: undistort_px(
+                seen(c, pts), corrected_intrinsics(split_projection(nominal[c])[0], corrections[c]), corrections[c].dist
+            )
+            for c in CAMERA_IDS
+        }
+        est = np.array([pair.triangulate(uv["cam2"][i], uv["cam3"][i]) for i in range(len(pts))])
+        return float(np.sqrt(np.mean(np.sum((est - pts) ** 2, axis=1))))
+
+    pts = _region_points(rng)
+    everywhere = learnt(field, _tool_poses(rng, 80))
+    for cam, (k1, _, k2) in truth.items():
+        assert abs(everywhere[cam].k1 - k1) < 0.05, (cam, everywhere[cam].k1, k1)
+        assert abs(everywhere[cam].k2 - k2) < 0.05, (cam, everywhere[cam].k2, k2)
+    assert region_rms_m(everywhere) < 0.003

@@ -414,7 +414,7 @@ def run(zenoh_config: zenoh.Config, config: ControllerConfig, stop: threading.Ev
                     "applied" if servo.applied(cam) is c else "held: within its noise",
                 )
                 if c.learns_lens:
-                    log.info("servo %s: lens k1 %.3f, focal %+.2f %%", cam, c.k1, 100.0 * c.focal_rel)
+                    log.info("servo %s: lens k1 %.3f, k2 %.3f, focal %+.2f %%", cam, c.k1, c.k2, 100.0 * c.focal_rel)
                 if (offset := servo.time_offset(cam)) is not None:
                     log.info(
                         "servo %s: time offset %.1f +- %.1f ms (%d moving frames)",

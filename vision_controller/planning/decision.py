@@ -36,7 +36,7 @@ class Decision:
     # Servo CLOSED: camera id -> the correction (6,) its projection carried, rotation vector (rad)
     # and translation (m) in its calibrated frame (``servo.PoseCorrection.xi``).
     servo_correction: dict = field(default_factory=dict)
-    # With the nominal calibration: camera id -> the lens (k1, focal_rel) and the time offset (s) learnt.
+    # With the nominal calibration: camera id -> the lens (k1, focal_rel, k2) and the time offset (s) learnt.
     servo_lens: dict = field(default_factory=dict)
     servo_time_offset_s: dict = field(default_factory=dict)
     # Camera id -> True if the ball was found in its tracking window, False if the image was searched whole.

@@ -53,11 +53,16 @@ class CorrectionConfig:
     # Model error on top of the detector's: the markers' mounts and the arm's kinematics (~1 mm at
     # 5 m is ~0.1 px) and the detector's bias (~0.2 px on some markers).
     model_sigma_px: float = 0.5
-    # The lens learnt too (None: not; the detections come undistorted): the radial k1 toward none
-    # with this sigma, and the focal lengths' relative error with ``prior_focal_rel``. With the
-    # nominal lens (no distortion) a pose alone cannot image the catch region right (docs/servo.md).
+    # The lens learnt too (None: not; the detections come undistorted): the radial k1 toward
+    # ``prior_k1_mean`` with this sigma, and the focal lengths' relative error with
+    # ``prior_focal_rel``; with ``prior_k2`` (a sigma; None: not learnt) the radial k2 too, toward
+    # ``prior_k2_mean``. With the nominal lens (no distortion) a pose alone cannot image the catch
+    # region right (docs/servo.md).
     prior_k1: float | None = None
+    prior_k1_mean: float = 0.0
     prior_focal_rel: float = 0.02
+    prior_k2: float | None = None
+    prior_k2_mean: float = 0.0
     gate_sigmas: float = 5.0  # a marker this far off its prediction is not used
     gate_floor_px: float = 3.0
     change_gate: float = 9.0
@@ -78,16 +83,21 @@ class CorrectionConfig:
             "prior_depth_m",
             "prior_k1",
             "prior_focal_rel",
+            "prior_k2",
             "model_sigma_px",
             "gate_sigmas",
             "change_gate",
             "apply_gate",
         ):
             value = getattr(self, name)
-            if name in ("prior_depth_m", "prior_k1") and value is None:
+            if name in ("prior_depth_m", "prior_k1", "prior_k2") and value is None:
                 continue
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
+        if self.prior_k2 is not None and self.prior_k1 is None:
+            raise ValueError("prior_k2 needs prior_k1: k2 is learnt only with the rest of the lens")
+        if not (math.isfinite(self.prior_k1_mean) and math.isfinite(self.prior_k2_mean)):
+            raise ValueError(f"the lens's prior means must be finite, got {self.prior_k1_mean}, {self.prior_k2_mean}")
         if not (isinstance(self.change_after, int) and self.change_after >= 1):
             raise ValueError(f"change_after must be an integer >= 1, got {self.change_after!r}")
 
@@ -97,10 +107,12 @@ class CorrectionConfig:
 
     @property
     def prior_information(self) -> np.ndarray:
-        """(6, 6), or (8, 8) when it ``learns_lens``: the prior's information on (rotation vector,
-        translation[, k1, focal_rel])."""
+        """(6, 6), or (8, 8) when it ``learns_lens``, (9, 9) with k2: the prior's information on
+        (rotation vector, translation[, k1, focal_rel[, k2]])."""
         depth_m = self.prior_translation_m if self.prior_depth_m is None else self.prior_depth_m
         lens = [] if self.prior_k1 is None else [self.prior_k1**-2, self.prior_focal_rel**-2]
+        if self.prior_k2 is not None:
+            lens.append(self.prior_k2**-2)
         return np.diag(
             [self.prior_rotation_rad**-2] * 2
             + [self.prior_roll_rad**-2]
@@ -109,13 +121,24 @@ class CorrectionConfig:
             + lens
         )
 
+    @property
+    def prior_mean(self) -> np.ndarray:
+        """The prior's mean, shaped as ``prior_information``'s side: none but the lens's k1 and k2."""
+        mean = np.zeros(len(self.prior_information))
+        if self.prior_k1 is not None:
+            mean[6] = self.prior_k1_mean
+        if self.prior_k2 is not None:
+            mean[8] = self.prior_k2_mean
+        return mean
+
 
 @dataclass(frozen=True, eq=False)
 class PoseCorrection:
     """One camera's correction: ``xi`` (6,) = (rotation vector, rad; translation, m), in the camera
     frame: the camera's true pose is ``T_camera_world_true = exp(xi) @ T_camera_world``; when the
     lens is learnt too ``xi`` (8,) goes on with its radial ``k1`` and the focal lengths' relative
-    error (``K_true`` scales fx, fy by ``1 + focal_rel``); ``prior`` (n, n) the prior's information,
+    error (``K_true`` scales fx, fy by ``1 + focal_rel``), (9,) then its radial ``k2``; ``prior``
+    (n, n) the prior's information, ``prior_mean`` (n,) its mean (None: none),
     ``data_information`` (n, n) and ``data_vector`` (n,)
     what the (forgotten) images said, linearised (``xi`` minimises both); ``updates`` how many
     images taught it; ``surprises`` how many updates in a row said the camera moved."""
@@ -126,12 +149,19 @@ class PoseCorrection:
     data_vector: np.ndarray
     updates: int = 0
     surprises: int = 0
+    prior_mean: np.ndarray | None = None
 
     @classmethod
     def none(cls, config: CorrectionConfig = CorrectionConfig()) -> PoseCorrection:
-        """No correction: the prior alone."""
+        """No correction: the prior alone (with a lens, the prior's lens)."""
         n = len(config.prior_information)
-        return cls(np.zeros(n), config.prior_information, np.zeros((n, n)), np.zeros(n))
+        mean = config.prior_mean
+        return cls(mean.copy(), config.prior_information, np.zeros((n, n)), np.zeros(n), prior_mean=mean)
+
+    @property
+    def prior_vector(self) -> np.ndarray:
+        """(n,): the prior's information times its mean (what the solve adds to the data's vector)."""
+        return np.zeros(len(self.xi)) if self.prior_mean is None else self.prior @ self.prior_mean
 
     @property
     def information(self) -> np.ndarray:
@@ -147,7 +177,7 @@ class PoseCorrection:
 
     @property
     def learns_lens(self) -> bool:
-        return len(self.xi) == 8
+        return len(self.xi) >= 8
 
     @property
     def k1(self) -> float:
@@ -156,6 +186,20 @@ class PoseCorrection:
     @property
     def focal_rel(self) -> float:
         return float(self.xi[7]) if self.learns_lens else 0.0
+
+    @property
+    def k2(self) -> float:
+        return float(self.xi[8]) if len(self.xi) == 9 else 0.0
+
+    @property
+    def lens(self) -> np.ndarray:
+        """(3,): the lens as learnt, (k1, focal_rel, k2) (zeros when it is not learnt)."""
+        return np.array([self.k1, self.focal_rel, self.k2])
+
+    @property
+    def dist(self) -> np.ndarray:
+        """(5,): the learnt lens as OpenCV's plumb bob (k1, k2, 0, 0, 0)."""
+        return np.array([self.k1, self.k2, 0.0, 0.0, 0.0])
 
     @property
     def covariance(self) -> np.ndarray:
@@ -182,9 +226,10 @@ class PoseCorrection:
         return float(np.linalg.norm(self.xi[3:6]))
 
     def forgotten(self) -> PoseCorrection:
-        """What the images said dropped (the camera moved): the prior alone, from no correction."""
+        """What the images said dropped (the camera moved): the prior alone, from its mean."""
         n = len(self.xi)
-        return replace(self, xi=np.zeros(n), data_information=np.zeros((n, n)), data_vector=np.zeros(n), surprises=0)
+        xi = np.zeros(n) if self.prior_mean is None else self.prior_mean.copy()
+        return replace(self, xi=xi, data_information=np.zeros((n, n)), data_vector=np.zeros(n), surprises=0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -229,27 +274,33 @@ def corrected_projection(P: np.ndarray, correction: PoseCorrection) -> np.ndarra
     return corrected_intrinsics(K, correction) @ (correction.T @ T_camera_world)[:3]
 
 
-def lens_projection(K: np.ndarray, k1: float, focal_rel: float, p_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def lens_projection(
+    K: np.ndarray, k1: float, focal_rel: float, p_camera: np.ndarray, k2: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Camera-frame points ``p_camera`` (N, 3) to the pixels of a radial lens (``K`` with fx, fy
-    scaled by ``1 + focal_rel``, ``x_d = x (1 + k1 r^2)``): (N, 2) pixels and their (N, 2, 5)
-    derivatives by (the point's x, y, z; k1; focal_rel)."""
+    scaled by ``1 + focal_rel``, ``x_d = x (1 + k1 r^2 + k2 r^4)``): (N, 2) pixels and their
+    (N, 2, 6) derivatives by (the point's x, y, z; k1; focal_rel; k2)."""
     q = np.asarray(p_camera, dtype=float)
     x, y = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
     r2 = x**2 + y**2
-    radial = 1.0 + k1 * r2
+    radial = 1.0 + r2 * (k1 + k2 * r2)
     f = np.array([K[0, 0], K[1, 1]]) * (1.0 + focal_rel)
     xd = np.stack([x * radial, y * radial], axis=1)
     uv = xd * f + K[:2, 2]
     # d x_d / d(x, y), then d(x, y) / d q.
-    D = radial[:, None, None] * np.eye(2) + 2.0 * k1 * np.einsum("ni,nj->nij", np.stack([x, y], 1), np.stack([x, y], 1))
+    xy = np.stack([x, y], 1)
+    D = radial[:, None, None] * np.eye(2) + (2.0 * (k1 + 2.0 * k2 * r2))[:, None, None] * np.einsum(
+        "ni,nj->nij", xy, xy
+    )
     inv_z = 1.0 / q[:, 2]
     dxy_dq = np.zeros((len(q), 2, 3))
     dxy_dq[:, 0, 0] = dxy_dq[:, 1, 1] = inv_z
     dxy_dq[:, 0, 2], dxy_dq[:, 1, 2] = -x * inv_z, -y * inv_z
-    J = np.zeros((len(q), 2, 5))
+    J = np.zeros((len(q), 2, 6))
     J[:, :, :3] = f[None, :, None] * (D @ dxy_dq)
-    J[:, :, 3] = f * np.stack([x, y], axis=1) * r2[:, None]
+    J[:, :, 3] = f * xy * r2[:, None]
     J[:, :, 4] = np.array([K[0, 0], K[1, 1]]) * xd
+    J[:, :, 5] = f * xy * (r2**2)[:, None]
     return uv, J
 
 
@@ -351,7 +402,7 @@ def update_correction(
     rw = (r[used] * w[:, None]).ravel()
     data_information = c.data_information + Jw.T @ Jw
     data_vector = c.data_vector + Jw.T @ (rw + Jw @ c.xi)
-    xi = np.linalg.solve(c.prior + data_information, data_vector)
+    xi = np.linalg.solve(c.prior + data_information, data_vector + c.prior_vector)
     return CorrectionUpdate(
         replace(c, xi=xi, data_information=data_information, data_vector=data_vector, updates=c.updates + 1),
         used,
@@ -362,12 +413,13 @@ def update_correction(
 def _lens_residual_and_jacobian(
     xi: np.ndarray, K: np.ndarray, p_camera: np.ndarray, uv: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The markers' residuals (N, 2) in the image's own pixels and their (N, 2, 8) derivatives by
-    the correction with its lens, at ``xi`` (8,)."""
+    """The markers' residuals (N, 2) in the image's own pixels and their (N, 2, n) derivatives by
+    the correction with its lens, at ``xi`` (n,): 8, or 9 with k2."""
     q = p_camera @ rotation(xi[:3]).T + xi[3:6]
-    uv_model, J_lens = lens_projection(K, xi[6], xi[7], q)
+    k2 = xi[8] if len(xi) == 9 else 0.0
+    uv_model, J_lens = lens_projection(K, xi[6], xi[7], q, k2)
     J_q = J_lens[:, :, :3]
-    J = np.concatenate([-J_q @ skew(q - xi[3:6]), J_q, J_lens[:, :, 3:]], axis=2)
+    J = np.concatenate([-J_q @ skew(q - xi[3:6]), J_q, J_lens[:, :, 3 : len(xi) - 3]], axis=2)
     return uv - uv_model, J
 
 

@@ -61,13 +61,19 @@ class ServoConfig:
     time_offset: TimeOffsetConfig | None = None
     # With the nominal calibration (no file: the drawing's poses, the datasheet's lens) the cameras
     # are off by their mounting (~0.5 deg, ~1 cm) and their focal lengths (~1.5 %), and their lenses
-    # distort (k1 -0.05..-0.3): a weak prior, the lens learnt too (``nominal``).
+    # distort: a weak prior, the lens learnt too (``nominal``). The lens's prior is the field's:
+    # published calibrations of small industrial lenses (REAL_CAMERAS.md) give k1 -0.31..-0.16 and
+    # k2 0.08..0.11, so k1 -0.235 +- 0.08 and k2 0.095 +- 0.03 (the markers, where the arm goes, see
+    # one camera's k1 poorly: a patch of the image, where k1 looks like focal length and a turn).
     uncalibrated: CorrectionConfig = CorrectionConfig(
         prior_roll_rad=math.radians(0.5),
         prior_translation_m=0.01,
         prior_depth_m=0.1,
-        prior_k1=0.3,
+        prior_k1=0.08,
+        prior_k1_mean=-0.235,
         prior_focal_rel=0.02,
+        prior_k2=0.03,
+        prior_k2_mean=0.095,
     )
     timing_sigma_s: float = 0.1
     # Faster than this (any joint) the arm's timing error outweighs a marker image: not searched.
@@ -178,7 +184,7 @@ class MarkerObserver:
             return lens
         K, applied = self._split[camera_id][0], self.applied(camera_id)
         if applied.learns_lens:
-            K, dist = corrected_intrinsics(K, applied), np.array([applied.k1, 0.0, 0.0, 0.0, 0.0])
+            K, dist = corrected_intrinsics(K, applied), applied.dist
         else:
             K, dist = (K, np.zeros(5)) if lens is None else (lens.K, lens.dist)
         offset_s = state.timing.offset_s if state.timing is not None else 0.0 if lens is None else lens.time_offset_s
@@ -305,7 +311,7 @@ class MarkerObserver:
         correction, lens = self._cameras[camera_id].correction, self.lenses.get(camera_id)
         if correction.learns_lens:
             p_camera = p_world @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
-            return lens_projection(K, correction.k1, correction.focal_rel, p_camera)[0]
+            return lens_projection(K, correction.k1, correction.focal_rel, p_camera, correction.k2)[0]
         if lens is None:
             return project_points(K @ T_camera_world[:3], p_world)
         return project_px(CameraModel(lens.K, lens.dist, np.linalg.inv(T_camera_world)), p_world)
