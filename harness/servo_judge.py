@@ -50,6 +50,8 @@ def corrected_calibration(calibration: CellCalibration, xi: Mapping[str, np.ndar
         model = c.model()
         if c.camera_name in xi:
             x = np.asarray(xi[c.camera_name], dtype=float)
+            if len(x) not in (6, 9):
+                raise ValueError(f"a correction is 6 or 9 numbers, got {len(x)}")
             exp_xi = np.eye(4)
             exp_xi[:3, :3], exp_xi[:3, 3] = rotation(x[:3]), x[3:6]
             K, dist = model.K, model.dist
@@ -75,7 +77,8 @@ def rig_error(
     Raises
     ------
     ValueError
-        If a camera is missing on either side, or a truth has no time offset (ideal cameras).
+        If a camera is missing on either side, a truth has no time offset (ideal cameras), or a
+        correction is neither 6 nor 9 numbers.
     """
     rig = calibration if xi is None else corrected_calibration(calibration, xi)
     judged = judge_calibration(rig, truths)

@@ -94,11 +94,11 @@ def test_the_nominal_calibration_is_the_camera_info_on_the_drawings_base():
 
 
 def test_a_learnt_lens_is_judged_with_the_correction():
-    """A correction (8,) carries the lens the servo learnt: the nominal cameras with the true k1
-    and focal length (no k2 in this truth) are exact; the nominal lens is not."""
+    """A correction (9,) carries the lens the servo learnt: the nominal cameras with the true k1,
+    focal length and k2 are exact; the nominal lens is not, nor the lens without its k2."""
     truths = {
-        cam: dataclasses.replace(t, dist_coeffs=np.array([k1, 0.0, 0.0, 0.0, 0.0]))
-        for (cam, t), k1 in zip(_truths().items(), (-0.17, -0.29))
+        cam: dataclasses.replace(t, dist_coeffs=np.array([k1, k2, 0.0, 0.0, 0.0]))
+        for (cam, t), (k1, k2) in zip(_truths().items(), ((-0.17, 0.03), (-0.29, 0.09)))
     }
     nominal_K = {cam: np.array(t.K) for cam, t in truths.items()}
     for cam in CAMERA_IDS:
@@ -118,7 +118,14 @@ def test_a_learnt_lens_is_judged_with_the_correction():
         "nominal",
     )
     pose_only = rig_error(calibration, truths, {cam: np.zeros(6) for cam in CAMERA_IDS})
-    lens = {cam: np.concatenate([np.zeros(6), [truths[cam].dist_coeffs[0], 0.012]]) for cam in CAMERA_IDS}
+    lens = {
+        cam: np.concatenate([np.zeros(6), [truths[cam].dist_coeffs[0], 0.012, truths[cam].dist_coeffs[1]]])
+        for cam in CAMERA_IDS
+    }
     learnt = rig_error(calibration, truths, lens)
+    no_k2 = rig_error(calibration, truths, {cam: np.concatenate([xi[:8], [0.0]]) for cam, xi in lens.items()})
     assert pose_only["catch_region_rms_error_m"] > 0.005
     assert learnt["catch_region_rms_error_m"] < 1e-4
+    assert no_k2["catch_region_rms_error_m"] > 2e-4  # k2 matters little this near the images' centres
+    with pytest.raises(ValueError, match="a correction is 6 or 9 numbers, got 8"):
+        rig_error(calibration, truths, {cam: xi[:8] for cam, xi in lens.items()})
