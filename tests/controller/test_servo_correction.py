@@ -2,6 +2,7 @@
 moved after calibration is found within a few throws; with none, the correction stays none."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -306,7 +307,7 @@ def test_the_lens_prior_has_a_mean():
     seen, and goes back to it when what the images said is dropped."""
     from vision_controller.servo.observer import ServoConfig
 
-    config = ServoConfig().uncalibrated
+    config = replace(ServoConfig().uncalibrated, prior_k2=0.03, prior_k2_mean=0.095)
     none = PoseCorrection.none(config)
     assert len(none.xi) == 9 and none.learns_lens
     assert (none.k1, none.k2) == (config.prior_k1_mean, config.prior_k2_mean)
@@ -324,6 +325,8 @@ def test_the_lens_prior_has_a_mean():
     ).correction
     assert not np.allclose(learnt.xi, none.xi)
     assert np.array_equal(learnt.forgotten().xi, none.xi)
+    nominal = PoseCorrection.none(ServoConfig().uncalibrated)  # the nominal calibration's: k1 only
+    assert len(nominal.xi) == 8 and (nominal.k1, nominal.k2) == (-0.235, 0.0)
     with pytest.raises(ValueError, match="prior_k2 needs prior_k1"):
         CorrectionConfig(prior_k2=0.03)
 
@@ -338,7 +341,7 @@ def test_lens_with_k2_learnt_under_the_field_prior():
     from vision_controller.servo.correction import corrected_intrinsics
     from vision_controller.servo.observer import ServoConfig
 
-    field = ServoConfig().uncalibrated
+    field = replace(ServoConfig().uncalibrated, prior_k2=0.03, prior_k2_mean=0.095)
     truth = {"cam2": (-0.14, 0.012, 0.11), "cam3": (-0.27, -0.01, 0.05)}
     rng = np.random.default_rng(283)
     nominal = _cameras()

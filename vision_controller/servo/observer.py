@@ -62,9 +62,10 @@ class ServoConfig:
     # With the nominal calibration (no file: the drawing's poses, the datasheet's lens) the cameras
     # are off by their mounting (~0.5 deg, ~1 cm) and their focal lengths (~1.5 %), and their lenses
     # distort: a weak prior, the lens learnt too (``nominal``). The lens's prior is the field's:
-    # published calibrations of small industrial lenses (REAL_CAMERAS.md) give k1 -0.31..-0.16 and
-    # k2 0.08..0.11, so k1 -0.235 +- 0.08 and k2 0.095 +- 0.03 (the markers, where the arm goes, see
-    # one camera's k1 poorly: a patch of the image, where k1 looks like focal length and a turn).
+    # published calibrations of small industrial lenses (docs/cameras.md) give k1 -0.31..-0.16, so
+    # k1 -0.235 +- 0.08 (the markers, where the arm goes, see one camera's k1 poorly: a patch of the
+    # image, where k1 looks like focal length and a turn). k2 is not learnt: the markers barely see
+    # it, and with the field's k2 (0.095 +- 0.03) the tuning cells caught less (docs/servo.md).
     uncalibrated: CorrectionConfig = CorrectionConfig(
         prior_roll_rad=math.radians(0.5),
         prior_translation_m=0.01,
@@ -72,8 +73,6 @@ class ServoConfig:
         prior_k1=0.08,
         prior_k1_mean=-0.235,
         prior_focal_rel=0.02,
-        prior_k2=0.03,
-        prior_k2_mean=0.095,
     )
     timing_sigma_s: float = 0.1
     # Faster than this (any joint) the arm's timing error outweighs a marker image: not searched.
