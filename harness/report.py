@@ -157,7 +157,9 @@ def _servo(record: ThrowRecord, judge) -> dict:
                 for cam, xi in corrections.items()
             }
             for cam in list(corrections):
-                if (lens := getattr(trace, f"lens_{cam}")) is not None:
+                if (k1_focal := getattr(trace, f"lens_{cam}")) is not None:
+                    k2 = getattr(trace, f"lens_k2_{cam}") or 0.0  # traces from before k2 carry none
+                    lens = np.array([*k1_focal, k2])
                     entries[cam].update(k1=float(lens[0]), focal_rel=float(lens[1]), k2=float(lens[2]))
                     corrections[cam] = np.concatenate([corrections[cam], lens])  # judged with its lens
                 if (offset_s := getattr(trace, f"time_offset_{cam}_s")) is not None:

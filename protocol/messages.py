@@ -281,7 +281,8 @@ class ControllerTrace(Message):
     camera's calibrated pose the throw's rays used: rotation vector (rad) then translation (m), in
     that camera's frame (its true pose taken as ``exp(correction) @ T_camera_world``); with the
     nominal calibration, ``lens_cam2`` / ``lens_cam3`` the lens it learnt, (k1, the focal lengths'
-    relative error, k2), and ``time_offset_cam2_s`` / ``time_offset_cam3_s`` the time offset (s).
+    relative error), ``lens_k2_cam2`` / ``lens_k2_cam3`` its k2, and ``time_offset_cam2_s`` /
+    ``time_offset_cam3_s`` the time offset (s).
     """
 
     SCHEMA: ClassVar[str] = "catchlab.ControllerTrace"
@@ -309,10 +310,14 @@ class ControllerTrace(Message):
     t_close_s: float | None = spec("float", optional=True)
     correction_cam2: np.ndarray | None = spec("array", shape=(6,), optional=True)
     correction_cam3: np.ndarray | None = spec("array", shape=(6,), optional=True)
-    lens_cam2: np.ndarray | None = spec("array", shape=(3,), optional=True)
-    lens_cam3: np.ndarray | None = spec("array", shape=(3,), optional=True)
+    lens_cam2: np.ndarray | None = spec("array", shape=(2,), optional=True)
+    lens_cam3: np.ndarray | None = spec("array", shape=(2,), optional=True)
     time_offset_cam2_s: float | None = spec("float", optional=True)
     time_offset_cam3_s: float | None = spec("float", optional=True)
+    lens_k2_cam2: float | None = spec(
+        "float", optional=True
+    )  # added after lens_cam2: kept apart, so older traces decode
+    lens_k2_cam3: float | None = spec("float", optional=True)
 
     def __post_init__(self) -> None:
         super().__post_init__()

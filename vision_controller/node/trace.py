@@ -35,6 +35,7 @@ def trace_message(
     throw_id: int, frame: int, t_s: float, decision, *, timings: dict[str, float], rejected: int
 ) -> protocol.ControllerTrace:
     e, crossing = decision.estimate, decision.crossing
+    lens = {cam: decision.servo_lens.get(cam) for cam in ("cam2", "cam3")}  # (k1, focal_rel, k2)
     return protocol.ControllerTrace(
         throw_id=throw_id,
         frame=frame,
@@ -58,10 +59,12 @@ def trace_message(
         t_close_s=decision.t_close_s,
         correction_cam2=decision.servo_correction.get("cam2"),
         correction_cam3=decision.servo_correction.get("cam3"),
-        lens_cam2=decision.servo_lens.get("cam2"),
-        lens_cam3=decision.servo_lens.get("cam3"),
+        lens_cam2=None if lens["cam2"] is None else lens["cam2"][:2],
+        lens_cam3=None if lens["cam3"] is None else lens["cam3"][:2],
         time_offset_cam2_s=decision.servo_time_offset_s.get("cam2"),
         time_offset_cam3_s=decision.servo_time_offset_s.get("cam3"),
+        lens_k2_cam2=None if lens["cam2"] is None else float(lens["cam2"][2]),
+        lens_k2_cam3=None if lens["cam3"] is None else float(lens["cam3"][2]),
     )
 
 
