@@ -229,14 +229,7 @@ class FlightSolution:
         times = self._times
         i = min(max(bisect.bisect_right(times, t) - 1, 0), len(times) - 2)
         y_nodes, dy_nodes = self._upto(i + 2)
-        t_i = times[i]
-        h = times[i + 1] - t_i
-        s = (t - t_i) / h
-        s2 = s * s
-        s3 = s2 * s
-        twice_s3, thrice_s2 = 2.0 * s3, 3.0 * s2
-        a, b = twice_s3 - thrice_s2 + 1.0, (s3 - 2.0 * s2 + s) * h
-        c, d = thrice_s2 - twice_s3, (s3 - s2) * h
+        a, b, c, d = _hermite(t, times[i], times[i + 1])
         rows = (y_nodes[i], dy_nodes[i], y_nodes[i + 1], dy_nodes[i + 1])
         y_i, dy_i, y_j, dy_j = (row[_AS_RETURNED].tolist() for row in rows)
         y = np.empty((_N, 1)).T  # strides (8, 8), as the vectorised form's column gather lays one row out
@@ -392,18 +385,22 @@ class _Columns:
             i = min(max(bisect.bisect_right(times, t) - 1, 0), last)
             if i + 2 > self.count:
                 self._read(i + 2)
-            t_i = times[i]
-            h = times[i + 1] - t_i
-            s = (t - t_i) / h
-            s2 = s * s
-            s3 = s2 * s
-            twice_s3, thrice_s2 = 2.0 * s3, 3.0 * s2
-            a, b = twice_s3 - thrice_s2 + 1.0, (s3 - 2.0 * s2 + s) * h
-            c, d = thrice_s2 - twice_s3, (s3 - s2) * h
+            a, b, c, d = _hermite(t, times[i], times[i + 1])
             x = a * self.x[i] + b * self.dx[i] + c * self.x[i + 1] + d * self.dx[i + 1]
             vx = a * self.vx[i] + b * self.dvx[i] + c * self.vx[i + 1] + d * self.dvx[i + 1]
             t = min(max(t - _divide(x - x_m, vx), t_lo), t_hi)
         return t
+
+
+def _hermite(t: float, t_i: float, t_j: float) -> tuple[float, float, float, float]:
+    """The cubic Hermite weights at ``t`` in [t_i, t_j], in Python floats: of y_i, dy_i, y_j, dy_j
+    (the order of operations the vectorised interpolation's, so the numbers are its own)."""
+    h = t_j - t_i
+    s = (t - t_i) / h
+    s2 = s * s
+    s3 = s2 * s
+    twice_s3, thrice_s2 = 2.0 * s3, 3.0 * s2
+    return twice_s3 - thrice_s2 + 1.0, (s3 - 2.0 * s2 + s) * h, thrice_s2 - twice_s3, (s3 - s2) * h
 
 
 def _divide(a: float, b: float) -> float:
