@@ -98,16 +98,17 @@ def _run(
     )
     processes = {"world server": (world, log_dir / "world.log")}
     try:
-        to_world = endpoint + _PROMPT_RETRY
+        to_world, own = endpoint + _PROMPT_RETRY, loopback_endpoint()
+        # The controller links to this session directly (a peer does not forward one peer's samples
+        # to another), as one of its connect endpoints: a link lost on a stalled machine is made
+        # again within 0.1 s, as the world's is, not left to the world's gossip.
         controller = start_module(
             "vision_controller",
-            *("--world", world_id, "--connect", to_world, *controller_options),
+            *("--world", world_id, "--connect", to_world, "--connect", own + _PROMPT_RETRY, *controller_options),
             log_path=log_dir / "controller.log",
         )
         processes["vision controller"] = (controller, log_dir / "controller.log")
-        # Listening too, so the controller (told of it by the world) links to this session directly:
-        # a peer does not forward one peer's samples to another.
-        config = transport.zenoh_config(connect=[to_world], listen=[loopback_endpoint()])
+        config = transport.zenoh_config(connect=[to_world], listen=[own])
         with zenoh.open(config) as session, contextlib.ExitStack() as stack:
             if settings.record is not None:
                 from .mcap.recorder import Recorder

@@ -30,6 +30,7 @@ from harness.report import build_report
 from vision_controller.config import Estimator, Planner
 from world_server.cell.layout import BALL_RADIUS_M
 from world_server.cell.profile import Profile
+from world_server.imaging.camera_model import CameraMode
 from world_server.robot import urdf as robot
 
 THROW_FIGURES = [
@@ -57,6 +58,7 @@ def real2(tmp_path_factory) -> RunData:
     """Two throws in the real cell, with the catcher: drag, latency, the interpolator, the gripper."""
     settings = RunSettings(
         profile=Profile.REAL,
+        cameras=CameraMode.IDEAL,  # the figures' geometry checks are of the ideal cameras' throws
         estimator=Estimator.DRAG,
         planner=Planner.INTERCEPT,
         throws=2,

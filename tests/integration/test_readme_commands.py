@@ -50,7 +50,7 @@ def test_make_demo_catches_and_prints_what_decides_a_real_catch():
 def test_the_readme_replay_check_passes_for_a_default_recording_and_a_default_controller(tmp_path):
     recording = tmp_path / "run.mcap"
     run = subprocess.run(
-        [str(BIN / "catchlab"), "run", "--throws", "2", "--record", str(recording)],
+        [str(BIN / "catchlab"), "run", "--cameras", "ideal", "--throws", "2", "--record", str(recording)],
         capture_output=True,
         text=True,
         timeout=600,
