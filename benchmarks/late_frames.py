@@ -200,13 +200,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.throws < 1:
         parser.error("--throws must be at least 1")
-    if args.priority is not None:
-        try:
-            processes.check_prefix(processes.fifo_prefix(args.priority))
-        except ValueError as exc:
-            parser.error(f"--priority: {exc}")
-        except RuntimeError as exc:
-            parser.exit(2, f"late_frames.py: --priority {args.priority}: {exc}\n")
+    processes.check_priority_option(parser, args.priority)
     result = run(args.profile, args.throws, args.seed, args.priority)
     if args.json is not None:
         args.json.write_text(json.dumps(result) + "\n")

@@ -305,13 +305,7 @@ def main() -> int:
     args = parser.parse_args()
     if not args.minutes > 0 or args.calibration < 1:
         parser.error("--minutes must be positive and --calibration at least 1")
-    if args.priority is not None:
-        try:
-            processes.check_prefix(processes.fifo_prefix(args.priority))
-        except ValueError as exc:
-            parser.error(f"--priority: {exc}")
-        except RuntimeError as exc:
-            parser.exit(2, f"soak.py: --priority {args.priority}: {exc}\n")
+    processes.check_priority_option(parser, args.priority)
     result = soak(args.minutes, args.profile, args.seed, args.calibration, args.priority, not args.no_probe)
     details = {name: result.pop(name) for name in ("overruns", "hiccups", "samples")}
     args.json.write_text(json.dumps(result, indent=2) + "\n")

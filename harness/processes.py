@@ -4,6 +4,7 @@ log's tail, and a stop that escalates to SIGKILL."""
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import contextvars
 import os
@@ -18,6 +19,7 @@ __all__ = [
     "LOOPBACK",
     "RunFailed",
     "check_prefix",
+    "check_priority_option",
     "fifo_prefix",
     "free_port",
     "loopback_endpoint",
@@ -89,6 +91,19 @@ def fifo_prefix(priority: int) -> tuple[str, ...]:
     if isinstance(priority, bool) or not isinstance(priority, int) or not low <= priority <= high:
         raise ValueError(f"SCHED_FIFO priority must be an integer in {low}..{high}, got {priority!r}")
     return ("chrt", "-f", str(priority))
+
+
+def check_priority_option(parser: argparse.ArgumentParser, priority: int | None) -> None:
+    """A script's ``--priority N`` (None: not given), checked before anything starts: a value out of
+    range is the parser's error; a machine that will not run ``chrt -f N`` exits 2, saying why."""
+    if priority is None:
+        return
+    try:
+        check_prefix(fifo_prefix(priority))
+    except ValueError as exc:
+        parser.error(f"--priority: {exc}")
+    except RuntimeError as exc:
+        parser.exit(2, f"{parser.prog}: --priority {priority}: {exc}\n")
 
 
 def check_prefix(prefix: Sequence[str]) -> None:

@@ -7,22 +7,44 @@ exercise what the harness does. A test that starts a process must be marked ``sl
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
 from harness import processes
 from harness.processes import free_port
 
-__all__ = ["REPO", "endpoint", "free_port", "start_module", "stop_process", "wait_until", "zenoh_config"]
+__all__ = [
+    "REPO",
+    "endpoint",
+    "free_port",
+    "load_benchmark",
+    "start_module",
+    "stop_process",
+    "wait_until",
+    "zenoh_config",
+]
 
 REPO = Path(__file__).resolve().parents[1]
 
 pytest_plugins = ("pytester", "process_rule")
+
+
+def load_benchmark(script: str, name: str | None = None) -> ModuleType:
+    """``benchmarks/<script>.py`` imported as the module ``name`` (default ``script``), registered in
+    ``sys.modules`` before it runs: its dataclasses look their module up by name."""
+    spec = importlib.util.spec_from_file_location(name or script, REPO / "benchmarks" / f"{script}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def endpoint(port: int) -> str:

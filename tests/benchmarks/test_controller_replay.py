@@ -6,11 +6,9 @@ each pair planned at the time the live controller answered it."""
 from __future__ import annotations
 
 import argparse
-import importlib.util
-import sys
 
 import pytest
-from conftest import REPO
+from conftest import load_benchmark
 
 import protocol
 from harness import RunSettings
@@ -24,11 +22,7 @@ pytestmark = pytest.mark.slow
 
 
 def _load():
-    spec = importlib.util.spec_from_file_location("controller_benchmark", REPO / "benchmarks" / "controller.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("controller", "controller_benchmark")
 
 
 def test_a_replay_of_a_calibrated_real_camera_recording_makes_the_live_commands(tmp_path):

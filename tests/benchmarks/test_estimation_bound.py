@@ -4,13 +4,11 @@ episode and detector, and the bound itself against Monte-Carlo maximum-likelihoo
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import load_benchmark
 
 from vision_controller.perception.color import detect_ball
 from world_server.cell.profile import CellConfig
@@ -20,11 +18,7 @@ from world_server.task.episode import Episode
 
 
 def _load():
-    spec = importlib.util.spec_from_file_location("estimation_bound", REPO / "benchmarks" / "estimation_bound.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("estimation_bound")
 
 
 eb = _load()

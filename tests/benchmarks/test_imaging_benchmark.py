@@ -2,19 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 
-from conftest import REPO
+from conftest import load_benchmark
 
 
 def _load():
-    spec = importlib.util.spec_from_file_location("imaging_benchmark", REPO / "benchmarks" / "imaging.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("imaging", "imaging_benchmark")
 
 
 def test_the_benchmark_times_every_stage_and_writes_its_json(tmp_path, capsys):

@@ -4,21 +4,14 @@ summary, and the printout. No wall-clock asserts."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-
 import pytest
-from conftest import REPO
+from conftest import load_benchmark
 
 from world_server.node.tick_log import TICK_FIELDS
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("late_frames", REPO / "benchmarks" / "late_frames.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(spec.name, module)
-    spec.loader.exec_module(sys.modules[spec.name])
-    return sys.modules[spec.name]
+    return load_benchmark("late_frames")
 
 
 def _tick(throw_id: int, tick: int, lag_ms: float, frame: int | None = None, work_ms: float = 20.0) -> dict:

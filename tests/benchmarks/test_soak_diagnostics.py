@@ -4,14 +4,12 @@ the late frames, the hiccup sleeper, and the soak's printout of it all. No wall-
 
 from __future__ import annotations
 
-import importlib.util
 import os
-import sys
 import threading
 
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import load_benchmark
 
 from harness import hiccups
 from harness.procfs import (
@@ -322,11 +320,7 @@ def test_the_sleeper_keeps_the_late_wake_ups_only(monkeypatch):
 
 
 def _soak_module():
-    spec = importlib.util.spec_from_file_location("soak", REPO / "benchmarks" / "soak.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(spec.name, module)
-    spec.loader.exec_module(sys.modules[spec.name])
-    return sys.modules[spec.name]
+    return load_benchmark("soak")
 
 
 def test_the_soak_prints_its_diagnosis_of_made_up_samples():

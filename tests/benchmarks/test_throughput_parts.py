@@ -5,13 +5,11 @@ run reports it; and the throughput benchmark's bound, which must do the run's ow
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import load_benchmark
 
 from harness.evaluation import evaluate
 from harness.settings import RunSettings
@@ -263,11 +261,7 @@ def test_a_realtime_run_reports_its_clock_and_a_lockstep_run_does_not():
 
 
 def _throughput():
-    spec = importlib.util.spec_from_file_location("throughput", REPO / "benchmarks" / "throughput.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(spec.name, module)  # its dataclasses look their module up there
-    spec.loader.exec_module(sys.modules[spec.name])
-    return sys.modules[spec.name]
+    return load_benchmark("throughput")
 
 
 @pytest.mark.parametrize("profile", list(Profile))
