@@ -40,8 +40,8 @@ log = logging.getLogger("world_server")
 # Lockstep: how often a throw is served again after its controller vanished or fell silent mid-throw.
 _RESTARTS = 3
 _VOIDED = "voided"  # an attempt at a throw given up on to serve it again (never published)
-# Before serving a throw again after a missing answer: until the slow controller's answers to the
-# voided attempt have stopped coming for this long, so that none reaches the new attempt.
+# Before serving a throw again: until the controller's answers to the voided attempt have stopped
+# coming for this long, so that none reaches the new attempt.
 _SETTLE_S = 0.5
 
 
@@ -82,10 +82,14 @@ class WorldServer:
         # (throw id, frame) being published: a command for a later one answers nothing that exists.
         self._current = (-1, -1)
         self._controller_alive = threading.Event()
+        # How often the controller's token went: a throw whose controller went and came back between
+        # two looks at it has lost the controller's state of it all the same.
+        self._controller_losses = 0
         self._observer_present = threading.Event()
         self._last_command_wall = 0.0
         # Lockstep: whether a missing answer voids the throw's attempt (to serve it again), and whether one did.
         self._voidable = self._voided = False
+        self._losses_at_start = 0  # the controller's losses when the running throw started
         w = config.world_id
         with contextlib.ExitStack() as handles:
             self._publisher = handles.enter_context(
@@ -125,6 +129,7 @@ class WorldServer:
             self._controller_alive.set()
         else:
             log.warning("controller lost: holding the robot still")
+            self._controller_losses += 1
             self._controller_alive.clear()
 
     def _on_observer_token(self, sample: zenoh.Sample) -> None:
@@ -205,13 +210,14 @@ class WorldServer:
             if served is None:
                 return None
             outcome, episode = served
-            if outcome.reason == _VOIDED:
-                self._settle()
-            elif not (lockstep and outcome.reason == CONTROLLER_LOST and attempt < _RESTARTS):
+            if outcome.reason != _VOIDED and not (
+                lockstep and outcome.reason == CONTROLLER_LOST and attempt < _RESTARTS
+            ):
                 break
             if not self.wait_for_controller():
                 outcome = episode.end(CONTROLLER_LOST)
                 break
+            self._settle()  # the attempt's late answers dropped here: none reaches the next attempt
             if outcome.reason == CONTROLLER_LOST:
                 log.warning("throw %d: the controller is back, serving the throw again from its release", throw_id)
             self.stats.throws_restarted += 1
@@ -223,6 +229,7 @@ class WorldServer:
         """One attempt at the throw, from its start event to its outcome (its end not published);
         ``may_restart``: a missing answer voids it (reason ``_VOIDED``). None when the run is stopping."""
         self._voidable, self._voided = may_restart, False
+        self._losses_at_start = self._controller_losses
         lab, cfg = self.lab, self.config
         episode = Episode(lab, cfg.cell, throw_id, throw, cfg.seed, cfg.max_flight_s)
         self._drain_answers()
@@ -241,7 +248,7 @@ class WorldServer:
         while outcome is None:
             if self.stop.is_set():
                 return None
-            if not self._controller_alive.is_set() or self._voided:
+            if self._controller_lost() or self._voided:
                 episode.hold()
                 outcome = episode.end(_VOIDED if self._voided else CONTROLLER_LOST)
                 break
@@ -320,6 +327,7 @@ class WorldServer:
                 reason = "session_limit"
             if reason is not None:
                 break
+            self._losses_at_start = self._controller_losses  # a session has no throw to serve again
             stages.ticks += 1
             stages.frames += 1
             session.frames += 1
@@ -387,7 +395,7 @@ class WorldServer:
         """Wait for the answer to ``frame``, scheduling other awaited answers that come first;
         False when it did not come (timeout, counted; or the run is stopping)."""
         deadline = time.monotonic() + self.config.command_timeout_s
-        while not self.stop.is_set() and self._controller_alive.is_set():
+        while not self.stop.is_set() and not self._controller_lost():
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 self._voided = self._voidable
@@ -412,6 +420,10 @@ class WorldServer:
             if answer.frame == frame:
                 return True
         return False
+
+    def _controller_lost(self) -> bool:
+        """Whether this throw's controller went (and perhaps came back) since the throw started."""
+        return not self._controller_alive.is_set() or self._controller_losses != self._losses_at_start
 
     def _take_latest(self, episode: Episode, tick: int) -> None:
         """Realtime: take the commands that came, before simulating the episode's next step."""
